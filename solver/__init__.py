@@ -1,0 +1,15 @@
+"""Equilibrium mechanics of concentric-tube continuum robots.
+
+Rucker, Webster and Chirikjian, "Equilibrium Conformations of Concentric-tube Continuum Robots",
+IJRR 29(10), 2010. numpy/scipy (and optionally numba) only; SI units throughout.
+"""
+
+from . import presets
+from .continuation import FollowResult, SnapEvent, follow, rotation_sweep, track
+from .equilibria import equilibria
+from .solve import SolveResult, solve
+from .tubes import ActuationError, Robot, Tube, validate_actuation
+
+__all__ = ["Tube", "Robot", "ActuationError", "validate_actuation", "presets", "solve",
+           "SolveResult", "equilibria", "follow", "track", "rotation_sweep", "FollowResult",
+           "SnapEvent"]

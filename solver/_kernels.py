@@ -1,0 +1,700 @@
+"""Compiled kernels of the equilibrium solver (numba-compatible Python).
+
+Formulation (Sections 2.4 and 4, written in a common parallel-transport backbone frame):
+
+* Each tube i has a twist angle psi_i(s): its material frame is ``R(s) Rz(psi_i(s))`` where
+  ``R(s)`` is the backbone (Bishop) frame, ``R' = R [u_b]^``, ``u_b = (ux, uy, 0)``.
+* Bending is eliminated pointwise (eq. 18, omega = alpha): with ``w_i = Rz(psi_i) u*_i,xy`` the
+  precurvature seen in the backbone frame, ``u_b = sum_i EI_i w_i / sum_i EI_i``.
+* Torsion (eq. 23-24 in absolute angles): with tau_i = u_iz - u*_iz the torsional strain
+  (torsional moment / GJ_i),
+      tau_i' = EI_i / GJ_i * (u_b x w_i)_z,      psi_i' = c_i (tau_i + u*_iz),
+  where c_i = 1 (torsionally compliant) or 0 (torsionally rigid: the transmissional and
+  bending-only models). For two circular tubes theta = psi_2 - psi_1 obeys eq. 30-33.
+* Natural boundary condition tau_i = 0 at each tube's distal end; at the exit s = 0 the straight
+  transmission of length -beta_i gives psi_i(0) = alpha_i - beta_i tau_i(0) + int u*_iz (eq. 46,
+  generalised to n tubes and any translation).
+
+The boundary-value problem is solved by shooting backwards from the distal ends (the unknowns
+are the distal twist angles phi_i, as in eq. 42-43), with RK4 on a fixed grid whose nodes include
+every section boundary (tube ends, straight/curved transitions, s = 0): the section-by-section
+integration with continuity the paper recommends (Section 4.1). Sensitivities d(state)/d(phi) are
+integrated alongside (analytic variational equations) for Newton's method. Because a common
+rotation of all tubes leaves the energy unchanged, Newton works on the n - 1 relative distal
+angles and the common rotation is fixed afterwards in closed form.
+
+The backbone pose is integrated with a fourth-order Magnus method on SE(3) (Park and Chung 2005):
+each step multiplies by the exponential of an se(3) element, so frames stay orthonormal.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import njit, njit_parallel, prange
+
+MODEL_TORSION = 0
+MODEL_TRANSMISSION = 1
+MODEL_BENDING = 2
+
+STATUS_SUCCESS = 0
+STATUS_MAXITER = 1
+STATUS_SINGULAR = 2
+STATUS_NONFINITE = 3
+
+
+@njit
+def build_grid(tips, cstarts, max_step, min_steps):
+    """Integration nodes and per-step tube flags.
+
+    tips, cstarts : (n,) tip and curved-part start of each tube [m] (s coordinates)
+    Returns s (M+1,), present (M, n), curved (M, n) as float 0/1.
+    """
+    n = tips.size
+    s_end = tips.max()
+    pts = np.empty(1 + 2 * n)
+    m = 0
+    pts[m] = 0.0
+    m += 1
+    for i in range(n):
+        pts[m] = tips[i]
+        m += 1
+        if cstarts[i] > 0.0 and cstarts[i] < tips[i]:
+            pts[m] = cstarts[i]
+            m += 1
+    pts = np.sort(pts[:m])
+    tol = 1e-12 * max(1.0, s_end)
+    brk = np.empty(m)
+    nb = 0
+    for j in range(m):
+        if pts[j] < -tol or pts[j] > s_end + tol:
+            continue
+        if nb == 0 or pts[j] - brk[nb - 1] > tol:
+            brk[nb] = min(max(pts[j], 0.0), s_end)
+            nb += 1
+    nsec = nb - 1
+    counts = np.empty(nsec, dtype=np.int64)
+    total = 0
+    for j in range(nsec):
+        length = brk[j + 1] - brk[j]
+        c = int(math.ceil(length / max_step - 1e-9))
+        if c < min_steps:
+            c = min_steps
+        counts[j] = c
+        total += c
+    s = np.empty(total + 1)
+    present = np.zeros((total, n))
+    curved = np.zeros((total, n))
+    k = 0
+    for j in range(nsec):
+        a = brk[j]
+        b = brk[j + 1]
+        c = counts[j]
+        mid = 0.5 * (a + b)
+        for q in range(c):
+            s[k] = a + (b - a) * q / c
+            for i in range(n):
+                if tips[i] > mid:
+                    present[k, i] = 1.0
+                    if cstarts[i] < mid:
+                        curved[k, i] = 1.0
+            k += 1
+    s[total] = brk[nsec]
+    return s, present, curved
+
+
+@njit
+def constant_ustar(curved, ucon):
+    """(M, 3, n, 3) precurvature samples at step start/mid/end from constant vectors."""
+    M, n = curved.shape
+    us = np.zeros((M, 3, n, 3))
+    for k in range(M):
+        for i in range(n):
+            if curved[k, i] > 0.5:
+                for j in range(3):
+                    for c in range(3):
+                        us[k, j, i, c] = ucon[i, c]
+    return us
+
+
+@njit
+def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx, wy):
+    n = psi.size
+    eis = 0.0
+    ubx = 0.0
+    uby = 0.0
+    for i in range(n):
+        if pres[i] > 0.5:
+            c = math.cos(psi[i])
+            s = math.sin(psi[i])
+            wx[i] = c * u[i, 0] - s * u[i, 1]
+            wy[i] = s * u[i, 0] + c * u[i, 1]
+            eis += EI[i]
+            ubx += EI[i] * wx[i]
+            uby += EI[i] * wy[i]
+        else:
+            wx[i] = 0.0
+            wy[i] = 0.0
+    ubx /= eis
+    uby /= eis
+    for i in range(n):
+        if pres[i] > 0.5:
+            dtau[i] = EI[i] / GJ[i] * (ubx * wy[i] - uby * wx[i])
+            dpsi[i] = comp[i] * (tau[i] + u[i, 2])
+        else:
+            dtau[i] = 0.0
+            dpsi[i] = 0.0
+    if sens:
+        for i in range(n):
+            for j in range(n):
+                dSp[i, j] = comp[i] * St[i, j] if pres[i] > 0.5 else 0.0
+                dSt[i, j] = 0.0
+        for i in range(n):
+            if pres[i] < 0.5:
+                continue
+            f = EI[i] / (GJ[i] * eis)
+            diag = 0.0
+            for k in range(n):
+                if k == i or pres[k] < 0.5:
+                    continue
+                dot = wx[k] * wx[i] + wy[k] * wy[i]
+                a_ik = -f * EI[k] * dot
+                diag += EI[k] * dot
+                for j in range(n):
+                    dSt[i, j] += a_ik * Sp[k, j]
+            a_ii = f * diag
+            for j in range(n):
+                dSt[i, j] += a_ii * Sp[i, j]
+
+
+@njit
+def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
+          det_out):
+    """Integrate from the distal ends (angles phi) to s = 0.
+
+    Returns the proximal residual r (n,) and its Jacobian dr/dphi (n, n):
+    r_i = psi_i(0) + trans * beta_i * tau_i(0) - offset_i, with offset_i = alpha_i + int u*_iz.
+    With ``store``, writes psi, tau at the nodes (NaN beyond a tube's tip) and det of the active
+    Jacobi matrix d psi / d phi at each node (conjugate-point test).
+    """
+    n = phi.size
+    M = s.size - 1
+    psi = np.zeros(n)
+    tau = np.zeros(n)
+    Sp = np.zeros((n, n))
+    St = np.zeros((n, n))
+    started = np.zeros(n, dtype=np.bool_)
+    nstarted = 0
+    # RK4 work arrays
+    k1p = np.zeros(n)
+    k1t = np.zeros(n)
+    k2p = np.zeros(n)
+    k2t = np.zeros(n)
+    k3p = np.zeros(n)
+    k3t = np.zeros(n)
+    k4p = np.zeros(n)
+    k4t = np.zeros(n)
+    K1p = np.zeros((n, n))
+    K1t = np.zeros((n, n))
+    K2p = np.zeros((n, n))
+    K2t = np.zeros((n, n))
+    K3p = np.zeros((n, n))
+    K3t = np.zeros((n, n))
+    K4p = np.zeros((n, n))
+    K4t = np.zeros((n, n))
+    yp = np.zeros(n)
+    yt = np.zeros(n)
+    Yp = np.zeros((n, n))
+    Yt = np.zeros((n, n))
+    wx = np.zeros(n)
+    wy = np.zeros(n)
+    for k in range(M - 1, -1, -1):
+        for i in range(n):
+            if present[k, i] > 0.5 and not started[i]:
+                started[i] = True
+                nstarted += 1
+                psi[i] = phi[i]
+                tau[i] = 0.0
+                for j in range(n):
+                    Sp[i, j] = 0.0
+                    St[i, j] = 0.0
+                Sp[i, i] = 1.0
+        if store:
+            for i in range(n):
+                if started[i]:
+                    psi_out[i, k + 1] = psi[i]
+                    tau_out[i, k + 1] = tau[i]
+                else:
+                    psi_out[i, k + 1] = np.nan
+                    tau_out[i, k + 1] = np.nan
+            det_out[k + 1] = np.linalg.det(Sp[:nstarted, :nstarted].copy()) if sens else 1.0
+        h = s[k] - s[k + 1]
+        pres = present[k]
+        cmp = comp[k]
+        _rhs(psi, tau, Sp, St, ustar[k, 2], pres, cmp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx, wy)
+        for i in range(n):
+            yp[i] = psi[i] + 0.5 * h * k1p[i]
+            yt[i] = tau[i] + 0.5 * h * k1t[i]
+            if sens:
+                for j in range(n):
+                    Yp[i, j] = Sp[i, j] + 0.5 * h * K1p[i, j]
+                    Yt[i, j] = St[i, j] + 0.5 * h * K1t[i, j]
+        _rhs(yp, yt, Yp, Yt, ustar[k, 1], pres, cmp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx, wy)
+        for i in range(n):
+            yp[i] = psi[i] + 0.5 * h * k2p[i]
+            yt[i] = tau[i] + 0.5 * h * k2t[i]
+            if sens:
+                for j in range(n):
+                    Yp[i, j] = Sp[i, j] + 0.5 * h * K2p[i, j]
+                    Yt[i, j] = St[i, j] + 0.5 * h * K2t[i, j]
+        _rhs(yp, yt, Yp, Yt, ustar[k, 1], pres, cmp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx, wy)
+        for i in range(n):
+            yp[i] = psi[i] + h * k3p[i]
+            yt[i] = tau[i] + h * k3t[i]
+            if sens:
+                for j in range(n):
+                    Yp[i, j] = Sp[i, j] + h * K3p[i, j]
+                    Yt[i, j] = St[i, j] + h * K3t[i, j]
+        _rhs(yp, yt, Yp, Yt, ustar[k, 0], pres, cmp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx, wy)
+        for i in range(n):
+            if pres[i] < 0.5:
+                continue
+            psi[i] += h / 6.0 * (k1p[i] + 2.0 * k2p[i] + 2.0 * k3p[i] + k4p[i])
+            tau[i] += h / 6.0 * (k1t[i] + 2.0 * k2t[i] + 2.0 * k3t[i] + k4t[i])
+            if sens:
+                for j in range(n):
+                    Sp[i, j] += h / 6.0 * (K1p[i, j] + 2.0 * (K2p[i, j] + K3p[i, j]) + K4p[i, j])
+                    St[i, j] += h / 6.0 * (K1t[i, j] + 2.0 * (K2t[i, j] + K3t[i, j]) + K4t[i, j])
+    if store:
+        for i in range(n):
+            psi_out[i, 0] = psi[i]
+            tau_out[i, 0] = tau[i]
+        det_out[0] = np.linalg.det(Sp[:nstarted, :nstarted].copy()) if sens else 1.0
+    r = np.empty(n)
+    J = np.empty((n, n))
+    for i in range(n):
+        r[i] = psi[i] + trans * beta[i] * tau[i] - offset[i]
+        for j in range(n):
+            J[i, j] = Sp[i, j] + trans * beta[i] * St[i, j]
+    return r, J, Sp, St
+
+
+@njit
+def _reduced(r, J, g, Jg):
+    """Residual and Jacobian in the n - 1 relative distal angles (common rotation removed)."""
+    m = g.size
+    norm = 0.0
+    ok = np.isfinite(r[0])
+    for j in range(m):
+        g[j] = r[j + 1] - r[0]
+        if not np.isfinite(g[j]):
+            ok = False
+        norm = max(norm, abs(g[j]))
+        for q in range(m):
+            Jg[j, q] = J[j + 1, q + 1] - J[0, q + 1]
+    return norm, ok
+
+
+@njit
+def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Newton's method with backtracking on the n - 1 relative distal angles.
+
+    Returns (phi, status, residual, iterations).
+    """
+    n = phi0.size
+    dummy2 = np.zeros((1, 1))
+    dummy1 = np.zeros(1)
+    phi = phi0.copy()
+    if n == 1:
+        r, J, _, _ = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
+                           dummy2, dummy2, dummy1)
+        if not np.isfinite(r[0]):
+            return phi, STATUS_NONFINITE, np.inf, 0
+        phi[0] -= r[0]
+        return phi, STATUS_SUCCESS, 0.0, 1
+    m = n - 1
+    d = np.empty(m)
+    for j in range(m):
+        d[j] = phi0[j + 1] - phi0[0]
+    g = np.empty(m)
+    Jg = np.empty((m, m))
+    gt = np.empty(m)
+    Jt = np.empty((m, m))
+    trial = np.zeros(n)
+    for j in range(m):
+        trial[j + 1] = d[j]
+    r, J, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, False,
+                       dummy2, dummy2, dummy1)
+    norm, ok = _reduced(r, J, g, Jg)
+    r0 = r[0]
+    status = STATUS_MAXITER
+    it = 0
+    while True:
+        if not ok:
+            status = STATUS_NONFINITE
+            break
+        if norm < tol:
+            status = STATUS_SUCCESS
+            break
+        if it >= maxiter:
+            status = STATUS_MAXITER
+            break
+        # A singular Jacobian means a fold (Section 4.3) or a degenerate robot.
+        if abs(np.linalg.det(Jg)) < 1e-300:
+            status = STATUS_SINGULAR
+            break
+        step = np.linalg.solve(Jg, -g)
+        smax = np.abs(step).max()
+        if smax > 1.0:  # keep steps within about a radian: the residual is trigonometric in d
+            step *= 1.0 / smax
+        t = 1.0
+        accepted = False
+        nt = np.inf
+        for _ls in range(30):
+            for j in range(m):
+                trial[j + 1] = d[j] + t * step[j]
+            rt, JJ, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                                 False, dummy2, dummy2, dummy1)
+            nt, okt = _reduced(rt, JJ, gt, Jt)
+            if okt and nt <= (1.0 - 1e-4 * t) * norm:
+                accepted = True
+                break
+            t *= 0.5
+        it += 1
+        if not accepted:
+            status = STATUS_SINGULAR
+            break
+        for j in range(m):
+            d[j] += t * step[j]
+            g[j] = gt[j]
+            for q in range(m):
+                Jg[j, q] = Jt[j, q]
+        norm = nt
+        r0 = rt[0]
+    phi[0] = -r0
+    for j in range(m):
+        phi[j + 1] = d[j] - r0
+    return phi, status, norm, it
+
+
+@njit
+def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """Jacobi conjugate-point test (see solver.stability). Returns (stable, det at the base)."""
+    n = phi.size
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
+    _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
+                         psi, tau, det)
+    return stability_from(Sp, St, det, beta, trans)
+
+
+@njit
+def stability_from(Sp, St, det, beta, trans):
+    """Conjugate-point test from the Jacobi matrices of a stored backward pass.
+
+    Along s (from the tips to 0) the determinant of d psi / d phi must stay positive; then the
+    transmissions are switched on by the homotopy beta -> t beta, t in (0, 1], along which
+    det(d psi / d phi + t beta d tau / d phi) must stay positive too.
+    """
+    n = Sp.shape[0]
+    dmin = np.inf
+    for k in range(det.size):
+        if not np.isfinite(det[k]):
+            return False, np.nan
+        dmin = min(dmin, det[k])
+    if dmin <= 0.0:
+        return False, dmin
+    M = np.empty((n, n))
+    last = 0.0
+    for q in range(1, 17):
+        t = q / 16.0
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = Sp[i, j] + t * trans * beta[i] * St[i, j]
+        last = np.linalg.det(M)
+        if not last > 0.0:
+            return False, last
+    return True, last
+
+
+@njit
+def _offset_at(lam, alpha, offset):
+    out = np.empty(alpha.size)
+    for i in range(alpha.size):
+        out[i] = offset[i] - alpha[i] + alpha[0] + lam * (alpha[i] - alpha[0])
+    return out
+
+
+@njit
+def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
+    """Follow the equilibrium from the aligned configuration (all base angles = alpha_1) to alpha.
+
+    Straight path alpha(lam) = alpha_1 + lam (alpha - alpha_1), lam 0 -> 1, with step control.
+    Returns (phi, status, residual, iterations); status 2 if the path crosses a fold.
+    """
+    off = _offset_at(0.0, alpha, offset)
+    phi, st, res, its = newton(off, s, present, comp, ustar, EI, GJ, beta, off, trans, tol, maxiter)
+    if st != STATUS_SUCCESS:
+        return phi, st, res, its
+    lam = 0.0
+    dlam = 1.0
+    total = its
+    span = 0.0
+    for i in range(alpha.size):
+        span = max(span, abs(alpha[i] - alpha[0]))
+    if span > 0.0:
+        dlam = min(1.0, 0.6 / span)
+    while lam < 1.0:
+        nxt = min(1.0, lam + dlam)
+        off = _offset_at(nxt, alpha, offset)
+        # predictor: shift by the change of the common rotation (exact for a rigid rotation)
+        guess = phi.copy()
+        p2, st, res, its = newton(guess, s, present, comp, ustar, EI, GJ, beta, off, trans, tol,
+                                  maxiter)
+        total += its
+        jump = 0.0
+        for i in range(phi.size):
+            jump = max(jump, abs(p2[i] - phi[i]))
+        if st == STATUS_SUCCESS and jump < 1.0 + 2.0 * (nxt - lam) * span:
+            phi = p2
+            lam = nxt
+            dlam = min(1.0, dlam * 1.5)
+        else:
+            dlam *= 0.5
+            if dlam < 1e-6:
+                return phi, STATUS_SINGULAR, res, total
+    return phi, STATUS_SUCCESS, res, total
+
+
+@njit
+def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
+    """Newton from the torsion-free guess; if that fails or is unstable, continuation."""
+    phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                               tol, maxiter)
+    if st == STATUS_SUCCESS:
+        stab, _ = stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        if stab:
+            return phi, st, res, its
+    p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
+                                       tol, maxiter)
+    if st2 == STATUS_SUCCESS or st != STATUS_SUCCESS:
+        return p2, st2, res2, its + its2
+    return phi, st, res, its
+
+
+@njit
+def _hat(w, out):
+    out[0, 0] = 0.0
+    out[0, 1] = -w[2]
+    out[0, 2] = w[1]
+    out[1, 0] = w[2]
+    out[1, 1] = 0.0
+    out[1, 2] = -w[0]
+    out[2, 0] = -w[1]
+    out[2, 1] = w[0]
+    out[2, 2] = 0.0
+
+
+@njit
+def se3_exp(w, v):
+    """exp of the se(3) element (w, v): rotation (3, 3) and translation (3,)."""
+    th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    th = math.sqrt(th2)
+    if th < 1e-4:
+        a = 1.0 - th2 / 6.0 * (1.0 - th2 / 20.0)
+        b = 0.5 - th2 / 24.0 * (1.0 - th2 / 30.0)
+        c = 1.0 / 6.0 - th2 / 120.0 * (1.0 - th2 / 42.0)
+    else:
+        a = math.sin(th) / th
+        b = (1.0 - math.cos(th)) / th2
+        c = (th - math.sin(th)) / (th2 * th)
+    W = np.empty((3, 3))
+    _hat(w, W)
+    W2 = W @ W
+    R = np.eye(3) + a * W + b * W2
+    V = np.eye(3) + b * W + c * W2
+    return R, V @ v
+
+
+@njit
+def _bishop_curvature(psi_col, k, j, present, ustar, EI, out):
+    n = psi_col.size
+    eis = 0.0
+    ux = 0.0
+    uy = 0.0
+    for i in range(n):
+        if present[k, i] > 0.5:
+            c = math.cos(psi_col[i])
+            s = math.sin(psi_col[i])
+            u0 = ustar[k, j, i, 0]
+            u1 = ustar[k, j, i, 1]
+            ux += EI[i] * (c * u0 - s * u1)
+            uy += EI[i] * (s * u0 + c * u1)
+            eis += EI[i]
+    out[0] = ux / eis
+    out[1] = uy / eis
+    out[2] = 0.0
+
+
+@njit
+def backbone(s, psi, tau, present, comp, ustar, EI):
+    """Positions (M+1, 3), frames (M+1, 3, 3) and Bishop curvature (M+1, 3) along the grid."""
+    n = psi.shape[0]
+    M = s.size - 1
+    pos = np.zeros((M + 1, 3))
+    frames = np.zeros((M + 1, 3, 3))
+    curv = np.zeros((M + 1, 3))
+    R = np.eye(3)
+    p = np.zeros(3)
+    frames[0] = R
+    ez = np.array([0.0, 0.0, 1.0])
+    u0 = np.zeros(3)
+    um = np.zeros(3)
+    u1 = np.zeros(3)
+    pa = np.zeros(n)
+    pm = np.zeros(n)
+    pb = np.zeros(n)
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        for i in range(n):
+            if present[k, i] > 0.5:
+                pa[i] = psi[i, k]
+                pb[i] = psi[i, k + 1]
+                da = comp[k, i] * (tau[i, k] + ustar[k, 0, i, 2])
+                db = comp[k, i] * (tau[i, k + 1] + ustar[k, 2, i, 2])
+                # cubic Hermite midpoint: fourth-order consistent with RK4
+                pm[i] = 0.5 * (pa[i] + pb[i]) + h / 8.0 * (da - db)
+            else:
+                pa[i] = 0.0
+                pb[i] = 0.0
+                pm[i] = 0.0
+        _bishop_curvature(pa, k, 0, present, ustar, EI, u0)
+        _bishop_curvature(pm, k, 1, present, ustar, EI, um)
+        _bishop_curvature(pb, k, 2, present, ustar, EI, u1)
+        # 4th-order Magnus for g' = g xi^ (xi = (u, e3)); Simpson average + commutator term
+        w = h / 6.0 * (u0 + 4.0 * um + u1)
+        v = h * ez
+        # [xi0, xi1] = (u0 x u1, u0 x e3 - u1 x e3)
+        cw = np.cross(u0, u1)
+        cv = np.cross(u0, ez) - np.cross(u1, ez)
+        w = w + h * h / 12.0 * cw
+        v = v + h * h / 12.0 * cv
+        Rk, pk = se3_exp(w, v)
+        p = p + R @ pk
+        R = R @ Rk
+        pos[k + 1] = p
+        frames[k + 1] = R
+        curv[k] = u0
+        if k == M - 1:
+            curv[M] = u1
+    return pos, frames, curv
+
+
+@njit
+def tip_pose(s, phi, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """Tip position (3,) and frame (3, 3) of a converged solution (no storage of the backbone)."""
+    n = phi.size
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
+    shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, True, psi, tau, det)
+    pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
+    return pos[M], frames[M]
+
+
+@njit
+def grid_and_offset_const(alpha, beta, lengths, straight, ucon, model, max_step, min_steps):
+    """Grid, compliance and proximal offsets for constant precurvature."""
+    n = alpha.size
+    tips = beta + lengths
+    cst = beta + straight
+    s, present, curved = build_grid(tips, cst, max_step, min_steps)
+    ustar = constant_ustar(curved, ucon)
+    M = s.size - 1
+    comp = np.zeros((M, n))
+    for k in range(M):
+        for i in range(n):
+            if model == MODEL_TORSION:
+                comp[k, i] = 1.0
+            elif model == MODEL_TRANSMISSION:
+                comp[k, i] = 1.0 - curved[k, i]
+            else:
+                comp[k, i] = 0.0
+    offset = np.empty(n)
+    for i in range(n):
+        behind = max(0.0, min(0.0, tips[i]) - cst[i])
+        offset[i] = alpha[i] + ucon[i, 2] * behind
+    return s, present, comp, ustar, offset
+
+
+@njit_parallel
+def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
+                      trans, tol, maxiter, phi_guess, use_guess):
+    """Batched solves for constant precurvature: tip position, frame, phi, status, residual."""
+    B, n = alpha.shape
+    tips = np.zeros((B, 3))
+    frames = np.zeros((B, 3, 3))
+    phis = np.zeros((B, n))
+    status = np.zeros(B, dtype=np.int64)
+    resid = np.zeros(B)
+    for b in prange(B):
+        s, present, comp, ustar, offset = grid_and_offset_const(
+            alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps
+        )
+        if use_guess:
+            phi, st, res, _ = newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ, beta[b],
+                                     offset, trans, tol, maxiter)
+        else:
+            phi, st, res, _ = solve_default(s, present, comp, ustar, EI, GJ, beta[b], alpha[b],
+                                            offset, trans, tol, maxiter)
+        phis[b] = phi
+        status[b] = st
+        resid[b] = res
+        if st == STATUS_SUCCESS:
+            p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
+            tips[b] = p
+            frames[b] = R
+        else:
+            for c in range(3):
+                tips[b, c] = np.nan
+    return tips, frames, phis, status, resid
+
+
+@njit_parallel
+def reduced_residuals(D, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """(K, n - 1) reduced residuals g(d) = r_k - r_1 at relative distal angles D (K, n - 1)."""
+    K_, m = D.shape
+    G = np.empty((K_, m))
+    dummy2 = np.zeros((1, 1))
+    dummy1 = np.zeros(1)
+    for q in prange(K_):
+        phi = np.zeros(m + 1)
+        for j in range(m):
+            phi[j + 1] = D[q, j]
+        r, _, _, _ = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
+                           dummy2, dummy2, dummy1)
+        for j in range(m):
+            G[q, j] = r[j + 1] - r[0]
+    return G
+
+
+@njit_parallel
+def newton_many(D0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Newton from many relative-angle seeds D0 (K, n - 1): phi (K, n) and status (K,)."""
+    K_, m = D0.shape
+    phis = np.empty((K_, m + 1))
+    status = np.empty(K_, dtype=np.int64)
+    for q in prange(K_):
+        phi0 = np.zeros(m + 1)
+        for j in range(m):
+            phi0[j + 1] = D0[q, j]
+        phi, st, _, _ = newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
+                               maxiter)
+        phis[q] = phi
+        status[q] = st
+    return phis, status

@@ -1,0 +1,111 @@
+"""All equilibria of one actuation (Section 4.3: multiple solutions of eq. 43 and their stability).
+
+The shooting residual in the n - 1 relative distal angles d has the form g(d) = d + P(d) with P
+2 pi-periodic in every component (a common 2 pi turn of one tube's distal end shifts only its own
+proximal angle by 2 pi). So every root lies in the box d_k in [-max P_k, -min P_k], which is
+found by sampling P over one period; the box is then scanned (n = 2: sign changes refined by
+Newton, the left side of eq. 43 as in Fig. 4) or seeded on a grid (n >= 3) and the Newton
+solutions are de-duplicated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from . import _kernels as K
+from .problem import DEFAULT_MAX_STEP, Problem, build_problem
+from .solve import SolveResult, solve_problem
+from .tubes import Robot
+
+__all__ = ["equilibria", "reduced_residual"]
+
+
+def _args(prob: Problem):
+    return (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations,
+            prob.offset, prob.trans)
+
+
+def reduced_residual(prob: Problem, d: ArrayLike):
+    """Reduced proximal residual g(d) [rad] at relative distal angles d.
+
+    Parameters
+    ----------
+    prob : Problem
+    d : (K, n - 1) array_like
+        Distal angles of tubes 2..n relative to tube 1 [rad].
+
+    Returns
+    -------
+    (K, n - 1) ndarray
+    """
+    D = np.atleast_2d(np.asarray(d, dtype=float))
+    return K.reduced_residuals(D, *_args(prob))
+
+
+def _torus(m: int, per_dim: int) -> np.ndarray:
+    axes = [np.linspace(0.0, 2 * np.pi, per_dim, endpoint=False)] * m
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, m)
+
+
+def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
+               model: str = "torsion", max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10,
+               resolution: int | None = None) -> tuple[SolveResult, ...]:
+    """All equilibria of ``robot`` at one actuation, lowest energy first.
+
+    Parameters
+    ----------
+    robot : Robot
+    rotations, translations : (n,) array_like
+        Actuation [rad], [m] (see :func:`solver.solve`).
+    model : str
+        As in :func:`solver.solve`.
+    resolution : int, optional
+        Samples per 2 pi along each relative angle (default 720 for two tubes, 32 for three,
+        12 for more). Roots closer than about 2 pi / resolution may merge.
+
+    Returns
+    -------
+    tuple of SolveResult
+        Each with ``stable`` (local energy minimum) and ``energy`` [J]; stable equilibria are
+        the configurations the robot can rest in, unstable ones are saddles between them.
+    """
+    prob = build_problem(robot, rotations, translations, model, max_step)
+    n = robot.n
+    if n == 1 or model in ("bending", "planar"):
+        return (solve_problem(prob, prob.offset.copy(), tol=tol),)
+    m = n - 1
+    per = resolution or {1: 720, 2: 32}.get(m, 12)
+    # bounds of the periodic part over one period
+    T = _torus(m, per if m == 1 else max(8, per // 2))
+    P = reduced_residual(prob, T) - T
+    lo, hi = -P.max(axis=0), -P.min(axis=0)
+    found: list[np.ndarray] = []
+    if m == 1:
+        npts = max(16, int(np.ceil((hi[0] - lo[0]) / (2 * np.pi) * per)) + 2)
+        d = np.linspace(lo[0] - 1e-3, hi[0] + 1e-3, npts)
+        g = reduced_residual(prob, d[:, None])[:, 0]
+        idx = np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]
+        # secant start inside each bracket, then Newton on the full problem
+        seeds = [d[i] - g[i] * (d[i + 1] - d[i]) / (g[i + 1] - g[i]) if g[i + 1] != g[i] else d[i]
+                 for i in idx]
+        seeds_arr = np.array(seeds, dtype=float).reshape(-1, 1)
+    else:
+        axes = [np.linspace(lo[k], hi[k], max(2, int(np.ceil((hi[k] - lo[k]) / (2 * np.pi) * per))
+                                               + 1)) for k in range(m)]
+        seeds_arr = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, m)
+    if seeds_arr.size:
+        phis, status = K.newton_many(seeds_arr, *_args(prob), tol, 60)
+        for phi, st in zip(phis, status, strict=True):
+            if st != K.STATUS_SUCCESS:
+                continue
+            if all(np.max(np.abs(phi - q)) > 1e-6 for q in found):
+                found.append(phi)
+    results = [solve_problem(prob, phi, tol=tol) for phi in found]
+    results = [r for r in results if r.success]
+    # Newton may land on the same root from several seeds with tiny differences: dedupe again
+    unique: list[SolveResult] = []
+    for r in sorted(results, key=lambda r: r.energy):
+        if all(np.max(np.abs(r.distal_angles - u.distal_angles)) > 1e-6 for u in unique):
+            unique.append(r)
+    return tuple(unique)

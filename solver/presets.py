@@ -1,0 +1,134 @@
+"""Named robots: the paper's Table 1 and Table 2 pairs and a three-tube Nitinol robot.
+
+Each preset is a :class:`Preset` (a robot plus named base translations). Get one with
+``presets.get(name)``; ``presets.NAMES`` lists them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .tubes import Robot, Tube
+
+__all__ = ["Preset", "get", "NAMES", "DEFAULT"]
+
+MM = 1e-3
+GPA = 1e9
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A robot with named translation sets [m] (innermost first)."""
+
+    name: str
+    robot: Robot
+    description: str
+    translations: dict[str, tuple[float, ...]] = field(default_factory=dict)
+    default_translation: str = "default"
+
+    def beta(self, which: str | None = None) -> NDArray[np.float64]:
+        """(n,) base translations [m] of a named set (default set if None)."""
+        key = self.default_translation if which is None else which
+        if key not in self.translations:
+            raise KeyError(
+                f"preset {self.name!r} has no translation set {key!r}; "
+                f"choose from {sorted(self.translations)}"
+            )
+        return np.array(self.translations[key], dtype=float)
+
+
+def _table1() -> Preset:
+    # Table 1 (Section 4.3): wire and tube fully precurved, no transmissions, overlap 140 mm.
+    wire = Tube(
+        outer_diameter=1.60 * MM, inner_diameter=0.0, youngs_modulus=58 * GPA,
+        shear_modulus=21.5 * GPA, straight_length=0.0, curved_length=200 * MM,
+        precurvature=0.0138 / MM, name="wire",
+    )
+    tube = Tube(
+        outer_diameter=2.39 * MM, inner_diameter=2.01 * MM, youngs_modulus=58 * GPA,
+        shear_modulus=21.5 * GPA, straight_length=0.0, curved_length=140 * MM,
+        precurvature=0.0099 / MM, name="tube",
+    )
+    return Preset(
+        name="table1",
+        robot=Robot((wire, tube), name="table1"),
+        description="Paper Table 1 wire and tube (Section 4.3): 140 mm curved overlap, "
+        "L sqrt(a) = 1.90 > pi/2, so multiple equilibria and snapping exist",
+        translations={"default": (0.0, 0.0)},
+    )
+
+
+def _table2() -> Preset:
+    # Table 2 (Section 5): experimental tube and wire with straight transmissions. s = 0 is put
+    # at the start of the outer tube's curved part; link lengths from Section 5.2.
+    wire = Tube(
+        outer_diameter=1.60 * MM, inner_diameter=0.0, youngs_modulus=58 * GPA,
+        shear_modulus=21.5 * GPA, straight_length=218.5 * MM, curved_length=85.0 * MM,
+        precurvature=0.0138 / MM, name="wire",
+    )
+    tube = Tube(
+        outer_diameter=2.39 * MM, inner_diameter=2.01 * MM, youngs_modulus=58 * GPA,
+        shear_modulus=21.5 * GPA, straight_length=93.5 * MM, curved_length=92.3 * MM,
+        precurvature=0.0099 / MM, name="tube",
+    )
+    # Full overlap: l1 = 10 (tube curved, wire straight), l2 = 82.3 (both curved), l3 = 2.7 mm;
+    # wire curved part starts at s = 10 mm -> beta_wire = 10 - 218.5 mm.
+    # Partial overlap: l1 = 48, l2 = 44.3, l3 = 40.7 mm -> beta_wire = 48 - 218.5 mm.
+    return Preset(
+        name="table2",
+        robot=Robot((wire, tube), name="table2"),
+        description="Paper Table 2 experimental wire and tube with straight transmissions "
+        "(Section 5.2 full- and partial-overlap translations)",
+        translations={
+            "full": ((10.0 - 218.5) * MM, -93.5 * MM),
+            "partial": ((48.0 - 218.5) * MM, -93.5 * MM),
+        },
+        default_translation="full",
+    )
+
+
+def _three_tube() -> Preset:
+    # A realistic three-tube superelastic Nitinol robot (dimensions of stock Nitinol tubing,
+    # E = 60 GPa, nu = 0.33), designed so that each pair's curved overlap stays below the
+    # snapping threshold of eq. 45 at the default translations.
+    e, nu = 60 * GPA, 0.33
+    t1 = Tube(
+        outer_diameter=0.80 * MM, inner_diameter=0.50 * MM, youngs_modulus=e, poisson_ratio=nu,
+        straight_length=230 * MM, curved_length=90 * MM, precurvature=1 / (70 * MM),
+        name="inner",
+    )
+    t2 = Tube(
+        outer_diameter=1.30 * MM, inner_diameter=0.95 * MM, youngs_modulus=e, poisson_ratio=nu,
+        straight_length=160 * MM, curved_length=70 * MM, precurvature=1 / (110 * MM),
+        name="middle",
+    )
+    t3 = Tube(
+        outer_diameter=1.90 * MM, inner_diameter=1.50 * MM, youngs_modulus=e, poisson_ratio=nu,
+        straight_length=110 * MM, curved_length=50 * MM, precurvature=1 / (180 * MM),
+        name="outer",
+    )
+    return Preset(
+        name="three_tube",
+        robot=Robot((t1, t2, t3), name="three_tube"),
+        description="Three-tube Nitinol robot with straight transmissions (stock tube sizes)",
+        translations={
+            "default": (-200 * MM, -130 * MM, -100 * MM),
+            "retracted": (-250 * MM, -160 * MM, -150 * MM),
+        },
+    )
+
+
+_BUILDERS = {"table1": _table1, "table2": _table2, "three_tube": _three_tube}
+NAMES: tuple[str, ...] = tuple(_BUILDERS)
+DEFAULT = "table1"
+
+
+def get(name: str) -> Preset:
+    """The preset called ``name`` (one of :data:`NAMES`)."""
+    try:
+        return _BUILDERS[name]()
+    except KeyError:
+        raise KeyError(f"unknown preset {name!r}; choose from {list(NAMES)}") from None

@@ -1,0 +1,154 @@
+"""The discretised boundary-value problem of one actuation: grid, precurvature samples, offsets.
+
+A :class:`Problem` is what the kernels consume. It is built once per actuation (and model) and
+reused by Newton, the backbone integration, stability and energy evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _kernels as K
+from .tubes import Robot, validate_actuation
+
+MODELS = {"torsion": K.MODEL_TORSION, "transmission": K.MODEL_TRANSMISSION,
+          "bending": K.MODEL_BENDING, "planar": K.MODEL_BENDING}
+
+#: Default largest integration step [m]. RK4 + 4th-order Magnus: with curvatures up to
+#: ~15 1/m the tip error is below 1e-7 m (see tests/test_convergence.py).
+DEFAULT_MAX_STEP = 2e-3
+
+
+def model_code(model: str) -> int:
+    try:
+        return MODELS[model]
+    except KeyError:
+        raise ValueError(f"model must be one of {sorted(MODELS)}, got {model!r}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """Grid and coefficients of one actuation of one robot.
+
+    Attributes
+    ----------
+    s : (M+1,) grid nodes [m] from 0 to the innermost tip; every section boundary is a node.
+    present, comp : (M, n) tube present in step k; torsional compliance flag (0 = rigid).
+    ustar : (M, 3, n, 3) precurvature [1/m] of each tube at the start, middle, end of each step.
+    offset : (n,) alpha_i + integral of u*_iz behind the exit [rad] (proximal condition).
+    """
+
+    robot: Robot
+    rotations: NDArray[np.float64]
+    translations: NDArray[np.float64]
+    model: str
+    s: NDArray[np.float64]
+    present: NDArray[np.float64]
+    comp: NDArray[np.float64]
+    ustar: NDArray[np.float64]
+    offset: NDArray[np.float64]
+    EI: NDArray[np.float64]
+    GJ: NDArray[np.float64]
+    trans: float
+
+    @property
+    def tips(self) -> NDArray[np.float64]:
+        """(n,) tip arc length of each tube [m]."""
+        return self.translations + self.robot.lengths
+
+    @property
+    def tip_index(self) -> NDArray[np.int64]:
+        """(n,) index of each tube's tip node in ``s``."""
+        return np.searchsorted(self.s, self.tips - 1e-12 * max(1.0, self.s[-1]))
+
+    def shoot(self, phi: NDArray[np.float64], sens: bool = True, store: bool = False):
+        n, m1 = self.robot.n, self.s.size
+        psi = np.empty((n, m1)) if store else np.zeros((1, 1))
+        tau = np.empty((n, m1)) if store else np.zeros((1, 1))
+        det = np.empty(m1) if store else np.zeros(1)
+        r, J, Sp, St = K.shoot(np.asarray(phi, float), self.s, self.present, self.comp, self.ustar,
+                               self.EI, self.GJ, self.translations, self.offset, self.trans, sens,
+                               store, psi, tau, det)
+        return r, J, Sp, St, psi, tau, det
+
+
+def _validate_numerics(max_step: float, min_steps: int) -> None:
+    if not np.isfinite(max_step) or max_step <= 0:
+        raise ValueError(f"max_step must be a finite step > 0 [m], got {max_step!r}")
+    if int(min_steps) < 1:
+        raise ValueError(f"min_steps must be >= 1, got {min_steps!r}")
+
+
+def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None,
+                  model: str = "torsion", max_step: float = DEFAULT_MAX_STEP,
+                  min_steps: int = 2) -> Problem:
+    """Validate an actuation and discretise its boundary-value problem."""
+    code = model_code(model)
+    _validate_numerics(max_step, min_steps)
+    alpha, beta = validate_actuation(robot, rotations, translations)
+    if model == "planar":
+        _check_planar(robot, alpha)
+    n = robot.n
+    lengths = robot.lengths
+    straight = robot.straight_lengths
+    tips = beta + lengths
+    cst = beta + straight
+    s, present, curved = K.build_grid(tips, cst, float(max_step), int(min_steps))
+    if robot.all_constant:
+        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        ustar = K.constant_ustar(curved, ucon)
+        behind = np.maximum(0.0, np.minimum(0.0, tips) - cst)
+        offset = alpha + ucon[:, 2] * behind
+    else:
+        ustar = np.zeros((s.size - 1, 3, n, 3))
+        frac = np.array([0.0, 0.5, 1.0])
+        pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
+        offset = alpha.copy()
+        for i, tube in enumerate(robot.tubes):
+            rows = curved[:, i] > 0.5
+            if np.any(rows):
+                t = (pts[rows] - cst[i]).ravel()
+                u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
+                ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
+            behind = max(0.0, min(0.0, tips[i]) - cst[i])
+            if behind > 0.0:
+                # built-in twist rate of the curved part held straight behind the exit
+                xg, wg = np.polynomial.legendre.leggauss(16)
+                tq = 0.5 * behind * (xg + 1.0)
+                offset[i] += 0.5 * behind * float(wg @ tube.precurvature_at(tq)[:, 2])
+    M = s.size - 1
+    if code == K.MODEL_TORSION:
+        comp = np.ones((M, n))
+    elif code == K.MODEL_TRANSMISSION:
+        comp = 1.0 - curved
+    else:
+        comp = np.zeros((M, n))
+    return Problem(
+        robot=robot, rotations=alpha, translations=beta, model=model, s=s, present=present,
+        comp=comp, ustar=ustar, offset=offset, EI=robot.bending_stiffness,
+        GJ=robot.torsional_stiffness, trans=0.0 if code == K.MODEL_BENDING else 1.0,
+    )
+
+
+def _check_planar(robot: Robot, alpha: NDArray[np.float64]) -> None:
+    """The planar model (eq. 9-10) needs co-planar precurvatures: base angles 0 or pi mod 2pi."""
+    for i, tube in enumerate(robot.tubes):
+        if tube.constant_precurvature is None:
+            t = np.linspace(0.0, tube.curved_length, 33)
+            u = tube.precurvature_at(t)
+        else:
+            u = np.array([tube.constant_precurvature])
+        if np.any(np.abs(u[:, 1:]) > 1e-12 * max(1.0, np.abs(u).max())):
+            raise ValueError(
+                f"model='planar' needs planar precurvature (uy = uz = 0); tube {i} has "
+                "out-of-plane components: use model='bending' or 'torsion'"
+            )
+        c = np.cos(alpha[i])
+        if abs(abs(c) - 1.0) > 1e-9:
+            raise ValueError(
+                f"model='planar' needs co-planar tubes: rotations[{i}] = {alpha[i]!r} rad must be "
+                "0 or pi (mod 2 pi); use model='bending' or 'torsion'"
+            )

@@ -1,0 +1,226 @@
+"""`solve`: one equilibrium of a robot at one actuation (paper Sections 2-4)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _kernels as K
+from .problem import DEFAULT_MAX_STEP, Problem, build_problem
+from .tubes import Robot
+
+__all__ = ["SolveResult", "solve", "solve_problem"]
+
+_MESSAGES = {
+    K.STATUS_SUCCESS: "converged",
+    K.STATUS_MAXITER: "maximum number of Newton iterations reached",
+    K.STATUS_SINGULAR: "Newton stalled (singular Jacobian or no descent): the actuation may be "
+    "at or beyond a fold of the equilibrium branch followed from the guess",
+    K.STATUS_NONFINITE: "non-finite values during integration",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class SolveResult:
+    """One equilibrium conformation.
+
+    Attributes
+    ----------
+    s : (m,) ndarray
+        Arc length of the output nodes [m], from the exit (0) to the innermost tip.
+    positions : (m, 3) ndarray
+        Backbone positions [m] in the world frame (origin at the exit, tangent +z at s = 0).
+    frames : (m, 3, 3) ndarray
+        Backbone (parallel-transport, zero-torsion) frames; column 3 is the tangent. Tube i's
+        material frame is ``frames @ Rz(twist[i])``.
+    twist : (n, m) ndarray
+        Twist angle psi_i(s) of each tube's material frame about the backbone [rad]
+        (NaN beyond the tube's tip). theta_i = twist[i] - twist[0] is the paper's theta_i.
+    torsion : (n, m) ndarray
+        Torsional moment GJ_i (u_iz - u*_iz) of each tube [N m] (NaN beyond its tip).
+    curvature : (m, 3) ndarray
+        Backbone curvature in the backbone frame [1/m] (third component 0).
+    tip_position : (3,) ndarray
+        Position of the innermost tube's tip [m].
+    tip_frame : (3, 3) ndarray
+        Backbone frame at the innermost tip.
+    tube_tips : (n, 3) ndarray
+        Position of each tube's tip [m].
+    distal_angles : (n,) ndarray
+        Twist at each tube's distal end [rad] (the shooting unknowns; pass as ``guess``).
+    success : bool
+        True iff Newton converged to ``tol`` with finite values.
+    status : int
+        0 converged, 1 max iterations, 2 stalled (singular Jacobian / fold), 3 non-finite.
+    message : str
+    residual : float
+        Max abs proximal boundary-condition residual [rad].
+    iterations : int
+    stable : bool
+        No conjugate point (second variation of eq. 6 positive definite): a local energy minimum.
+        False for saddles. Meaningless (False) if not ``success``.
+    stability_det : float
+        Determinant of the proximal Jacobi matrix (> 0 when stable; 0 at a fold).
+    energy : float
+        Elastic energy (eq. 6 plus the transmissions) [J].
+    model : str
+    rotations, translations : (n,) ndarray
+        The actuation [rad], [m].
+    tip_index : (n,) ndarray of int
+        Index of each tube's tip in ``s``.
+    """
+
+    s: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    frames: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    torsion: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    tip_position: NDArray[np.float64]
+    tip_frame: NDArray[np.float64]
+    tube_tips: NDArray[np.float64]
+    distal_angles: NDArray[np.float64]
+    success: bool
+    status: int
+    message: str
+    residual: float
+    iterations: int
+    stable: bool
+    stability_det: float
+    energy: float
+    model: str
+    rotations: NDArray[np.float64]
+    translations: NDArray[np.float64]
+    tip_index: NDArray[np.int64]
+
+    @property
+    def relative_twist(self) -> NDArray[np.float64]:
+        """(n, m) theta_i(s) = psi_i - psi_1 [rad] (the paper's theta, eq. 7)."""
+        return self.twist - self.twist[0]
+
+
+def _energy(prob: Problem, psi, tau) -> float:
+    """Elastic energy [J]: bending + torsion of every tube (eq. 6) + transmissions (eq. 46)."""
+    s, EI, GJ = prob.s, prob.EI, prob.GJ
+    h = np.diff(s)
+    n = prob.robot.n
+    total = 0.0
+    pres = prob.present
+    for j, wgt in ((0, 1.0), (1, 4.0), (2, 1.0)):
+        if j == 0:
+            ps, ts = psi[:, :-1], tau[:, :-1]
+        elif j == 2:
+            ps, ts = psi[:, 1:], tau[:, 1:]
+        else:
+            da = prob.comp.T * (tau[:, :-1] + prob.ustar[:, 0, :, 2].T)
+            db = prob.comp.T * (tau[:, 1:] + prob.ustar[:, 2, :, 2].T)
+            ps = 0.5 * (psi[:, :-1] + psi[:, 1:]) + h / 8.0 * (da - db)
+            ts = 0.5 * (tau[:, :-1] + tau[:, 1:])
+        ps = np.where(pres.T > 0.5, ps, 0.0)
+        ts = np.where(pres.T > 0.5, ts, 0.0)
+        u = prob.ustar[:, j, :, :]  # (M, n, 3)
+        c, sn = np.cos(ps.T), np.sin(ps.T)  # (M, n)
+        wx = c * u[..., 0] - sn * u[..., 1]
+        wy = sn * u[..., 0] + c * u[..., 1]
+        eis = (pres * EI).sum(axis=1)
+        ubx = (pres * EI * wx).sum(axis=1) / eis
+        uby = (pres * EI * wy).sum(axis=1) / eis
+        bend = 0.5 * (pres * EI * ((ubx[:, None] - wx) ** 2 + (uby[:, None] - wy) ** 2)).sum(1)
+        tors = 0.5 * (pres * prob.comp * GJ * ts.T**2).sum(axis=1)
+        total += wgt / 6.0 * float(np.sum(h * (bend + tors)))
+    tau0 = np.nan_to_num(tau[:, 0])
+    total += float(np.sum(0.5 * GJ * tau0**2 * (-prob.translations) * prob.trans))
+    del n
+    return total
+
+
+def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float = 1e-10,
+                  maxiter: int = 50) -> SolveResult:
+    """Solve a prepared :class:`~solver.problem.Problem` (see :func:`solve`)."""
+    n = prob.robot.n
+    args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
+    if guess is None:
+        phi, status, _res, iters = K.solve_default(*args, prob.rotations, prob.offset, prob.trans,
+                                                   float(tol), int(maxiter))
+    else:
+        phi0 = np.asarray(guess, dtype=float).reshape(-1)
+        if phi0.shape != (n,) or not np.all(np.isfinite(phi0)):
+            raise ValueError(f"guess must be {n} finite distal angles [rad], got {guess!r}")
+        phi, status, _res, iters = K.newton(phi0, *args, prob.offset, prob.trans, float(tol),
+                                            int(maxiter))
+    r, _J, Sp, St, psi, tau, det = prob.shoot(phi, sens=True, store=True)
+    residual = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+    m = prob.s.size
+    if status == K.STATUS_SUCCESS and not residual <= 10 * tol + 1e-13:
+        status = K.STATUS_MAXITER
+    success = status == K.STATUS_SUCCESS
+    if success:
+        pos, frames, curv = K.backbone(prob.s, psi, tau, prob.present, prob.comp, prob.ustar,
+                                       prob.EI)
+        stable, sdet = K.stability_from(Sp, St, det, prob.translations, prob.trans)
+        energy = _energy(prob, psi, tau)
+        msg = f"converged: residual {residual:.1e} rad after {iters} Newton iterations"
+        torsion = prob.GJ[:, None] * tau
+    else:
+        pos = np.full((m, 3), np.nan)
+        frames = np.full((m, 3, 3), np.nan)
+        curv = np.full((m, 3), np.nan)
+        psi = np.full((n, m), np.nan)
+        torsion = np.full((n, m), np.nan)
+        stable, sdet, energy = False, float("nan"), float("nan")
+        msg = f"{_MESSAGES[status]} (residual {residual:.1e} rad, {iters} iterations)"
+    tip_index = prob.tip_index
+    return SolveResult(
+        s=prob.s, positions=pos, frames=frames, twist=psi, torsion=torsion, curvature=curv,
+        tip_position=pos[-1].copy(), tip_frame=frames[-1].copy(),
+        tube_tips=pos[tip_index].copy(), distal_angles=phi, success=success, status=int(status),
+        message=msg, residual=residual, iterations=int(iters), stable=bool(stable),
+        stability_det=sdet, energy=energy, model=prob.model, rotations=prob.rotations,
+        translations=prob.translations, tip_index=tip_index,
+    )
+
+
+def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
+          model: str = "torsion", guess: ArrayLike | SolveResult | None = None,
+          max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
+          min_steps: int = 2) -> SolveResult:
+    """Equilibrium conformation of ``robot`` at one actuation.
+
+    Parameters
+    ----------
+    robot : Robot
+    rotations : (n,) array_like
+        Base rotations alpha_i [rad], innermost first.
+    translations : (n,) array_like, optional
+        Base positions beta_i <= 0 [m] relative to the exit, innermost first (default 0).
+    model : {"torsion", "transmission", "bending", "planar"}
+        "torsion": bending and torsion everywhere (Section 4). "transmission": torsion only in
+        the straight parts, curved parts torsionally rigid (Webster et al. 2009). "bending": no
+        torsion (Sears and Dupont 2006; Section 3.2). "planar": eq. 10, needs co-planar tubes.
+    guess : (n,) array_like or SolveResult, optional
+        Distal twist angles to start Newton from (e.g. the previous solution on a path). Default:
+        Newton from the torsion-free angles, and if that fails or ends on an unstable
+        equilibrium, continuation from the aligned configuration (all base angles equal to
+        alpha_1) along the straight path to ``rotations``. With several stable equilibria the
+        one returned depends on this; :func:`solver.equilibria` gives all of them and
+        :func:`solver.follow` the one reached along an actuation history.
+    max_step : float
+        Largest integration step [m].
+    tol : float
+        Newton tolerance on the proximal boundary residual [rad].
+    maxiter : int
+        Newton iteration limit.
+    min_steps : int
+        Fewest steps per section.
+
+    Returns
+    -------
+    SolveResult
+        ``success`` False (with NaN shape) if Newton did not converge.
+    """
+    prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
+    if isinstance(guess, SolveResult):
+        guess = guess.distal_angles
+    return solve_problem(prob, guess, tol=tol, maxiter=maxiter)

@@ -1,0 +1,230 @@
+"""Core solver checks against closed forms, special cases and the paper's numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import solver
+from solver import Robot, Tube, presets, solve
+
+DEG = np.pi / 180.0
+
+
+def theta_at_outer_tip(res: solver.SolveResult) -> float:
+    i = res.tip_index[1]
+    return float(res.twist[1, i] - res.twist[0, i])
+
+
+@pytest.fixture(scope="module")
+def table1():
+    return presets.get("table1").robot
+
+
+# ---------------------------------------------------------------------------------------------
+# Table 1 reference numbers (shared/README.md). The RK4 grid (2 mm steps, 70 over the 140 mm
+# overlap, h sqrt(a) = 0.027) has a local error ~ (h sqrt a)^5 ~ 1e-8 rad, so 0.01 deg (1.7e-4
+# rad) is a loose bound on discretisation; it checks the physics (eq. 30-33) not the numerics.
+@pytest.mark.parametrize("theta0, expected", [(60, 18.129), (120, 40.628), (170, 72.422)])
+def test_table1_theta_L(table1, theta0, expected):
+    # continuation guess: the stable branch reached from theta0 = 0 has theta_L < theta0
+    res = solve(table1, [-theta0 * DEG, 0.0], guess=[0.0, 0.5 * theta0 * DEG])
+    assert res.success, res.message
+    assert res.stable
+    assert abs(theta_at_outer_tip(res) / DEG - expected) < 0.01
+
+
+def test_table1_three_roots_at_180(table1):
+    found = {}
+    for guess in (1.4, np.pi, 4.8):
+        res = solve(table1, [-np.pi, 0.0], guess=[0.0, guess])
+        assert res.success
+        found[round(theta_at_outer_tip(res) / DEG, 2)] = res
+    assert sorted(found) == pytest.approx([84.07, 180.0, 275.93], abs=0.01)
+    assert found[84.07].stable and found[275.93].stable and not found[180.0].stable
+    # the two twisted solutions are mirror images: same energy, below the untwisted saddle
+    assert found[84.07].energy == pytest.approx(found[275.93].energy, rel=1e-9)
+    assert found[84.07].energy < found[180.0].energy
+
+
+# ---------------------------------------------------------------------------------------------
+def _single(kappa=10.0, length=0.1, straight=0.0):
+    return Robot((Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                       poisson_ratio=0.33, straight_length=straight, curved_length=length,
+                       precurvature=kappa),))
+
+
+def test_single_tube_is_exact_arc():
+    kappa, L = 12.5, 0.12
+    res = solve(_single(kappa, L), [0.0])
+    assert res.success
+    s = res.s
+    # kappa about material x at alpha = 0: the arc bends towards -y in the y-z plane
+    expected = np.stack([np.zeros_like(s), -(1 - np.cos(kappa * s)) / kappa,
+                         np.sin(kappa * s) / kappa], axis=1)
+    # 4th-order Magnus with constant curvature is exact up to round-off
+    assert np.max(np.abs(res.positions - expected)) < 1e-12
+    assert np.allclose(res.twist, 0.0, atol=1e-14)
+
+
+def test_single_tube_rotation_and_straight_part():
+    kappa, L, ls, a = 8.0, 0.1, 0.05, 0.7
+    res = solve(_single(kappa, L, ls), [a], [-0.02])
+    assert res.success
+    # 0.03 m of straight tube beyond the exit, then a 0.1 m arc rotated by a about z
+    p = res.tip_position
+    r_loc = np.array([0.0, -(1 - np.cos(kappa * L)) / kappa, 0.03 + np.sin(kappa * L) / kappa])
+    c, s_ = np.cos(a), np.sin(a)
+    expected = np.array([c * r_loc[0] - s_ * r_loc[1], s_ * r_loc[0] + c * r_loc[1], r_loc[2]])
+    assert np.max(np.abs(p - expected)) < 1e-12
+
+
+def test_rotating_all_tubes_rotates_shape_rigidly():
+    p = presets.get("three_tube")
+    alpha = np.array([0.4, -1.1, 2.0])
+    base = solve(p.robot, alpha, p.beta())
+    c = 0.9
+    rot = solve(p.robot, alpha + c, p.beta())
+    assert base.success and rot.success
+    Rz = np.array([[np.cos(c), -np.sin(c), 0], [np.sin(c), np.cos(c), 0], [0, 0, 1]])
+    # invariance of eq. 6 under a common rotation: exact up to Newton tolerance (1e-10 rad)
+    assert np.max(np.abs(rot.positions - base.positions @ Rz.T)) < 1e-10
+    assert np.allclose(rot.twist - base.twist, c, atol=1e-9, equal_nan=True) or np.allclose(
+        np.nan_to_num(rot.twist - base.twist - c), 0.0, atol=1e-9)
+
+
+def test_planar_weighted_curvature_eq10(table1):
+    # co-planar tubes (alpha = 0 and pi): kappa = (k1 kappa1 + k2 kappa2 cos) / (k1 + k2), eq. 10
+    for a2 in (0.0, np.pi):
+        res = solve(table1, [0.0, a2], model="planar")
+        assert res.success
+        EI = table1.bending_stiffness
+        k1, k2 = 13.8, 9.9
+        expected = (EI[0] * k1 + EI[1] * k2 * np.cos(a2)) / EI.sum()
+        overlap = res.s[:-1] < 0.14 - 1e-9
+        curv_x = res.curvature[:-1][overlap, 0]
+        assert np.allclose(curv_x, expected, rtol=1e-12)
+        # the planar shape is an equilibrium of the torsion model (no torsion is generated); at
+        # alpha = pi it is the unstable one of Section 4.3 (L sqrt(a) > pi/2)
+        full = solve(table1, [0.0, a2], model="torsion", guess=res.distal_angles)
+        assert full.success and full.stable == (a2 == 0.0)
+        assert np.max(np.abs(full.positions - res.positions)) < 1e-10
+
+
+def test_planar_rejects_non_coplanar(table1):
+    with pytest.raises(ValueError, match="co-planar"):
+        solve(table1, [0.3, 0.0], model="planar")
+
+
+def test_bending_only_is_rigid_torsion_limit():
+    p = presets.get("three_tube")
+    stiff = Robot(tuple(t.with_(shear_modulus=t.shear * 1e7) for t in p.robot.tubes))
+    alpha = [0.3, 1.9, -0.8]
+    b = solve(p.robot, alpha, p.beta(), model="bending")
+    t = solve(stiff, alpha, p.beta(), model="torsion")
+    assert b.success and t.success
+    # twist deviations scale like 1/GJ: 1e-7 of the O(1 rad) deviation of the real robot
+    assert np.max(np.abs(b.tip_position - t.tip_position)) < 1e-8
+
+
+def test_transmission_model_matches_lumped_energy():
+    """Webster et al. 2009: torsion only in the straight parts, curved parts rigid.
+
+    With circular tubes and rigid curved parts the energy is a function of the two angles at the
+    start of the curved overlap; minimise it independently and compare.
+    """
+    from scipy.optimize import minimize
+
+    p = presets.get("table2")
+    robot, beta = p.robot, p.beta("full")
+    EI, GJ = robot.bending_stiffness, robot.torsional_stiffness
+    k = np.array([13.8, 9.9])
+    # lengths: tube straight 93.5 mm ends at s = 0; wire straight part runs to s = 10 mm
+    D = np.array([0.010 - beta[0], 0.0 - beta[1]])
+    lc = {"tube_only": 0.010, "both": 0.0823, "wire_only": 0.0027}
+    alpha = np.array([-200 * DEG, 0.0])
+
+    def energy(psi):
+        tors = 0.5 * np.sum(GJ / D * (psi - alpha) ** 2)
+        # both curved: pointwise bending minimum (eq. 11-15) over the overlap
+        w = np.array([np.cos(psi), np.sin(psi)]) * k[None, :]  # (2 components, 2 tubes)
+        ub = (EI * w).sum(1) / EI.sum()
+        bend = 0.5 * np.sum(EI * np.sum((ub[:, None] - w) ** 2, axis=0)) * lc["both"]
+        # tube curved with the straight wire, and the wire alone, store energy independent of psi
+        return tors + bend
+
+    ref = minimize(energy, alpha, method="BFGS", options={"gtol": 1e-14})
+    res = solve(robot, alpha, beta, model="transmission", guess=ref.x)
+    assert res.success
+    # rigid curved parts: twist is constant beyond the straight parts
+    i_tip = res.tip_index[1]
+    theta_model = res.twist[1, i_tip] - res.twist[0, i_tip]
+    theta_ref = ref.x[1] - ref.x[0]
+    # BFGS converges to ~1e-8 rad on this smooth 2-variable problem
+    assert abs(theta_model - theta_ref) < 1e-6
+
+
+def test_transmission_is_rigid_curved_limit():
+    """Scaling GJ of the curved parts up makes the general model the transmissional one."""
+    p = presets.get("table2")
+    robot, beta = p.robot, p.beta("partial")
+    alpha = [-160 * DEG, 0.0]
+    tm = solve(robot, alpha, beta, model="transmission")
+    from solver.problem import build_problem
+    from solver.solve import solve_problem
+
+    prob = build_problem(robot, alpha, beta, "torsion")
+    curved = np.any(prob.ustar[:, 1, :, :] != 0.0, axis=2)
+    for eps in (1e-3, 1e-5):
+        # compliance eps in the curved parts = GJ / eps there
+        comp = np.where(curved, eps, 1.0)
+        object.__setattr__(prob, "comp", comp)
+        gen = solve_problem(prob, guess=tm.distal_angles)
+        assert gen.success
+        err = np.max(np.abs(gen.tip_position - tm.tip_position))
+        # the tip difference is first order in the curved compliance
+        assert err < 2e-2 * eps + 1e-10
+
+
+# ---------------------------------------------------------------------------------------------
+def test_frames_orthonormal_and_tangent():
+    p = presets.get("three_tube")
+    res = solve(p.robot, [1.0, -2.0, 0.5], p.beta(), max_step=5e-4)
+    R = res.frames
+    err = np.abs(np.einsum("mij,mik->mjk", R, R) - np.eye(3)).max()
+    assert err < 1e-12
+    # tangent = d p / d s: chord / h equals the mean end tangent up to h^2 kappa^2 / 12
+    h = np.diff(res.s)
+    dp = np.diff(res.positions, axis=0) / h[:, None]
+    tmid = 0.5 * (R[:-1, :, 2] + R[1:, :, 2])
+    kmax = np.linalg.norm(res.curvature, axis=1).max()
+    assert np.abs(dp - tmid).max() < h.max() ** 2 * kmax**2 / 6
+
+
+def test_tip_converges_at_fourth_order():
+    p = presets.get("three_tube")
+    alpha, beta = [0.5, 2.4, -1.3], p.beta()
+    ref = solve(p.robot, alpha, beta, max_step=1.25e-4).tip_position
+    errs = []
+    for h in (4e-3, 2e-3, 1e-3):
+        errs.append(np.linalg.norm(solve(p.robot, alpha, beta, max_step=h).tip_position - ref))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    # RK4 (torsion) + 4th-order Magnus (pose): the observed order must be close to 4
+    assert np.all(orders > 3.5), (errs, orders)
+    # and the default step meets the 1e-6 m tip target with margin
+    assert errs[1] < 1e-7
+
+
+def test_tip_converges_as_tolerance_tightens():
+    p = presets.get("table2")
+    tips = [solve(p.robot, [-1.0, 1.5], p.beta("full"), tol=t).tip_position
+            for t in (1e-4, 1e-7, 1e-10, 1e-12)]
+    diffs = [np.linalg.norm(a - tips[-1]) for a in tips[:-1]]
+    assert diffs[0] > diffs[2] and diffs[2] < 1e-10
+
+
+def test_failed_solve_reports_and_returns_no_shape(table1):
+    res = solve(table1, [-np.pi, 0.0], guess=[0.0, 1.4], maxiter=1)
+    assert not res.success and res.status == 1
+    assert "maximum" in res.message
+    assert np.all(np.isnan(res.positions)) and np.all(np.isnan(res.tip_position))
