@@ -5,6 +5,8 @@ IJRR 29(10), 2010. numpy/scipy (and optionally numba) only; SI units throughout.
 """
 
 from . import presets
+from .batch import BatchResult, solve_batch
+from .closed_form import two_tube_closed_form
 from .continuation import FollowResult, SnapEvent, follow, rotation_sweep, track
 from .equilibria import equilibria
 from .solve import SolveResult, solve
@@ -12,4 +14,4 @@ from .tubes import ActuationError, Robot, Tube, validate_actuation
 
 __all__ = ["Tube", "Robot", "ActuationError", "validate_actuation", "presets", "solve",
            "SolveResult", "equilibria", "follow", "track", "rotation_sweep", "FollowResult",
-           "SnapEvent"]
+           "SnapEvent", "solve_batch", "BatchResult", "two_tube_closed_form"]

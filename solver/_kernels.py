@@ -465,25 +465,153 @@ def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, to
             dlam = min(1.0, dlam * 1.5)
         else:
             dlam *= 0.5
-            if dlam < 1e-6:
+            if dlam < 1e-4:
                 return phi, STATUS_SINGULAR, res, total
     return phi, STATUS_SUCCESS, res, total
 
 
 @njit
+def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Lowest-energy stable solution from Newton started at a lattice of relative distal angles.
+
+    Seeds: the torsion-free angles shifted by multiples of pi/2 in every relative angle; the
+    energy (eq. 6 plus transmissions) decides between the stable solutions found.
+    """
+    n = offset.size
+    m = n - 1
+    best = offset.copy()
+    best_e = np.inf
+    found = False
+    nseed = 4**m
+    phi0 = np.empty(n)
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
+    for q in range(nseed):
+        code = q
+        phi0[0] = offset[0]
+        for j in range(m):
+            phi0[j + 1] = offset[j + 1] + (code % 4) * 0.5 * np.pi
+            code //= 4
+        phi, st, _, _ = newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
+                               maxiter)
+        if st != STATUS_SUCCESS:
+            continue
+        _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
+                             psi, tau, det)
+        stab, _ = stability_from(Sp, St, det, beta, trans)
+        if not stab:
+            continue
+        e = energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans)
+        if e < best_e:
+            best_e = e
+            best = phi.copy()
+            found = True
+    return best, found
+
+
+@njit
 def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
-    """Newton from the torsion-free guess; if that fails or is unstable, continuation."""
+    """Default strategy of `solve` (guess=None).
+
+    1. Newton from the torsion-free distal angles, kept if stable.
+    2. Otherwise continuation from the aligned configuration along the straight path.
+    3. If that path crosses a fold: the lowest-energy stable solution from a seed lattice.
+    Returns (phi, status, residual, iterations, strategy 1/2/3).
+    """
     phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                tol, maxiter)
     if st == STATUS_SUCCESS:
         stab, _ = stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
         if stab:
-            return phi, st, res, its
+            return phi, st, res, its, 1
     p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
-                                       tol, maxiter)
-    if st2 == STATUS_SUCCESS or st != STATUS_SUCCESS:
-        return p2, st2, res2, its + its2
-    return phi, st, res, its
+                                       tol, 30)
+    if st2 == STATUS_SUCCESS:
+        return p2, st2, res2, its + its2, 2
+    p3, ok = multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 30)
+    if ok:
+        return p3, STATUS_SUCCESS, 0.0, its + its2, 3
+    if st == STATUS_SUCCESS:  # only an unstable equilibrium was found: return it (stable=False)
+        return phi, st, res, its, 1
+    return p2, st2, res2, its + its2, 2
+
+
+@njit
+def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
+    """Energy density [J/m] at one point of step k (j = 0 start, 1 middle, 2 end); writes tau'."""
+    n = ps.size
+    eis = 0.0
+    ubx = 0.0
+    uby = 0.0
+    for i in range(n):
+        if present[k, i] > 0.5:
+            c = math.cos(ps[i])
+            sn = math.sin(ps[i])
+            wx = c * ustar[k, j, i, 0] - sn * ustar[k, j, i, 1]
+            wy = sn * ustar[k, j, i, 0] + c * ustar[k, j, i, 1]
+            eis += EI[i]
+            ubx += EI[i] * wx
+            uby += EI[i] * wy
+    ubx /= eis
+    uby /= eis
+    e = 0.0
+    for i in range(n):
+        dtau[i] = 0.0
+        if present[k, i] < 0.5:
+            continue
+        c = math.cos(ps[i])
+        sn = math.sin(ps[i])
+        wx = c * ustar[k, j, i, 0] - sn * ustar[k, j, i, 1]
+        wy = sn * ustar[k, j, i, 0] + c * ustar[k, j, i, 1]
+        e += 0.5 * EI[i] * ((ubx - wx) ** 2 + (uby - wy) ** 2)
+        e += 0.5 * comp[k, i] * GJ[i] * ts[i] * ts[i]
+        dtau[i] = EI[i] / GJ[i] * (ubx * wy - uby * wx)
+    return e
+
+
+@njit
+def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
+    """Elastic energy [J] of a stored solution: eq. 6 for every tube plus the transmissions.
+
+    Simpson's rule per step; psi and tau at the midpoint by cubic Hermite interpolation from
+    their end values and derivatives (fourth order, as the backbone reconstruction).
+    """
+    n = psi.shape[0]
+    M = s.size - 1
+    total = 0.0
+    pa = np.zeros(n)
+    pb = np.zeros(n)
+    ta = np.zeros(n)
+    tb = np.zeros(n)
+    pm = np.zeros(n)
+    tm = np.zeros(n)
+    dta = np.zeros(n)
+    dtb = np.zeros(n)
+    dtm = np.zeros(n)
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        for i in range(n):
+            if present[k, i] > 0.5:
+                pa[i] = psi[i, k]
+                pb[i] = psi[i, k + 1]
+                ta[i] = tau[i, k]
+                tb[i] = tau[i, k + 1]
+            else:
+                pa[i] = pb[i] = ta[i] = tb[i] = 0.0
+        ea = _point_energy(pa, ta, k, 0, present, comp, ustar, EI, GJ, dta)
+        eb = _point_energy(pb, tb, k, 2, present, comp, ustar, EI, GJ, dtb)
+        for i in range(n):
+            da = comp[k, i] * (ta[i] + ustar[k, 0, i, 2])
+            db = comp[k, i] * (tb[i] + ustar[k, 2, i, 2])
+            pm[i] = 0.5 * (pa[i] + pb[i]) + h / 8.0 * (da - db)
+            tm[i] = 0.5 * (ta[i] + tb[i]) + h / 8.0 * (dta[i] - dtb[i])
+        em = _point_energy(pm, tm, k, 1, present, comp, ustar, EI, GJ, dtm)
+        total += h / 6.0 * (ea + 4.0 * em + eb)
+    for i in range(n):
+        total += 0.5 * GJ[i] * tau[i, 0] * tau[i, 0] * (-beta[i]) * trans
+    return total
 
 
 @njit
@@ -634,7 +762,7 @@ def grid_and_offset_const(alpha, beta, lengths, straight, ucon, model, max_step,
 
 @njit_parallel
 def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
-                      trans, tol, maxiter, phi_guess, use_guess):
+                      trans, tol, maxiter, phi_guess, use_guess, check_stability):
     """Batched solves for constant precurvature: tip position, frame, phi, status, residual."""
     B, n = alpha.shape
     tips = np.zeros((B, 3))
@@ -642,6 +770,7 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
     phis = np.zeros((B, n))
     status = np.zeros(B, dtype=np.int64)
     resid = np.zeros(B)
+    stable = np.zeros(B, dtype=np.bool_)
     for b in prange(B):
         s, present, comp, ustar, offset = grid_and_offset_const(
             alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps
@@ -650,8 +779,8 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
             phi, st, res, _ = newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ, beta[b],
                                      offset, trans, tol, maxiter)
         else:
-            phi, st, res, _ = solve_default(s, present, comp, ustar, EI, GJ, beta[b], alpha[b],
-                                            offset, trans, tol, maxiter)
+            phi, st, res, _, _ = solve_default(s, present, comp, ustar, EI, GJ, beta[b],
+                                               alpha[b], offset, trans, tol, maxiter)
         phis[b] = phi
         status[b] = st
         resid[b] = res
@@ -659,10 +788,15 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
             p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
             tips[b] = p
             frames[b] = R
+            if check_stability:
+                stable[b], _ = stability(phi, s, present, comp, ustar, EI, GJ, beta[b], offset,
+                                         trans)
         else:
             for c in range(3):
                 tips[b, c] = np.nan
-    return tips, frames, phis, status, resid
+                for q in range(3):
+                    frames[b, c, q] = np.nan
+    return tips, frames, phis, status, resid, stable
 
 
 @njit_parallel

@@ -91,32 +91,33 @@ def _table2() -> Preset:
 
 
 def _three_tube() -> Preset:
-    # A realistic three-tube superelastic Nitinol robot (dimensions of stock Nitinol tubing,
-    # E = 60 GPa, nu = 0.33), designed so that each pair's curved overlap stays below the
-    # snapping threshold of eq. 45 at the default translations.
+    # A realistic three-tube superelastic Nitinol robot: stock tube sizes, E = 60 GPa, nu = 0.33,
+    # stiffness rising outwards and curvatures falling, transmissions short enough that the
+    # robot has a single stable equilibrium over its workspace (tests/test_presets.py samples it).
     e, nu = 60 * GPA, 0.33
     t1 = Tube(
         outer_diameter=0.80 * MM, inner_diameter=0.50 * MM, youngs_modulus=e, poisson_ratio=nu,
-        straight_length=230 * MM, curved_length=90 * MM, precurvature=1 / (70 * MM),
+        straight_length=150 * MM, curved_length=80 * MM, precurvature=1 / (120 * MM),
         name="inner",
     )
     t2 = Tube(
         outer_diameter=1.30 * MM, inner_diameter=0.95 * MM, youngs_modulus=e, poisson_ratio=nu,
-        straight_length=160 * MM, curved_length=70 * MM, precurvature=1 / (110 * MM),
+        straight_length=100 * MM, curved_length=60 * MM, precurvature=1 / (160 * MM),
         name="middle",
     )
     t3 = Tube(
         outer_diameter=1.90 * MM, inner_diameter=1.50 * MM, youngs_modulus=e, poisson_ratio=nu,
-        straight_length=110 * MM, curved_length=50 * MM, precurvature=1 / (180 * MM),
+        straight_length=60 * MM, curved_length=40 * MM, precurvature=1 / (250 * MM),
         name="outer",
     )
     return Preset(
         name="three_tube",
         robot=Robot((t1, t2, t3), name="three_tube"),
-        description="Three-tube Nitinol robot with straight transmissions (stock tube sizes)",
+        description="Three-tube Nitinol robot with straight transmissions (stock tube sizes), "
+        "a single stable equilibrium over its workspace",
         translations={
-            "default": (-200 * MM, -130 * MM, -100 * MM),
-            "retracted": (-250 * MM, -160 * MM, -150 * MM),
+            "default": (-160 * MM, -115 * MM, -75 * MM),
+            "retracted": (-200 * MM, -150 * MM, -95 * MM),
         },
     )
 

@@ -101,49 +101,14 @@ class SolveResult:
         return self.twist - self.twist[0]
 
 
-def _energy(prob: Problem, psi, tau) -> float:
-    """Elastic energy [J]: bending + torsion of every tube (eq. 6) + transmissions (eq. 46)."""
-    s, EI, GJ = prob.s, prob.EI, prob.GJ
-    h = np.diff(s)
-    n = prob.robot.n
-    total = 0.0
-    pres = prob.present
-    for j, wgt in ((0, 1.0), (1, 4.0), (2, 1.0)):
-        if j == 0:
-            ps, ts = psi[:, :-1], tau[:, :-1]
-        elif j == 2:
-            ps, ts = psi[:, 1:], tau[:, 1:]
-        else:
-            da = prob.comp.T * (tau[:, :-1] + prob.ustar[:, 0, :, 2].T)
-            db = prob.comp.T * (tau[:, 1:] + prob.ustar[:, 2, :, 2].T)
-            ps = 0.5 * (psi[:, :-1] + psi[:, 1:]) + h / 8.0 * (da - db)
-            ts = 0.5 * (tau[:, :-1] + tau[:, 1:])
-        ps = np.where(pres.T > 0.5, ps, 0.0)
-        ts = np.where(pres.T > 0.5, ts, 0.0)
-        u = prob.ustar[:, j, :, :]  # (M, n, 3)
-        c, sn = np.cos(ps.T), np.sin(ps.T)  # (M, n)
-        wx = c * u[..., 0] - sn * u[..., 1]
-        wy = sn * u[..., 0] + c * u[..., 1]
-        eis = (pres * EI).sum(axis=1)
-        ubx = (pres * EI * wx).sum(axis=1) / eis
-        uby = (pres * EI * wy).sum(axis=1) / eis
-        bend = 0.5 * (pres * EI * ((ubx[:, None] - wx) ** 2 + (uby[:, None] - wy) ** 2)).sum(1)
-        tors = 0.5 * (pres * prob.comp * GJ * ts.T**2).sum(axis=1)
-        total += wgt / 6.0 * float(np.sum(h * (bend + tors)))
-    tau0 = np.nan_to_num(tau[:, 0])
-    total += float(np.sum(0.5 * GJ * tau0**2 * (-prob.translations) * prob.trans))
-    del n
-    return total
-
-
 def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float = 1e-10,
                   maxiter: int = 50) -> SolveResult:
     """Solve a prepared :class:`~solver.problem.Problem` (see :func:`solve`)."""
     n = prob.robot.n
     args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
     if guess is None:
-        phi, status, _res, iters = K.solve_default(*args, prob.rotations, prob.offset, prob.trans,
-                                                   float(tol), int(maxiter))
+        phi, status, _res, iters, _how = K.solve_default(*args, prob.rotations, prob.offset,
+                                                         prob.trans, float(tol), int(maxiter))
     else:
         phi0 = np.asarray(guess, dtype=float).reshape(-1)
         if phi0.shape != (n,) or not np.all(np.isfinite(phi0)):
@@ -160,7 +125,8 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
         pos, frames, curv = K.backbone(prob.s, psi, tau, prob.present, prob.comp, prob.ustar,
                                        prob.EI)
         stable, sdet = K.stability_from(Sp, St, det, prob.translations, prob.trans)
-        energy = _energy(prob, psi, tau)
+        energy = float(K.energy(prob.s, psi, tau, prob.present, prob.comp, prob.ustar, prob.EI,
+                                prob.GJ, prob.translations, prob.trans))
         msg = f"converged: residual {residual:.1e} rad after {iters} Newton iterations"
         torsion = prob.GJ[:, None] * tau
     else:
@@ -203,7 +169,8 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         Distal twist angles to start Newton from (e.g. the previous solution on a path). Default:
         Newton from the torsion-free angles, and if that fails or ends on an unstable
         equilibrium, continuation from the aligned configuration (all base angles equal to
-        alpha_1) along the straight path to ``rotations``. With several stable equilibria the
+        alpha_1) along the straight path to ``rotations``; if that path crosses a fold, the
+        lowest-energy stable solution from a lattice of starts. With several stable equilibria the
         one returned depends on this; :func:`solver.equilibria` gives all of them and
         :func:`solver.follow` the one reached along an actuation history.
     max_step : float

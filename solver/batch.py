@@ -1,0 +1,132 @@
+"""Batched forward kinematics: many actuations at once (workspace sampling, calibration, sweeps)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import _kernels as K
+from .problem import DEFAULT_MAX_STEP, _validate_numerics, model_code
+from .solve import solve
+from .tubes import ActuationError, Robot
+
+__all__ = ["BatchResult", "solve_batch", "validate_actuations"]
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """Tip poses of B actuations.
+
+    Attributes
+    ----------
+    tip_positions : (B, 3) ndarray
+        Innermost tip positions [m] (NaN where the solve failed).
+    tip_frames : (B, 3, 3) ndarray
+        Backbone frames at the tip (NaN where the solve failed).
+    distal_angles : (B, n) ndarray
+        Shooting unknowns [rad] (warm starts for a next batch).
+    success : (B,) bool
+    status : (B,) int
+        As :attr:`solver.SolveResult.status`.
+    residual : (B,) float
+        Proximal residual [rad].
+    stable : (B,) bool
+        Conjugate-point test (False where not checked or failed).
+    """
+
+    tip_positions: NDArray[np.float64]
+    tip_frames: NDArray[np.float64]
+    distal_angles: NDArray[np.float64]
+    success: NDArray[np.bool_]
+    status: NDArray[np.int64]
+    residual: NDArray[np.float64]
+    stable: NDArray[np.bool_]
+
+
+def validate_actuations(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None
+                        ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Vectorised :func:`solver.validate_actuation` over rows; the error names the first bad row."""
+    n = robot.n
+    a = np.asarray(rotations, dtype=float)
+    if a.ndim != 2 or a.shape[1] != n:
+        raise ActuationError(f"rotations must have shape (B, {n}), got {a.shape}")
+    b = np.zeros_like(a) if translations is None else np.asarray(translations, dtype=float)
+    if b.shape != a.shape:
+        raise ActuationError(f"translations must have shape {a.shape}, got {b.shape}")
+    L = robot.lengths
+    eps = 1e-12
+    bad = ~np.all(np.isfinite(a), axis=1) | ~np.all(np.isfinite(b), axis=1)
+    bad |= np.any(b > eps, axis=1) | np.any(b + L < -eps, axis=1)
+    if n > 1:
+        bad |= np.any(b[:, :-1] > b[:, 1:] + eps, axis=1)
+        tips = b + L
+        bad |= np.any(tips[:, :-1] < tips[:, 1:] - eps, axis=1)
+    if np.any(bad):
+        row = int(np.argmax(bad))
+        from .tubes import validate_actuation
+
+        try:
+            validate_actuation(robot, a[row], b[row])
+        except ActuationError as exc:
+            raise ActuationError(f"row {row}: {exc}") from None
+    return a, np.minimum(b, 0.0)
+
+
+def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
+                model: str = "torsion", guess: ArrayLike | None = None,
+                max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
+                check_stability: bool = True, min_steps: int = 2) -> BatchResult:
+    """Solve B actuations (tips only), in parallel over the available cores.
+
+    Parameters
+    ----------
+    robot : Robot
+    rotations, translations : (B, n) array_like
+        Actuations [rad], [m], innermost first (translations default to 0).
+    guess : (B, n) array_like, optional
+        Distal angles to start each Newton from (e.g. the previous batch on a path); default as
+        :func:`solver.solve`.
+    check_stability : bool
+        Run the conjugate-point test on each solution (about 20 % of the cost).
+
+    Returns
+    -------
+    BatchResult
+    """
+    code = model_code(model)
+    _validate_numerics(max_step, min_steps)
+    a, b = validate_actuations(robot, rotations, translations)
+    B, n = a.shape
+    if model == "planar":
+        from .problem import _check_planar
+
+        for row in range(B):
+            _check_planar(robot, a[row])
+    use_guess = guess is not None
+    g = np.zeros((B, n)) if guess is None else np.asarray(guess, dtype=float)
+    if g.shape != (B, n) or not np.all(np.isfinite(g)):
+        raise ValueError(f"guess must be finite with shape {(B, n)}, got {g.shape}")
+    if robot.all_constant:
+        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        tips, frames, phis, status, resid, stable = K.solve_batch_const(
+            a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
+            robot.torsional_stiffness, code, float(max_step), int(min_steps),
+            0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
+            bool(check_stability))
+    else:  # variable precurvature: the callables run in Python, one actuation at a time
+        tips = np.full((B, 3), np.nan)
+        frames = np.full((B, 3, 3), np.nan)
+        phis = np.zeros((B, n))
+        status = np.zeros(B, dtype=np.int64)
+        resid = np.zeros(B)
+        stable = np.zeros(B, dtype=bool)
+        for row in range(B):
+            r = solve(robot, a[row], b[row], model=model, guess=g[row] if use_guess else None,
+                      max_step=max_step, tol=tol, maxiter=maxiter, min_steps=min_steps)
+            tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
+            status[row], resid[row], stable[row] = r.status, r.residual, r.stable
+    return BatchResult(tip_positions=tips, tip_frames=frames, distal_angles=phis,
+                       success=status == K.STATUS_SUCCESS, status=status, residual=resid,
+                       stable=stable & (status == K.STATUS_SUCCESS))
