@@ -28,6 +28,13 @@ def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def njit_inline(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Like :func:`njit` but inlined into its callers (no per-call array reference counting)."""
+    if HAVE_NUMBA:
+        return numba.njit(cache=True, inline="always")(fn)
+    return fn
+
+
 def njit_parallel(fn: Callable[..., Any]) -> Callable[..., Any]:
     """``numba.njit(parallel=True, cache=True)`` if available, else the function itself."""
     if HAVE_NUMBA:

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from ._jit import njit, njit_parallel, prange
+from ._jit import njit, njit_inline, njit_parallel, prange
 
 MODEL_TORSION = 0
 MODEL_TRANSMISSION = 1
@@ -79,9 +79,17 @@ def build_grid(tips, cstarts, max_step, min_steps):
     total = 0
     for j in range(nsec):
         length = brk[j + 1] - brk[j]
-        c = int(math.ceil(length / max_step - 1e-9))
-        if c < min_steps:
-            c = min_steps
+        mid = 0.5 * (brk[j] + brk[j + 1])
+        any_curved = False
+        for i in range(n):
+            if tips[i] > mid and cstarts[i] < mid:
+                any_curved = True
+        if any_curved:
+            c = int(math.ceil(length / max_step - 1e-9))
+            if c < min_steps:
+                c = min_steps
+        else:
+            c = 1  # all tubes straight: no bending, constant torsion, one step is exact
         counts[j] = c
         total += c
     s = np.empty(total + 1)
@@ -119,7 +127,7 @@ def constant_ustar(curved, ucon):
     return us
 
 
-@njit
+@njit_inline
 def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx, wy):
     n = psi.size
     eis = 0.0
@@ -167,6 +175,20 @@ def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx
             a_ii = f * diag
             for j in range(n):
                 dSt[i, j] += a_ii * Sp[i, j]
+
+
+@njit
+def det_small(A, m):
+    """Determinant of the leading m x m block of A (closed form up to 3 x 3)."""
+    if m == 1:
+        return A[0, 0]
+    if m == 2:
+        return A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    if m == 3:
+        return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+                - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+                + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
+    return np.linalg.det(A[:m, :m].copy())
 
 
 @njit
@@ -229,7 +251,7 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
                 else:
                     psi_out[i, k + 1] = np.nan
                     tau_out[i, k + 1] = np.nan
-            det_out[k + 1] = np.linalg.det(Sp[:nstarted, :nstarted].copy()) if sens else 1.0
+            det_out[k + 1] = det_small(Sp, nstarted) if sens else 1.0
         h = s[k] - s[k + 1]
         pres = present[k]
         cmp = comp[k]
@@ -271,7 +293,7 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
         for i in range(n):
             psi_out[i, 0] = psi[i]
             tau_out[i, 0] = tau[i]
-        det_out[0] = np.linalg.det(Sp[:nstarted, :nstarted].copy()) if sens else 1.0
+        det_out[0] = det_small(Sp, nstarted) if sens else 1.0
     r = np.empty(n)
     J = np.empty((n, n))
     for i in range(n):
@@ -415,7 +437,7 @@ def stability_from(Sp, St, det, beta, trans):
         for i in range(n):
             for j in range(n):
                 M[i, j] = Sp[i, j] + t * trans * beta[i] * St[i, j]
-        last = np.linalg.det(M)
+        last = det_small(M, n)
         if not last > 0.0:
             return False, last
     return True, last
@@ -518,24 +540,25 @@ def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, t
     1. Newton from the torsion-free distal angles, kept if stable.
     2. Otherwise continuation from the aligned configuration along the straight path.
     3. If that path crosses a fold: the lowest-energy stable solution from a seed lattice.
-    Returns (phi, status, residual, iterations, strategy 1/2/3).
+    Returns (phi, status, residual, iterations, strategy 1/2/3, stable).
     """
     phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                tol, maxiter)
     if st == STATUS_SUCCESS:
         stab, _ = stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
         if stab:
-            return phi, st, res, its, 1
+            return phi, st, res, its, 1, True
     p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
                                        tol, 30)
     if st2 == STATUS_SUCCESS:
-        return p2, st2, res2, its + its2, 2
+        stab2, _ = stability(p2, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return p2, st2, res2, its + its2, 2, stab2
     p3, ok = multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 30)
     if ok:
-        return p3, STATUS_SUCCESS, 0.0, its + its2, 3
+        return p3, STATUS_SUCCESS, 0.0, its + its2, 3, True
     if st == STATUS_SUCCESS:  # only an unstable equilibrium was found: return it (stable=False)
-        return phi, st, res, its, 1
-    return p2, st2, res2, its + its2, 2
+        return phi, st, res, its, 1, False
+    return p2, st2, res2, its + its2, 2, False
 
 
 @njit
@@ -779,8 +802,9 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
             phi, st, res, _ = newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ, beta[b],
                                      offset, trans, tol, maxiter)
         else:
-            phi, st, res, _, _ = solve_default(s, present, comp, ustar, EI, GJ, beta[b],
-                                               alpha[b], offset, trans, tol, maxiter)
+            phi, st, res, _, _, stab = solve_default(s, present, comp, ustar, EI, GJ, beta[b],
+                                                     alpha[b], offset, trans, tol, maxiter)
+            stable[b] = stab
         phis[b] = phi
         status[b] = st
         resid[b] = res
@@ -788,7 +812,7 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
             p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
             tips[b] = p
             frames[b] = R
-            if check_stability:
+            if check_stability and use_guess:
                 stable[b], _ = stability(phi, s, present, comp, ustar, EI, GJ, beta[b], offset,
                                          trans)
         else:

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from .problem import DEFAULT_MAX_STEP, _validate_numerics, model_code
+from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, model_code
 from .solve import solve
 from .tubes import ActuationError, Robot
 
@@ -76,7 +76,7 @@ def validate_actuations(robot: Robot, rotations: ArrayLike, translations: ArrayL
 
 def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
                 model: str = "torsion", guess: ArrayLike | None = None,
-                max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
+                max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
                 check_stability: bool = True, min_steps: int = 2) -> BatchResult:
     """Solve B actuations (tips only), in parallel over the available cores.
 
@@ -89,13 +89,16 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         Distal angles to start each Newton from (e.g. the previous batch on a path); default as
         :func:`solver.solve`.
     check_stability : bool
-        Run the conjugate-point test on each solution (about 20 % of the cost).
+        Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
+        the cost). Without a guess the default strategy always checks stability.
 
     Returns
     -------
     BatchResult
     """
     code = model_code(model)
+    if max_step is None:
+        max_step = auto_step(robot)
     _validate_numerics(max_step, min_steps)
     a, b = validate_actuations(robot, rotations, translations)
     B, n = a.shape

@@ -192,7 +192,7 @@ def _start_state(robot, a, b, model, max_step, tol, start):
 def follow(robot: Robot, path, *, model: str = "torsion",
            start: SolveResult | ArrayLike | None = None, max_angle_step: float = 0.05,
            max_shift_step: float = 2e-3, fold_tol: float = 1e-6,
-           max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10) -> FollowResult:
+           max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10) -> FollowResult:
     """Follow the robot's equilibrium quasi-statically along an actuation path.
 
     Parameters
@@ -247,7 +247,7 @@ def track(robot: Robot, state: SolveResult | ArrayLike, rotations: ArrayLike,
           translations: ArrayLike | None, *, from_rotations: ArrayLike | None = None,
           from_translations: ArrayLike | None = None, model: str = "torsion",
           max_angle_step: float = 0.1, max_shift_step: float = 5e-3, fold_tol: float = 1e-5,
-          max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10
+          max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10
           ) -> tuple[NDArray[np.float64], list[SnapEvent]]:
     """One quasi-static move from ``state`` to a new actuation (lean: returns distal angles).
 

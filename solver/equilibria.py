@@ -49,8 +49,8 @@ def _torus(m: int, per_dim: int) -> np.ndarray:
 
 
 def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
-               model: str = "torsion", max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10,
-               resolution: int | None = None) -> tuple[SolveResult, ...]:
+               model: str = "torsion", max_step: float | None = DEFAULT_MAX_STEP,
+               tol: float = 1e-10, resolution: int | None = None) -> tuple[SolveResult, ...]:
     """All equilibria of ``robot`` at one actuation, lowest energy first.
 
     Parameters

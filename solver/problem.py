@@ -17,9 +17,24 @@ from .tubes import Robot, validate_actuation
 MODELS = {"torsion": K.MODEL_TORSION, "transmission": K.MODEL_TRANSMISSION,
           "bending": K.MODEL_BENDING, "planar": K.MODEL_BENDING}
 
-#: Default largest integration step [m]. RK4 + 4th-order Magnus: with curvatures up to
-#: ~15 1/m the tip error is below 1e-7 m (see tests/test_convergence.py).
-DEFAULT_MAX_STEP = 2e-3
+#: ``max_step=None`` picks the step from the robot: h = min(STEP_CAP, STEP_KAPPA / kappa_max).
+#: RK4 (torsion) + 4th-order Magnus (pose) with h kappa = 0.1 leave a tip error of ~1e-8 m on the
+#: presets (tests/test_solver_core.py::test_tip_converges_at_fourth_order), 100x below 1 um.
+DEFAULT_MAX_STEP = None
+STEP_CAP = 4e-3
+STEP_KAPPA = 0.1
+
+
+def auto_step(robot: Robot) -> float:
+    """Default largest integration step [m] for ``robot`` (see :data:`DEFAULT_MAX_STEP`)."""
+    kmax = 0.0
+    for t in robot.tubes:
+        if t.constant_precurvature is not None:
+            u = np.array([t.constant_precurvature])
+        else:
+            u = t.precurvature_at(np.linspace(0.0, t.curved_length, 65))
+        kmax = max(kmax, float(np.max(np.abs(u))))
+    return STEP_CAP if kmax == 0.0 else min(STEP_CAP, STEP_KAPPA / kmax)
 
 
 def model_code(model: str) -> int:
@@ -76,17 +91,19 @@ class Problem:
 
 
 def _validate_numerics(max_step: float, min_steps: int) -> None:
-    if not np.isfinite(max_step) or max_step <= 0:
+    if max_step is None or not np.isfinite(max_step) or max_step <= 0:
         raise ValueError(f"max_step must be a finite step > 0 [m], got {max_step!r}")
     if int(min_steps) < 1:
         raise ValueError(f"min_steps must be >= 1, got {min_steps!r}")
 
 
 def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None,
-                  model: str = "torsion", max_step: float = DEFAULT_MAX_STEP,
+                  model: str = "torsion", max_step: float | None = DEFAULT_MAX_STEP,
                   min_steps: int = 2) -> Problem:
     """Validate an actuation and discretise its boundary-value problem."""
     code = model_code(model)
+    if max_step is None:
+        max_step = auto_step(robot)
     _validate_numerics(max_step, min_steps)
     alpha, beta = validate_actuation(robot, rotations, translations)
     if model == "planar":

@@ -107,7 +107,7 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
     n = prob.robot.n
     args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
     if guess is None:
-        phi, status, _res, iters, _how = K.solve_default(*args, prob.rotations, prob.offset,
+        phi, status, _res, iters, _how, _st = K.solve_default(*args, prob.rotations, prob.offset,
                                                          prob.trans, float(tol), int(maxiter))
     else:
         phi0 = np.asarray(guess, dtype=float).reshape(-1)
@@ -150,7 +150,7 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
 
 def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
           model: str = "torsion", guess: ArrayLike | SolveResult | None = None,
-          max_step: float = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
+          max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
           min_steps: int = 2) -> SolveResult:
     """Equilibrium conformation of ``robot`` at one actuation.
 
@@ -173,8 +173,9 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         lowest-energy stable solution from a lattice of starts. With several stable equilibria the
         one returned depends on this; :func:`solver.equilibria` gives all of them and
         :func:`solver.follow` the one reached along an actuation history.
-    max_step : float
-        Largest integration step [m].
+    max_step : float, optional
+        Largest integration step [m]; default min(4 mm, 0.1 / max precurvature), which keeps
+        the tip within ~1e-8 m of the converged value. Every section boundary is a node.
     tol : float
         Newton tolerance on the proximal boundary residual [rad].
     maxiter : int
