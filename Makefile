@@ -22,6 +22,7 @@ report: install
 test: install
 	$(PY) -m pytest -q
 	$(PY) -m ruff check .
+	$(PY) -m mypy solver
 
 test-all: install
 	$(PY) -m pytest -q -m "slow or not slow"

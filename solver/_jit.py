@@ -45,4 +45,4 @@ def njit_parallel(fn: Callable[..., Any]) -> Callable[..., Any]:
 if HAVE_NUMBA:  # pragma: no cover
     from numba import prange
 else:  # pragma: no cover
-    prange = range
+    prange = range  # type: ignore[misc]

@@ -227,7 +227,7 @@ def overlap_geometry(
 # --------------------------------------------------------------------------------------------
 # the analytical family of solutions (eq. 36-42), lifted to real theta_L
 # --------------------------------------------------------------------------------------------
-def _family(u: NDArray[np.float64], x: NDArray[np.float64], rs: float):
+def _family(u: NDArray[np.float64], x: float | NDArray[np.float64], rs: float):
     """theta and d theta / ds of the solution with theta(L) = x, theta'(L) = 0.
 
     Parameters

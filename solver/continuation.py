@@ -100,7 +100,7 @@ def _normalise_path(robot: Robot, path) -> tuple[NDArray[np.float64], NDArray[np
 class _Tracker:
     """Quasi-static branch tracking between actuations (lean: distal angles only)."""
 
-    def __init__(self, robot: Robot, model: str, max_step: float, tol: float,
+    def __init__(self, robot: Robot, model: str, max_step: float | None, tol: float,
                  max_angle: float, max_shift: float, fold_tol: float):
         self.robot, self.model, self.max_step, self.tol = robot, model, max_step, tol
         self.max_angle, self.max_shift, self.fold_tol = max_angle, max_shift, fold_tol

@@ -130,12 +130,12 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
                 t = (pts[rows] - cst[i]).ravel()
                 u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
                 ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
-            behind = max(0.0, min(0.0, tips[i]) - cst[i])
-            if behind > 0.0:
+            held = float(np.clip(min(0.0, float(tips[i])) - float(cst[i]), 0.0, None))
+            if held > 0.0:
                 # built-in twist rate of the curved part held straight behind the exit
                 xg, wg = np.polynomial.legendre.leggauss(16)
-                tq = 0.5 * behind * (xg + 1.0)
-                offset[i] += 0.5 * behind * float(wg @ tube.precurvature_at(tq)[:, 2])
+                tq = 0.5 * held * (xg + 1.0)
+                offset[i] += 0.5 * held * float(wg @ tube.precurvature_at(tq)[:, 2])
     M = s.size - 1
     if code == K.MODEL_TORSION:
         comp = np.ones((M, n))

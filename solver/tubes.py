@@ -204,7 +204,7 @@ class Tube:
 
     def with_(self, **changes: Any) -> Tube:
         """A copy with some fields replaced (validated again)."""
-        fields = {
+        fields: dict[str, Any] = {
             "outer_diameter": self.outer_diameter,
             "inner_diameter": self.inner_diameter,
             "youngs_modulus": self.youngs_modulus,
