@@ -1,4 +1,7 @@
-"""Main job: a headless report on the default robot (solver part; MuJoCo sections follow).
+"""Main job: a headless report on a robot (default: the paper's Table 1 pair).
+
+Writes ``<out>/index.html`` with PNG figures and ``<out>/numbers.json`` (every number of the
+page, from this run), then prints a summary table.
 
 Usage: python scripts/report.py [--preset table1] [--out report] [--quick]
 """
@@ -6,93 +9,169 @@ Usage: python scripts/report.py [--preset table1] [--out report] [--quick]
 from __future__ import annotations
 
 import argparse
+import html
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("MUJOCO_GL", "egl")  # scripts set the GL backend, never the library
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import report_paper  # noqa: E402
 
-from solver import presets  # noqa: E402
-from solver.continuation import follow, rotation_sweep  # noqa: E402
-from solver.equilibria import equilibria  # noqa: E402
+from solver import equilibria, follow, presets, rotation_sweep  # noqa: E402
 
 DEG = np.pi / 180.0
 
 
-def theta_tip(r) -> float:
-    i = r.tip_index[1]
-    return float((r.twist[1, i] - r.twist[0, i]) / DEG)
+def _progress(it, desc: str):
+    try:
+        from tqdm import tqdm
+
+        return tqdm(it, desc=desc, leave=False)
+    except ImportError:  # pragma: no cover
+        return it
+
+
+def hysteresis_section(out: Path, preset_name: str, quick: bool) -> dict:
+    """theta(L) vs theta0: all equilibrium branches and the followed 0 -> 360 -> 0 deg path."""
+    preset = presets.get(preset_name)
+    robot, beta = preset.robot, preset.beta()
+    if robot.n != 2:
+        return {"title": "Snapping and hysteresis", "images": [], "tables": [],
+                "text": "shown for two-tube robots only", "numbers": {}}
+    nth = 73 if quick else 241
+    th0 = np.linspace(0.0, 360.0, nth)
+    branch_pts = []
+    for t in _progress(th0, "equilibria"):
+        for e in equilibria(robot, [-t * DEG, 0.0], beta):
+            branch_pts.append((t, report_paper.theta_tip(e), e.stable))
+    ang = -np.r_[th0, th0[::-1][1:]] * DEG
+    fr = follow(robot, rotation_sweep(robot, 0, ang, beta))
+    thl = np.array([report_paper.theta_tip(s) for s in fr.states])
+    fig, ax = plt.subplots(figsize=(7, 5))
+    pts = np.array(branch_pts, dtype=object)
+    st = pts[:, 2].astype(bool)
+    ax.plot(pts[st, 0].astype(float), pts[st, 1].astype(float), ".", color="C0", ms=3,
+            label="stable equilibria")
+    ax.plot(pts[~st, 0].astype(float), pts[~st, 1].astype(float), ".", color="C3", ms=2,
+            label="unstable equilibria")
+    k = len(th0)
+    ax.plot(-ang[:k] / DEG, thl[:k], "-", color="k", lw=1.0, label="followed, increasing")
+    ax.plot(-ang[k - 1:] / DEG, thl[k - 1:], "--", color="0.4", lw=1.0,
+            label="followed, decreasing")
+    snaps = [float((s.rotations[1] - s.rotations[0]) / DEG) for s in fr.snaps]
+    for s in fr.snaps:
+        t = float((s.rotations[1] - s.rotations[0]) / DEG)
+        ax.annotate("", xy=(t, report_paper.theta_tip(s.after)),
+                    xytext=(t, report_paper.theta_tip(s.before)),
+                    arrowprops={"arrowstyle": "->", "color": "C1"})
+    ax.set_xlabel("theta0 = alpha_2 - alpha_1 [deg]")
+    ax.set_ylabel("theta(L) at the outer tube's tip [deg]")
+    ax.set_title(f"{preset_name}: equilibrium branches, snapping (arrows) and hysteresis")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(out / "hysteresis.png", dpi=120)
+    plt.close(fig)
+    rows = [[f"snap {i + 1}", f"{t:.3f} deg", f"{report_paper.theta_tip(s.before):.2f}",
+             f"{report_paper.theta_tip(s.after):.2f}", f"{s.energy_released * 1e3:.3f}"]
+            for i, (t, s) in enumerate(zip(snaps, fr.snaps, strict=True))]
+    return {"title": "Snapping and hysteresis (Section 4.3)", "images": ["hysteresis.png"],
+            "tables": [(["event", "theta0 at fold", "theta_L before [deg]",
+                         "theta_L after [deg]", "energy released [mJ]"], rows)],
+            "text": f"Solver continuation: {fr.message}.",
+            "numbers": {"snaps_deg": snaps,
+                        "energy_released_J": [s.energy_released for s in fr.snaps]}}
+
+
+def write_html(out: Path, title: str, sections: list[dict], summary: list[list[str]]) -> None:
+    parts = [f"<html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+             "<style>body{font-family:sans-serif;max-width:1200px;margin:auto}"
+             "table{border-collapse:collapse}td,th{border:1px solid #aaa;padding:3px 8px}"
+             "img{max-width:100%}</style></head><body>",
+             f"<h1>{html.escape(title)}</h1>"]
+    parts.append("<h2>Summary</h2><table>")
+    parts += [f"<tr><td>{html.escape(a)}</td><td>{html.escape(b)}</td></tr>" for a, b in summary]
+    parts.append("</table>")
+    for sec in sections:
+        parts.append(f"<h2>{html.escape(sec['title'])}</h2>")
+        if sec.get("text"):
+            parts.append(f"<p>{html.escape(sec['text'])}</p>")
+        for header, rows in sec.get("tables", []):
+            parts.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header)
+                         + "</tr>")
+            for row in rows:
+                parts.append("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row)
+                             + "</tr>")
+            parts.append("</table>")
+        for img in sec.get("images", []):
+            parts.append(f"<p><img src='{html.escape(img)}'></p>")
+    parts.append("</body></html>")
+    (out / "index.html").write_text("\n".join(parts))
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.floating | np.integer | np.bool_):
+        return x.item()
+    return x
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--preset", default=presets.DEFAULT, choices=presets.NAMES)
-    ap.add_argument("--out", default="report", help="output folder")
-    ap.add_argument("--quick", action="store_true", help="coarser sweeps (CI smoke run)")
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--preset", default=presets.DEFAULT, choices=presets.NAMES,
+                    help="robot preset (default %(default)s)")
+    ap.add_argument("--out", default="report", help="output folder (default %(default)s)")
+    ap.add_argument("--quick", action="store_true", help="coarser sweeps (about 2 minutes)")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    preset = presets.get(args.preset)
-    robot, beta = preset.robot, preset.beta()
-    numbers: dict = {"preset": args.preset}
     t0 = time.perf_counter()
+    sections: list[dict] = []
+    timings: dict[str, float] = {}
 
-    # branches of theta_L vs theta0 (all equilibria) and the followed path with snaps
-    nth = 37 if args.quick else 145
-    th0 = np.linspace(0.0, 360.0, nth)
-    fig, ax = plt.subplots(figsize=(6, 4.5))
-    if robot.n == 2:
-        for t in th0:
-            for e in equilibria(robot, [-t * DEG, 0.0], beta):
-                ax.plot(t, theta_tip(e) % 360, "o" if e.stable else "x",
-                        color="C0" if e.stable else "C3", ms=2.5)
-        ang = -np.r_[th0, th0[::-1][1:]] * DEG
-        fr = follow(robot, rotation_sweep(robot, 0, ang, beta))
-        thL = [theta_tip(s) for s in fr.states]
-        ax.plot(-ang / DEG, np.mod(thL, 360), "-", color="k", lw=0.8, label="followed (solver)")
-        numbers["snaps_deg"] = [float((s.rotations[1] - s.rotations[0]) / DEG) for s in fr.snaps]
-        ax.set_xlabel("theta0 = alpha2 - alpha1 [deg]")
-        ax.set_ylabel("theta(L) [deg]")
-        ax.set_title(f"{args.preset}: equilibria (o stable, x unstable) and hysteresis")
-        ax.legend(loc="upper left")
-    fig.tight_layout()
-    fig.savefig(out / "branches.png", dpi=120)
-    plt.close(fig)
+    def run(name, fn, *a):
+        t = time.perf_counter()
+        print(f"[report] {name} ...", flush=True)
+        sec = fn(*a)
+        timings[name] = time.perf_counter() - t
+        sections.append(sec)
+        return sec
 
-    # shapes at a few inputs
-    fig = plt.figure(figsize=(6, 6))
-    ax3 = fig.add_subplot(projection="3d")
-    for t in (0, 60, 120, 170):
-        eq = [e for e in equilibria(robot, [-t * DEG] + [0.0] * (robot.n - 1), beta) if e.stable]
-        if eq:
-            p = eq[0].positions * 1e3
-            ax3.plot(p[:, 0], p[:, 1], p[:, 2], label=f"theta0 = {t} deg")
-    ax3.set_xlabel("x [mm]")
-    ax3.set_ylabel("y [mm]")
-    ax3.set_zlabel("z [mm]")
-    ax3.legend()
-    fig.savefig(out / "shapes.png", dpi=120)
-    plt.close(fig)
+    run("hysteresis", hysteresis_section, out, args.preset, args.quick)
+    run("paper fig 3-5", report_paper.fig3_fig4_fig5, out)
+    run("paper fig 6", report_paper.fig6, out, args.quick)
+    run("paper section 5", report_paper.table2_models, out, args.quick)
+    run("paper fig 13", report_paper.fig13, out)
 
+    numbers = {"preset": args.preset, "quick": args.quick, "timings_s": timings,
+               "sections": {s["title"]: s.get("numbers", {}) for s in sections}}
     numbers["elapsed_s"] = time.perf_counter() - t0
-    (out / "numbers.json").write_text(json.dumps(numbers, indent=2))
-    (out / "index.html").write_text(
-        "<html><body><h1>cannula_env report</h1>"
-        f"<p>preset {args.preset}</p><img src='branches.png'><img src='shapes.png'>"
-        f"<pre>{json.dumps(numbers, indent=2)}</pre></body></html>"
-    )
-    print(f"report written to {out.resolve()}/index.html")
-    for k, v in numbers.items():
-        print(f"  {k}: {v}")
+    (out / "numbers.json").write_text(json.dumps(_jsonable(numbers), indent=2))
+    summary = [["preset", args.preset], ["elapsed", f"{numbers['elapsed_s']:.1f} s"]]
+    for sec in sections:
+        for k, v in sec.get("numbers", {}).items():
+            if isinstance(v, float | int | list) and len(str(v)) < 120:
+                summary.append([f"{sec['title'][:40]}: {k}", str(_jsonable(v))])
+    write_html(out, f"cannula_env report: {args.preset}", sections, summary)
+    print(f"\nreport written to {out.resolve() / 'index.html'}")
+    width = max(len(a) for a, _ in summary)
+    for a, b in summary:
+        print(f"  {a:<{width}}  {b}")
     return 0
 
 
