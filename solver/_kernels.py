@@ -534,31 +534,50 @@ def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxite
 
 
 @njit
+def stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """One stored pass: (stable, tip position (3,), tip frame (3, 3)) of a converged solution."""
+    n = phi.size
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
+    _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
+                         psi, tau, det)
+    stab, _ = stability_from(Sp, St, det, beta, trans)
+    pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
+    return stab, pos[M].copy(), frames[M].copy()
+
+
+@njit
 def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
     """Default strategy of `solve` (guess=None).
 
     1. Newton from the torsion-free distal angles, kept if stable.
     2. Otherwise continuation from the aligned configuration along the straight path.
     3. If that path crosses a fold: the lowest-energy stable solution from a seed lattice.
-    Returns (phi, status, residual, iterations, strategy 1/2/3, stable).
+    Returns (phi, status, residual, iterations, strategy 1/2/3, stable, tip, tip frame).
     """
     phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                tol, maxiter)
     if st == STATUS_SUCCESS:
-        stab, _ = stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        stab, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
         if stab:
-            return phi, st, res, its, 1, True
+            return phi, st, res, its, 1, True, tip, R
     p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
                                        tol, 30)
     if st2 == STATUS_SUCCESS:
-        stab2, _ = stability(p2, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-        return p2, st2, res2, its + its2, 2, stab2
+        stab2, tip2, R2 = stable_pose(p2, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return p2, st2, res2, its + its2, 2, stab2, tip2, R2
     p3, ok = multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 30)
     if ok:
-        return p3, STATUS_SUCCESS, 0.0, its + its2, 3, True
+        _, tip3, R3 = stable_pose(p3, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return p3, STATUS_SUCCESS, 0.0, its + its2, 3, True, tip3, R3
+    nan3 = np.full(3, np.nan)
+    nan33 = np.full((3, 3), np.nan)
     if st == STATUS_SUCCESS:  # only an unstable equilibrium was found: return it (stable=False)
-        return phi, st, res, its, 1, False
-    return p2, st2, res2, its + its2, 2, False
+        _, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return phi, st, res, its, 1, False, tip, R
+    return p2, st2, res2, its + its2, 2, False, nan3, nan33
 
 
 @njit
@@ -798,23 +817,29 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
         s, present, comp, ustar, offset = grid_and_offset_const(
             alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps
         )
+        p = np.full(3, np.nan)
+        R = np.full((3, 3), np.nan)
         if use_guess:
             phi, st, res, _ = newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ, beta[b],
                                      offset, trans, tol, maxiter)
+            if st == STATUS_SUCCESS:
+                if check_stability:
+                    stab, p, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta[b],
+                                             offset, trans)
+                    stable[b] = stab
+                else:
+                    p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
         else:
-            phi, st, res, _, _, stab = solve_default(s, present, comp, ustar, EI, GJ, beta[b],
-                                                     alpha[b], offset, trans, tol, maxiter)
+            phi, st, res, _, _, stab, p, R = solve_default(s, present, comp, ustar, EI, GJ,
+                                                           beta[b], alpha[b], offset, trans, tol,
+                                                           maxiter)
             stable[b] = stab
         phis[b] = phi
         status[b] = st
         resid[b] = res
         if st == STATUS_SUCCESS:
-            p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
             tips[b] = p
             frames[b] = R
-            if check_stability and use_guess:
-                stable[b], _ = stability(phi, s, present, comp, ustar, EI, GJ, beta[b], offset,
-                                         trans)
         else:
             for c in range(3):
                 tips[b, c] = np.nan

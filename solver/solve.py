@@ -107,7 +107,7 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
     n = prob.robot.n
     args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
     if guess is None:
-        phi, status, _res, iters, _how, _st = K.solve_default(*args, prob.rotations, prob.offset,
+        phi, status, _res, iters, *_ = K.solve_default(*args, prob.rotations, prob.offset,
                                                          prob.trans, float(tol), int(maxiter))
     else:
         phi0 = np.asarray(guess, dtype=float).reshape(-1)
