@@ -22,7 +22,7 @@ report: install
 test: install
 	$(PY) -m pytest -q
 	$(PY) -m ruff check .
-	$(PY) -m mypy solver
+	$(PY) -m mypy solver models
 
 test-all: install
 	$(PY) -m pytest -q -m "slow or not slow"

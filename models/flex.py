@@ -1,0 +1,494 @@
+"""Flex-rod backend (MuJoCo >= 4.0): one 1D ``flex`` discrete elastic rod per tube.
+
+Topology (per tube ``i``, 1-based names; N segments, see :mod:`models.grid`):
+
+* vertex bodies ``tube{i}_v{j:03d}`` (j = 0..N+1), world children. ``v000`` and ``v001`` (the
+  first edge, centred on the exit s = 0, on the +z axis) have no joints: the exit clamps the
+  backbone's position and tangent. The others carry three world-axis slide joints (MuJoCo's fast
+  Newton path for flex elasticity).
+* twist bodies ``tube{i}_seg{e:03d}`` with hinge joints ``tube{i}_twist_{e}`` (last edge:
+  ``tube{i}_twist``), the rod's per-edge material angles. ``tube{i}_twist_0`` is psi_i(0), the
+  tube's twist at the exit.
+* flex ``tube{i}``: radius OD/2, ``young`` = E (1 - (ID/OD)^4) and ``shear`` = G (1 - (ID/OD)^4),
+  so that with the circle section I = pi r^4/4, J = 2 I the rod has the annulus' EI and GJ exactly;
+  ``equality tube{i}_inext`` keeps its edges inextensible.
+* base rotation and straight transmission (behind the exit, solver eq. 46): with beta_i = 0 the
+  joint equality ``tube{i}_rot`` holds ``tube{i}_twist_0 = alpha_i``; with beta_i < 0 it is off
+  and ``tube{i}_twist_0`` gets a torsional spring of stiffness GJ_i / (-beta_i) about
+  ``springref = alpha_i`` (exact: the transmission is straight with constant torsion).
+* concentric coupling: ``connect`` equalities ``tube{i}_tie{j:03d}`` (i >= 2) hold vertex j of
+  tube i on vertex j of tube 1; each tube keeps its own rest curvature, bending and twist.
+* tip markers: mocap bodies ``tube{i}_tipmark`` with sites ``tube{i}_tip``, moved to each tube's
+  tip after every :meth:`step`.
+
+Runtime edits (verified by the tests): vertex ``body_pos`` is the rod's rest shape (read every
+step); ``flex_bending`` records ``[v0, v1, v2, -1, k1, k2-k1, |kb0|, jnt, kt, b]`` hold the bending
+and torsion stiffness per vertex; ``eq_data``/``eq_active`` and ``jnt_stiffness``/``qpos_spring``
+hold the actuation. A vertex that is straight at compile time stays straight forever, so the model
+is compiled in a slightly bent shape (1e-3 rad per vertex) and the true rest shapes are written
+right after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from solver import Robot
+from solver.tubes import ActuationError
+
+from . import frames
+from .base import Backbone, RodModel
+from .grid import Grid, bending_only_guess, presence, rest_curvature, rest_polygon, twist_offset
+from .options import ModelOptions
+
+__all__ = ["FlexRodModel", "MIN_MUJOCO"]
+
+MIN_MUJOCO = (4, 0, 0)
+_COMPILE_BEND = 1e-3  # rad per vertex in the compile-time shape (MuJoCo's threshold is 1e-4)
+_REC = 10  # values per 1D flex_bending record (MuJoCo 4)
+_DEAD = 1e-6  # relative stiffness kept beyond the innermost tip (keeps that chain damped)
+_TRANSMISSION_MIN = 1e-9  # [m] shorter transmissions are treated as rigid (equality)
+
+
+@dataclass
+class _Tube:
+    """Index bookkeeping of one tube's rod."""
+
+    vbody: NDArray[np.int64]  # (N+2,) vertex body ids
+    vqpos: NDArray[np.int64]  # (N, 3) qpos addresses of the slides of vertices 2..N+1
+    vdof: NDArray[np.int64]  # (N, 3)
+    twist_qpos: NDArray[np.int64]  # (N+1,)
+    twist_dof0: int
+    twist_jnt0: int
+    flex: int
+    records: slice  # slice of flex_bending holding the N records
+    k_bend: float  # EI / (2 h) [N m]
+    k_twist: float  # GJ / (2 h) [N m]
+    rot_eq: int
+    tie_eq: NDArray[np.int64]  # (N,) connect ids for vertices 2..N+1 (empty for tube 1)
+    tip_mocap: int
+
+
+class FlexRodModel(RodModel):
+    """Flex-rod MuJoCo model of a concentric-tube robot (see module docstring).
+
+    Parameters
+    ----------
+    robot : Robot
+    grid : Grid
+    options : ModelOptions
+    rotations, translations : (n,) ndarray
+        Build actuation [rad], [m] (already validated).
+    """
+
+    backend = "flex"
+
+    def __init__(self, robot: Robot, grid: Grid, options: ModelOptions,
+                 rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> None:
+        super().__init__(robot, options)
+        self.grid = grid
+        self._spec = self._make_spec()
+        self._model = self._spec.compile()
+        self._data = mujoco.MjData(self._model)
+        self._index()
+        self._rest = np.zeros((robot.n, grid.segments + 2, 3))
+        self._rest[:] = self._model.body_pos[self._tubes[0].vbody][None]
+        self._frac = np.zeros((robot.n, grid.segments))
+        self._phi = np.zeros((robot.n, grid.segments + 1))
+        self._rot_corr = np.zeros(robot.n)
+        self._apply_actuation(rotations, translations)
+        self._rotations, self._translations = rotations.copy(), translations.copy()
+        self._initial_shape(rotations, translations)
+
+    # ---- construction -------------------------------------------------------------------
+    def _make_spec(self) -> mujoco.MjSpec:
+        opt, g, robot = self.options, self.grid, self.robot
+        spec = mujoco.MjSpec()
+        spec.modelname = f"ctr_{robot.name or 'robot'}_flex{g.segments}"
+        spec.compiler.degree = False  # every angle below is in radians
+        spec.option.timestep = opt.timestep
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+        spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+        spec.option.gravity = [0.0, 0.0, 0.0]  # weight is applied as vertex forces (mass scaling)
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        bent = rest_polygon(g, np.tile([_COMPILE_BEND / g.h, 0.0], (g.segments, 1)))
+        solref = [opt.eq_solref, 1.0]
+        slide = mujoco.mjtJoint.mjJNT_SLIDE
+        for i, tube in enumerate(robot.tubes, start=1):
+            name = f"tube{i}"
+            label = tube.name or name
+            scale = 1.0 - (tube.inner_diameter / tube.outer_diameter) ** 4
+            vnames = []
+            for j, p in enumerate(bent):
+                b = spec.worldbody.add_body(name=f"{name}_v{j:03d}", pos=p.tolist())
+                b.mass = opt.vertex_mass
+                b.inertia = [opt.vertex_mass * 1e-6] * 3
+                b.explicitinertial = True
+                b.info = f"{label}: rod vertex {j} at s = {g.s_vertex[j]:.6g} m"
+                if j >= 2:
+                    for axis, ax in zip("xyz", np.eye(3), strict=True):
+                        b.add_joint(name=f"{name}_v{j:03d}_{axis}", type=slide, axis=ax.tolist())
+                vnames.append(b.name)
+            for e in range(g.segments + 1):
+                jn = f"{name}_twist_{e}" if e < g.segments else f"{name}_twist"
+                b = spec.worldbody.add_body(name=f"{name}_seg{e:03d}")
+                b.mass = opt.vertex_mass
+                b.inertia = [opt.twist_inertia] * 3
+                b.explicitinertial = True
+                b.info = f"{label}: twist of edge {e} centred at s = {g.s_edge[e]:.6g} m"
+                jt = b.add_joint(name=jn, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1.0, 0.0, 0.0])
+                if e == 0:
+                    jt.info = f"{label}: psi(0); transmission spring GJ/(-beta) when beta < 0"
+            f = spec.add_flex(name=name, dim=1, radius=tube.outer_diameter / 2)
+            f.vertbody = vnames
+            f.vert = [0.0] * (3 * len(vnames))
+            f.elem = [v for e in range(g.segments + 1) for v in (e, e + 1)]
+            f.young = tube.youngs_modulus * scale
+            f.shear = tube.shear * scale
+            f.damping = opt.damping
+            f.contype = 0
+            f.conaffinity = 0
+            f.selfcollide = mujoco.mjtFlexSelf.mjFLEXSELF_NONE
+            f.info = (f"{label}: OD {tube.outer_diameter:.6g} m, ID {tube.inner_diameter:.6g} m, "
+                      f"EI {tube.bending_stiffness:.6g} N m^2, GJ {tube.torsional_stiffness:.6g}")
+            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_FLEX, name=f"{name}_inext", name1=name,
+                                   solref=solref)
+            eq.info = f"{label}: inextensible edges"
+            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name=f"{name}_rot",
+                                   name1=f"{name}_twist_0", data=[0.0] * 12, solref=solref)
+            eq.info = f"{label}: base rotation psi(0) = alpha when there is no transmission"
+            if i >= 2:
+                for j in range(2, g.segments + 2):
+                    eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT,
+                                           name=f"{name}_tie{j:03d}", name1=f"{name}_v{j:03d}",
+                                           name2=f"tube1_v{j:03d}",
+                                           objtype=mujoco.mjtObj.mjOBJ_BODY, data=[0.0] * 12,
+                                           solref=solref)
+                    eq.info = f"{label}: concentric with tube1 at s = {g.s_vertex[j]:.6g} m"
+            mk = spec.worldbody.add_body(name=f"{name}_tipmark", mocap=True)
+            mk.info = f"{label}: tip marker (moved by step())"
+            mk.add_site(name=f"{name}_tip", size=[tube.outer_diameter] * 3,
+                        rgba=[0.9, 0.2, 0.2, 0.5])
+        return spec
+
+    def _index(self) -> None:
+        m, g = self._model, self.grid
+        jid = m.body_jntadr
+        self._tubes: list[_Tube] = []
+        for i, tube in enumerate(self.robot.tubes, start=1):
+            name = f"tube{i}"
+            vb = np.array([m.body(f"{name}_v{j:03d}").id for j in range(g.segments + 2)])
+            vq = np.array([m.jnt_qposadr[jid[b]] + np.arange(3) for b in vb[2:]])
+            vd = np.array([m.jnt_dofadr[jid[b]] + np.arange(3) for b in vb[2:]])
+            tq = np.array([m.joint(f"{name}_twist_{e}" if e < g.segments else f"{name}_twist")
+                           .qposadr[0] for e in range(g.segments + 1)])
+            j0 = m.joint(f"{name}_twist_0")
+            fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, name)
+            adr = int(m.flex_bendingadr[fid])
+            if int(m.flex_bending[adr]) != g.segments:
+                raise RuntimeError(f"{name}: expected {g.segments} bending records, MuJoCo made "
+                                   f"{int(m.flex_bending[adr])} (layout changed?)")
+            recs = slice(adr + 1, adr + 1 + _REC * g.segments)
+            ties = np.array([m.equality(f"{name}_tie{j:03d}").id
+                             for j in range(2, g.segments + 2)] if i >= 2 else [], dtype=int)
+            if ties.size:
+                m.eq_data[ties, :6] = 0.0  # compiled anchors keep the starting offset: zero them
+            self._tubes.append(_Tube(
+                vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof0=int(j0.dofadr[0]),
+                twist_jnt0=int(j0.id), flex=fid, records=recs,
+                k_bend=tube.bending_stiffness / (2.0 * g.h),
+                k_twist=tube.torsional_stiffness / (2.0 * g.h),
+                rot_eq=int(m.equality(f"{name}_rot").id), tie_eq=ties,
+                tip_mocap=int(m.body_mocapid[m.body(f"{name}_tipmark").id])))
+        rec = m.flex_bending[self._tubes[0].records].reshape(-1, _REC)
+        if not np.allclose(rec[:, 4], self._tubes[0].k_bend, rtol=1e-6):
+            raise RuntimeError("flex_bending k1 differs from EI/(l0+l1): MuJoCo's rod layout "
+                               "changed; the stiffness mapping must be re-verified")
+        self._ties = np.concatenate([t.tie_eq for t in self._tubes])
+        self._tie_b1 = m.eq_obj1id[self._ties].copy()
+        self._tie_b2 = m.eq_obj2id[self._ties].copy()
+        self._all_vbody = np.concatenate([t.vbody for t in self._tubes])
+        self._rot_eqs = np.array([t.rot_eq for t in self._tubes])
+        self._twist0_qpos = np.array([t.twist_qpos[0] for t in self._tubes])
+        self._loads_applied = False
+
+    # ---- actuation ----------------------------------------------------------------------
+    def _check_range(self, translations: NDArray[np.float64]) -> None:
+        tip = float(translations[0] + self.robot.tubes[0].length)
+        if tip > self.grid.s_max * (1 + 1e-9) + 1e-12:
+            raise ActuationError(
+                f"translations[0] = {translations[0]!r} m puts the innermost tip at s = {tip!r} m, "
+                f"beyond this model's grid end s_max = {self.grid.s_max!r} m; build the model "
+                "with a larger max_exposed_length"
+            )
+
+    def _apply_actuation(self, rotations: NDArray[np.float64],
+                         translations: NDArray[np.float64]) -> None:
+        m, d, g, opt = self._model, self._data, self.grid, self.options
+        tip1 = float(translations[0] + self.robot.tubes[0].length)
+        for i, (tube, tb) in enumerate(zip(self.robot.tubes, self._tubes, strict=True)):
+            beta = float(translations[i])
+            frac = presence(g, beta + tube.length)
+            new_rest = rest_polygon(g, rest_curvature(g, tube, beta))
+            # keep the vertices where they are: qpos is measured from body_pos
+            old = m.body_pos[tb.vbody[2:]].copy()
+            m.body_pos[tb.vbody[2:]] = new_rest[2:]
+            d.qpos[tb.vqpos] += old - new_rest[2:]
+            rec = m.flex_bending[tb.records].reshape(-1, _REC)
+            live = frac.copy()
+            if i == 0:
+                live = np.maximum(live, _DEAD)  # keep the chain beyond the tip damped
+            rec[:, 4] = tb.k_bend * live
+            rec[:, 5] = 0.0
+            rec[:, 8] = tb.k_twist * live
+            m.flex_bending[tb.records] = rec.ravel()
+            self._rest[i] = new_rest
+            self._frac[i] = frac
+            self._phi[i] = twist_offset(tube, beta, g.s_edge)
+            # base rotation / straight transmission (eq. 46): spring GJ/(-beta) or rigid
+            length = -beta
+            if length <= _TRANSMISSION_MIN:
+                m.eq_active0[tb.rot_eq] = 1
+                d.eq_active[tb.rot_eq] = 1
+                m.eq_data[tb.rot_eq, 0] = rotations[i] + self._rot_corr[i]
+                m.jnt_stiffness[tb.twist_jnt0] = 0.0
+                m.dof_damping[tb.twist_dof0] = 0.0
+            else:
+                k = tube.torsional_stiffness / length
+                m.eq_active0[tb.rot_eq] = 0
+                d.eq_active[tb.rot_eq] = 0
+                self._rot_corr[i] = 0.0
+                m.jnt_stiffness[tb.twist_jnt0] = k
+                m.qpos_spring[tb.twist_qpos[0]] = rotations[i]
+                m.dof_damping[tb.twist_dof0] = opt.damping * k
+        self._tip1 = tip1
+
+    def _initial_shape(self, rotations: NDArray[np.float64],
+                       translations: NDArray[np.float64]) -> None:
+        """Start every tube on the torsion-free stiffness-weighted shape, twisted to alpha."""
+        m, d = self._model, self._data
+        guess = bending_only_guess(self.grid, self.robot, rotations, translations)
+        for i, tb in enumerate(self._tubes):
+            d.qpos[tb.vqpos] = guess[2:] - m.body_pos[tb.vbody[2:]]
+            d.qpos[tb.twist_qpos[0]] = rotations[i]
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self._update_markers()
+
+    def reset(self) -> None:
+        """Reset MjData and restart from the torsion-free shape at the current actuation."""
+        mujoco.mj_resetData(self._model, self._data)
+        self._data.eq_active[:] = self._model.eq_active0
+        if self._ties.size:
+            self._model.eq_data[self._ties, :6] = 0.0
+        self._rot_corr[:] = 0.0
+        self._apply_actuation(self._rotations, self._translations)
+        self._initial_shape(self._rotations, self._translations)
+
+    # ---- stepping hooks -----------------------------------------------------------------
+    def _before_step(self) -> None:
+        d = self._data
+        loaded = self.options.gravity or bool(np.any(self._tip_force)) or bool(
+            np.any(self._tip_moment))
+        if not (loaded or self._loads_applied):
+            return
+        d.xfrc_applied[:] = 0.0
+        d.qfrc_applied[:] = 0.0
+        self._loads_applied = loaded
+        if self.options.gravity:
+            self._apply_gravity()
+        if np.any(self._tip_force) or np.any(self._tip_moment):
+            self._apply_tip_wrench()
+
+    def _after_step(self) -> None:
+        m, d = self._model, self._data
+        gain = self.options.tie_gain
+        if gain > 0.0:
+            if self._ties.size:
+                # integral correction of the soft-constraint steady-state gap (README)
+                m.eq_data[self._ties, 0:3] += gain * (d.xpos[self._tie_b1] - d.xpos[self._tie_b2])
+            on = d.eq_active[self._rot_eqs] != 0
+            if np.any(on):
+                err = self._rotations - d.qpos[self._twist0_qpos]
+                self._rot_corr[on] += gain * err[on]
+                m.eq_data[self._rot_eqs[on], 0] = self._rotations[on] + self._rot_corr[on]
+
+    def _after_steps(self) -> None:
+        self._update_markers()
+
+    def _apply_gravity(self) -> None:
+        d, g = self._data, self.grid
+        gvec = np.asarray(self.options.gravity_vector)
+        for i, tube in enumerate(self.robot.tubes):
+            area = np.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4.0
+            w = self.options.density * area * g.h * self._frac[i]  # (N,) kg per cell
+            d.xfrc_applied[self._tubes[i].vbody[1:-1], 0:3] += w[:, None] * gvec[None, :]
+        # vertex 1 is static: its share is carried by the exit (reaction), as in a clamp
+
+    def _apply_tip_wrench(self) -> None:
+        d, g = self._data, self.grid
+        vb = self._tubes[0].vbody
+        x = d.xpos[vb]
+        k, w = self._tip_bracket(self._tip1)
+        d.xfrc_applied[vb[k], 0:3] += (1.0 - w) * self._tip_force
+        d.xfrc_applied[vb[k + 1], 0:3] += w * self._tip_force
+        # moment: bending part as a force couple on the tip edge, twist part on its twist joint
+        e = min(int(round(self._tip1 / g.h)), g.segments)
+        t = x[e + 1] - x[e]
+        t /= np.linalg.norm(t)
+        mt = float(self._tip_moment @ t)
+        mperp = self._tip_moment - mt * t
+        f = np.cross(mperp, t) / g.h
+        d.xfrc_applied[vb[e + 1], 0:3] += f
+        d.xfrc_applied[vb[e], 0:3] -= f
+        dof = self._model.jnt_dofadr[self._model.body_jntadr[
+            self._model.body(f"tube1_seg{e:03d}").id]]
+        d.qfrc_applied[dof] += mt
+
+    def _tip_bracket(self, s: float) -> tuple[int, float]:
+        """Vertex k and weight w with s = (1-w) s_k + w s_{k+1}."""
+        g = self.grid
+        k = int(np.clip(np.floor(s / g.h + 0.5), 0, g.segments))
+        w = (s - g.s_vertex[k]) / g.h
+        return k, float(w)
+
+    def _update_markers(self) -> None:
+        tips = self.tip_positions()
+        for tb, p in zip(self._tubes, tips, strict=True):
+            self._data.mocap_pos[tb.tip_mocap] = p
+
+    # ---- read-out -----------------------------------------------------------------------
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self._model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self._data
+
+    @property
+    def spec(self) -> mujoco.MjSpec:
+        """The MjSpec the model was compiled from (compile-time shape)."""
+        return self._spec
+
+    def _live(self) -> int:
+        """Number of vertices up to the one just beyond the innermost tip."""
+        k, _ = self._tip_bracket(self._tip1)
+        return k + 2
+
+    def _vertex_positions(self) -> NDArray[np.float64]:
+        """(k, 3) positions of every tube's vertices up to the innermost tip [m] (the chain
+        beyond a retracted tip carries no stiffness and is excluded from the residual)."""
+        live = self._live()
+        ids = np.concatenate([t.vbody[:live] for t in self._tubes])
+        return np.asarray(self._data.xpos[ids], dtype=float).copy()
+
+    def tie_gap(self) -> float:
+        if not self._ties.size:
+            return 0.0
+        d = self._data
+        gap = np.linalg.norm(d.xpos[self._tie_b1] - d.xpos[self._tie_b2], axis=1)
+        live = self._live() - 2  # ties start at vertex 2
+        per = self.grid.segments
+        return float(max(np.max(gap[t * per:t * per + live]) for t in range(self.robot.n - 1)))
+
+    def _point(self, s: float) -> NDArray[np.float64]:
+        x = self._data.xpos[self._tubes[0].vbody]
+        k, w = self._tip_bracket(s)
+        return np.asarray((1.0 - w) * x[k] + w * x[k + 1], dtype=float)
+
+    def tip_positions(self) -> NDArray[np.float64]:
+        """(n, 3) tube tip positions [m] (linear along tube 1's polygon; second order at edge
+        centres)."""
+        tips = self._translations + self.robot.lengths
+        return np.stack([self._point(float(t)) for t in tips])
+
+    def _twist_rows(self) -> NDArray[np.float64]:
+        """(n, N+1) psi_i at every edge centre [rad] (solver convention, unwrapped)."""
+        m, d, g = self._model, self._data, self.grid
+        out = np.empty((self.robot.n, g.segments + 1))
+        for i, tb in enumerate(self._tubes):
+            x = d.xpos[tb.vbody]
+            t = frames.tangents(x)
+            ub = frames.bishop_directors(t, np.array([1.0, 0.0, 0.0]))
+            adr = int(m.flex_plasticadr[tb.flex])
+            pl = np.asarray(d.plastic[adr:adr + 6 * (g.segments + 1)]).reshape(-1, 6)
+            t_old, u_old = pl[:, 0:3], pl[:, 3:6]
+            if not np.all(np.linalg.norm(t_old, axis=1) > 0.5):
+                # reference frames not initialised yet (before the first step): MuJoCo restarts
+                # them twist-free from the first edge's reference +y
+                t_old, u_old = t, frames.bishop_directors(t, np.array([0.0, 1.0, 0.0]))
+            theta = d.qpos[tb.twist_qpos]
+            m1 = frames.material_directors(t, t_old, u_old, theta)
+            raw = frames.signed_angle(ub, m1, t) - np.pi / 2.0
+            inc = np.angle(np.exp(1j * np.diff(raw)))
+            psi = theta[0] + np.concatenate([[0.0], np.cumsum(inc)])
+            out[i] = psi + self._phi[i]
+        return out
+
+    def backbone(self) -> Backbone:
+        g = self.grid
+        x = np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float)
+        mids = 0.5 * (x[:-1] + x[1:])  # edge centres, s = e h
+        psi = self._twist_rows()
+        tips = self._translations + self.robot.lengths
+        s_all = g.s_edge
+        keep = s_all <= tips[0] + 1e-12 * max(1.0, g.s_max)
+        s = s_all[keep]
+        pos = mids[keep]
+        tw = psi[:, keep]
+        if tips[0] - s[-1] > 1e-12 * max(1.0, g.s_max):
+            s = np.append(s, tips[0])
+            pos = np.vstack([pos, self._point(float(tips[0]))])
+            col = np.array([np.interp(tips[0], s_all, row) for row in psi])
+            tw = np.hstack([tw, col[:, None]])
+        tw = tw.copy()
+        for i in range(self.robot.n):
+            tw[i, s > tips[i] + 1e-12 * max(1.0, g.s_max)] = np.nan
+        return Backbone(s=s, positions=pos, twist=tw, tube_tips=self.tip_positions(),
+                        tip_s=tips.copy())
+
+    def psi_at_tips(self) -> NDArray[np.float64]:
+        """(n,) psi_i at each tube's own tip [rad] (the solver's distal angles)."""
+        psi = self._twist_rows()
+        tips = self._translations + self.robot.lengths
+        return np.array([np.interp(t, self.grid.s_edge, row) for t, row in zip(tips, psi,
+                                                                               strict=True)])
+
+    def to_xml(self) -> str:
+        """MJCF of the model, with the current rest shapes as vertex body positions.
+
+        Note: re-loading it makes straight rest vertices straight forever (MuJoCo decides per
+        vertex at compile time); use :func:`models.build` for a runnable model.
+        """
+        for i in range(self.robot.n):
+            for j in range(2, self.grid.segments + 2):
+                body = self._spec.body(f"tube{i + 1}_v{j:03d}")
+                body.pos = self._rest[i, j].tolist()
+        return str(self._spec.to_xml())
+
+    # ---- runtime state ------------------------------------------------------------------
+    def _get_runtime(self) -> Any:
+        m = self._model
+        return {"body_pos": m.body_pos.copy(), "flex_bending": m.flex_bending.copy(),
+                "eq_data": m.eq_data.copy(), "eq_active0": m.eq_active0.copy(),
+                "jnt_stiffness": m.jnt_stiffness.copy(), "qpos_spring": m.qpos_spring.copy(),
+                "dof_damping": m.dof_damping.copy(), "rest": self._rest.copy(),
+                "frac": self._frac.copy(), "phi": self._phi.copy(),
+                "rot_corr": self._rot_corr.copy(), "tip1": self._tip1}
+
+    def _set_runtime(self, value: Any) -> None:
+        m = self._model
+        for key in ("body_pos", "flex_bending", "eq_data", "eq_active0", "jnt_stiffness",
+                    "qpos_spring", "dof_damping"):
+            getattr(m, key)[...] = value[key]
+        self._rest = value["rest"].copy()
+        self._frac = value["frac"].copy()
+        self._phi = value["phi"].copy()
+        self._rot_corr = value["rot_corr"].copy()
+        self._tip1 = float(value["tip1"])
