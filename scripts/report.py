@@ -41,8 +41,9 @@ def _progress(it, desc: str):
         return it
 
 
-def hysteresis_section(out: Path, preset_name: str, quick: bool) -> dict:
-    """theta(L) vs theta0: all equilibrium branches and the followed 0 -> 360 -> 0 deg path."""
+def hysteresis_section(out: Path, preset_name: str, quick: bool, mujoco_trace=None) -> dict:
+    """theta(L) vs theta0: all equilibrium branches, the followed 0 -> 360 -> 0 deg path, and
+    the MuJoCo model driven along the same path (``mujoco_trace`` = (theta0, theta_L, snaps))."""
     preset = presets.get(preset_name)
     robot, beta = preset.robot, preset.beta()
     if robot.n != 2:
@@ -74,6 +75,13 @@ def hysteresis_section(out: Path, preset_name: str, quick: bool) -> dict:
         ax.annotate("", xy=(t, report_paper.theta_tip(s.after)),
                     xytext=(t, report_paper.theta_tip(s.before)),
                     arrowprops={"arrowstyle": "->", "color": "C1"})
+    numbers_extra = {}
+    if mujoco_trace is not None:
+        mth0, mthl, msnaps = mujoco_trace
+        ax.plot(mth0, mthl, "-", color="C2", lw=2.0, alpha=0.5, label="MuJoCo, driven slowly")
+        for t in msnaps:
+            ax.axvline(t, color="C2", lw=0.6, ls=":")
+        numbers_extra = {"mujoco_snaps_deg": msnaps}
     ax.set_xlabel("theta0 = alpha_2 - alpha_1 [deg]")
     ax.set_ylabel("theta(L) at the outer tube's tip [deg]")
     ax.set_title(f"{preset_name}: equilibrium branches, snapping (arrows) and hysteresis")
@@ -87,9 +95,12 @@ def hysteresis_section(out: Path, preset_name: str, quick: bool) -> dict:
     return {"title": "Snapping and hysteresis (Section 4.3)", "images": ["hysteresis.png"],
             "tables": [(["event", "theta0 at fold", "theta_L before [deg]",
                          "theta_L after [deg]", "energy released [mJ]"], rows)],
-            "text": f"Solver continuation: {fr.message}.",
+            "text": f"Solver continuation: {fr.message}. MuJoCo snaps (dotted green lines): "
+            f"{', '.join(f'{t:.2f}' for t in numbers_extra.get('mujoco_snaps_deg', [])) or '-'}"
+            " deg.",
             "numbers": {"snaps_deg": snaps,
-                        "energy_released_J": [s.energy_released for s in fr.snaps]}}
+                        "energy_released_J": [s.energy_released for s in fr.snaps],
+                        **numbers_extra}}
 
 
 def write_html(out: Path, title: str, sections: list[dict], summary: list[list[str]]) -> None:
@@ -137,6 +148,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="robot preset (default %(default)s)")
     ap.add_argument("--out", default="report", help="output folder (default %(default)s)")
     ap.add_argument("--quick", action="store_true", help="coarser sweeps (about 2 minutes)")
+    ap.add_argument("--segments", type=int, default=40,
+                    help="MuJoCo segments per tube for the shape comparisons (default 40)")
+    ap.add_argument("--snap-segments", type=int, default=20,
+                    help="MuJoCo segments per tube for the slow snapping sweep (default 20)")
+    ap.add_argument("--backend", default="flex", help="MuJoCo backend (default flex)")
+    ap.add_argument("--no-mujoco", action="store_true", help="solver sections only")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,11 +169,41 @@ def main(argv: list[str] | None = None) -> int:
         sections.append(sec)
         return sec
 
-    run("hysteresis", hysteresis_section, out, args.preset, args.quick)
+    use_mj = not args.no_mujoco
+    trace = None
+    mj_tips = None
+    robot = presets.get(args.preset).robot
+    if use_mj:
+        import report_mujoco
+
+        run("mujoco shapes", report_mujoco.shapes_section, out, args.preset, args.segments,
+            args.quick)
+        if args.preset != "three_tube":
+            run("mujoco telescoping", report_mujoco.telescoping_section, out, args.segments,
+                args.quick)
+        run("mujoco convergence", report_mujoco.convergence_section, out, args.quick)
+        if robot.n == 2:
+            t = time.perf_counter()
+            print("[report] mujoco snapping sweep ...", flush=True)
+            frames: list = []
+            trace = report_mujoco.snap_trace(robot, args.snap_segments, args.quick,
+                                             renderer=report_mujoco.frame_grabber(robot),
+                                             frames=frames)
+            report_mujoco.write_gif(out / "snap.gif", frames)
+            timings["mujoco snapping sweep"] = time.perf_counter() - t
+        t = time.perf_counter()
+        print("[report] mujoco table 2 inputs ...", flush=True)
+        mj_tips = report_mujoco.table2_tips(args.quick, args.segments)
+        timings["mujoco table 2 inputs"] = time.perf_counter() - t
+    hyst = run("hysteresis", hysteresis_section, out, args.preset, args.quick, trace)
+    if trace is not None:
+        hyst["images"].append("snap.gif")
     run("paper fig 3-5", report_paper.fig3_fig4_fig5, out)
     run("paper fig 6", report_paper.fig6, out, args.quick)
-    run("paper section 5", report_paper.table2_models, out, args.quick)
+    run("paper section 5", report_paper.table2_models, out, args.quick, mj_tips)
     run("paper fig 13", report_paper.fig13, out)
+    if use_mj:
+        run("renders", report_mujoco.renders_section, out, args.segments, args.quick)
 
     numbers = {"preset": args.preset, "quick": args.quick, "timings_s": timings,
                "sections": {s["title"]: s.get("numbers", {}) for s in sections}}

@@ -95,6 +95,21 @@ class SolveResult:
     translations: NDArray[np.float64]
     tip_index: NDArray[np.int64]
 
+    def positions_at(self, s: ArrayLike) -> NDArray[np.float64]:
+        """Backbone positions [m] at arc lengths ``s`` (k,) [m], shape (k, 3).
+
+        Cubic Hermite interpolation between nodes with the tangents as derivatives: error
+        O(h^4 kappa^3), far below linear interpolation's h^2 kappa / 8.
+        """
+        q = np.clip(np.atleast_1d(np.asarray(s, dtype=float)), self.s[0], self.s[-1])
+        k = np.clip(np.searchsorted(self.s, q, side="right") - 1, 0, self.s.size - 2)
+        h = self.s[k + 1] - self.s[k]
+        t = ((q - self.s[k]) / h)[:, None]
+        p0, p1 = self.positions[k], self.positions[k + 1]
+        m0, m1 = self.frames[k, :, 2] * h[:, None], self.frames[k + 1, :, 2] * h[:, None]
+        return ((2 * t**3 - 3 * t**2 + 1) * p0 + (t**3 - 2 * t**2 + t) * m0
+                + (-2 * t**3 + 3 * t**2) * p1 + (t**3 - t**2) * m1)
+
     @property
     def relative_twist(self) -> NDArray[np.float64]:
         """(n, m) theta_i(s) = psi_i - psi_1 [rad] (the paper's theta, eq. 7)."""

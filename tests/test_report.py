@@ -32,7 +32,8 @@ def test_quick_report(tmp_path):
     index = (out / "index.html").read_text()
     numbers = json.loads((out / "numbers.json").read_text())
     for img in ("hysteresis.png", "paper_fig3_4_5.png", "paper_fig6.png", "table2_models.png",
-                "paper_fig13.png"):
+                "paper_fig13.png", "mujoco_shapes_table1.png", "mujoco_convergence.png",
+                "render_table1_0.png", "snap.gif"):
         assert (out / img).stat().st_size > 10_000, img
         assert img in index
     assert _finite(numbers)
@@ -40,5 +41,14 @@ def test_quick_report(tmp_path):
     hyst = secs["Snapping and hysteresis (Section 4.3)"]
     # the default robot is the Table 1 pair: folds at 192.29 and 360 - 192.29 deg
     assert [round(v, 2) for v in hyst["snaps_deg"]] == [192.29, 167.71]
-    assert secs["Paper Section 5: the three models on the Table 2 experiment inputs"][
-        "failed"] == []
+    sec5 = secs["Paper Section 5: the three models on the Table 2 experiment inputs"]
+    assert sec5["failed"] == [] and sec5["reference"] == "MuJoCo"
+    # the MuJoCo numbers of the run (issue #3 targets at 40 segments: 0.1 mm, 0.1 deg)
+    shapes = secs["MuJoCo (40 segments) vs solver: table1"]
+    assert max(shapes["tip_error_mm"]) < 0.1 and max(shapes["theta_error_deg"]) < 0.1
+    assert secs["MuJoCo convergence and cost (Table 1 pair, theta0 = 60 deg)"]["order"] > 1.5
+    # --quick drives the wire in 1 deg increments of 40 steps: the model lags the quasi-static
+    # fold by a few degrees, and snaps once on the way up and once on the way down
+    msnaps = hyst["mujoco_snaps_deg"]
+    assert len(msnaps) == 2
+    assert abs(msnaps[0] - 192.29) < 5.0 and abs(msnaps[1] - 167.71) < 5.0

@@ -228,3 +228,15 @@ def test_failed_solve_reports_and_returns_no_shape(table1):
     assert not res.success and res.status == 1
     assert "maximum" in res.message
     assert np.all(np.isnan(res.positions)) and np.all(np.isnan(res.tip_position))
+
+
+def test_positions_at_is_fourth_order_dense_output():
+    p = presets.get("three_tube")
+    coarse = solve(p.robot, [0.3, 2.0, -1.0], p.beta(), max_step=4e-3)
+    fine = solve(p.robot, [0.3, 2.0, -1.0], p.beta(), max_step=1e-4)
+    q = np.linspace(0.0, coarse.s[-1], 997)
+    err = np.abs(coarse.positions_at(q) - fine.positions_at(q)).max()
+    # Hermite error ~ h^4 kappa^3 / 384 ~ 1e-13 m at h = 4 mm, kappa = 8 1/m; linear
+    # interpolation would be h^2 kappa / 8 = 1.7e-5 m
+    assert err < 1e-9
+    assert np.allclose(coarse.positions_at(coarse.s), coarse.positions, atol=1e-15)

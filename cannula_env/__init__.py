@@ -1,0 +1,40 @@
+"""Gymnasium environments for concentric-tube continuum robots.
+
+Importing the package registers (``gym.make("cannula_env/<id>")``):
+
+* ``cannula_env/CannulaReach-v0``: Box observation (:class:`CannulaReachEnv`).
+* ``cannula_env/CannulaReachGoal-v0``: Dict observation for HER (:class:`CannulaReachGoalEnv`).
+
+Both take the keyword arguments of :class:`EnvConfig`; ``dynamics="solver"`` uses the
+equilibrium solver with branch following, ``dynamics="mujoco"`` the MuJoCo rod model.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from .actuation import ActuationLimits, LimitReport
+from .config import Curriculum, EnvConfig
+from .dynamics import Dynamics, DynamicsError, MujocoDynamics, SolverDynamics, StepResult
+from .reach import CannulaReachEnv, CannulaReachGoalEnv
+
+__all__ = ["CannulaReachEnv", "CannulaReachGoalEnv", "EnvConfig", "Curriculum",
+           "ActuationLimits", "LimitReport", "Dynamics", "DynamicsError", "SolverDynamics",
+           "MujocoDynamics", "StepResult", "ENV_IDS", "MAX_EPISODE_STEPS"]
+
+#: Default time limit of the registered envs (``gym.make(..., max_episode_steps=...)``).
+MAX_EPISODE_STEPS = 100
+ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0")
+
+
+def _register() -> None:
+    entries = {
+        ENV_IDS[0]: "cannula_env.reach:CannulaReachEnv",
+        ENV_IDS[1]: "cannula_env.reach:CannulaReachGoalEnv",
+    }
+    for env_id, entry in entries.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, max_episode_steps=MAX_EPISODE_STEPS)
+
+
+_register()

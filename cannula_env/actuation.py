@@ -1,0 +1,230 @@
+"""Actuation limits: the box limits of each tube and the nesting constraints between tubes.
+
+Translations beta_i [m] (innermost first) must satisfy, besides the per-tube box
+``low_i <= beta_i <= high_i`` (within the robot's own range ``-L_i <= beta_i <= 0``):
+
+* ``beta_i <= beta_{i+1}``: an inner tube's base lies behind the next tube's base;
+* ``beta_i + L_i >= beta_{i+1} + L_{i+1}``: an inner tube's tip lies beyond the next tube's tip.
+
+(With these, ``beta_i + L_i >= 0`` for every tube follows from the outermost one.) Rotations are
+unlimited unless a box is given.
+
+A commanded move is enforced by stopping each tube at the first limit it would cross: tubes are
+updated innermost first, each clipped to the interval its box and its (current) neighbours allow.
+No tube moves that was not commanded to, the result is always valid, and every limit that stopped
+a tube is reported (:class:`LimitReport`), never silently ignored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver import Robot
+
+__all__ = ["ActuationLimits", "LimitReport"]
+
+
+@dataclass(frozen=True, eq=False)
+class LimitReport:
+    """Which limits stopped a commanded move.
+
+    Attributes
+    ----------
+    hit : (2n,) bool
+        Per action component (rotations then translations, innermost first): the applied
+        increment differs from the commanded one.
+    messages : tuple of str
+        One line per limited component, naming the tube and the limit.
+    """
+
+    hit: NDArray[np.bool_]
+    messages: tuple[str, ...]
+
+    @property
+    def any(self) -> bool:
+        return bool(self.hit.any())
+
+
+class ActuationLimits:
+    """Box and nesting limits of one robot's actuation.
+
+    Parameters
+    ----------
+    robot : Robot
+    rotation_limits : None, [low, high], or (n, 2) [rad]
+    translation_limits : None or (n, 2) [m] (intersected with ``[-L_i, 0]``)
+    min_extension : float
+        Every tube's tip stays at least this far beyond the exit [m] (it suffices to impose it on
+        the outermost tube; the nesting does the rest). The solver has no solution with a tip
+        exactly at the exit.
+    """
+
+    def __init__(self, robot: Robot, rotation_limits: ArrayLike | None = None,
+                 translation_limits: ArrayLike | None = None, min_extension: float = 1e-3):
+        n = robot.n
+        self.n = n
+        self.lengths = robot.lengths.astype(float)
+        self._unlimited_rotation = rotation_limits is None
+        if rotation_limits is None:
+            self.rot_low = np.full(n, -np.inf)
+            self.rot_high = np.full(n, np.inf)
+        else:
+            rl = np.asarray(rotation_limits, dtype=float)
+            if rl.shape == (2,):
+                rl = np.tile(rl, (n, 1))
+            if rl.shape != (n, 2) or np.any(rl[:, 0] > rl[:, 1]):
+                raise ValueError(f"rotation_limits must be [low, high] or {n} such pairs [rad], "
+                                 f"got {rotation_limits!r}")
+            self.rot_low, self.rot_high = rl[:, 0].copy(), rl[:, 1].copy()
+        low, high = -self.lengths, np.zeros(n)
+        low[-1] = min(0.0, -self.lengths[-1] + float(min_extension))
+        self.min_extension = float(min_extension)
+        if translation_limits is not None:
+            tl = np.asarray(translation_limits, dtype=float)
+            if tl.shape != (n, 2) or np.any(tl[:, 0] > tl[:, 1]):
+                raise ValueError(f"translation_limits must be {n} [low, high] pairs [m] "
+                                 f"(innermost first), got {translation_limits!r}")
+            low, high = np.maximum(low, tl[:, 0]), np.minimum(high, tl[:, 1])
+            if np.any(low > high):
+                i = int(np.argmax(low > high))
+                raise ValueError(f"translation_limits[{i}] = {tl[i].tolist()} m does not meet "
+                                 f"tube {i}'s range [{low[i]!r}, 0] m")
+        self._unlimited_rotation = bool(np.all(np.isinf(self.rot_low))
+                                        and np.all(np.isinf(self.rot_high)))
+        self.trans_low, self.trans_high = low, high
+
+    # ------------------------------------------------------------------ checks
+    def violations(self, rotations: ArrayLike, translations: ArrayLike, eps: float = 1e-12
+                   ) -> list[str]:
+        """Human-readable list of the limits an actuation breaks (empty if valid)."""
+        a = np.asarray(rotations, float)
+        b = np.asarray(translations, float)
+        L = self.lengths
+        out = []
+        for i in range(self.n):
+            if not self.rot_low[i] - eps <= a[i] <= self.rot_high[i] + eps:
+                out.append(f"rotations[{i}] = {a[i]:.6g} rad outside "
+                           f"[{self.rot_low[i]:.6g}, {self.rot_high[i]:.6g}]")
+            if not self.trans_low[i] - eps <= b[i] <= self.trans_high[i] + eps:
+                out.append(f"translations[{i}] = {b[i]:.6g} m outside "
+                           f"[{self.trans_low[i]:.6g}, {self.trans_high[i]:.6g}]")
+        for i in range(self.n - 1):
+            if b[i] > b[i + 1] + eps:
+                out.append(f"tube {i} base ahead of tube {i + 1} base")
+            if b[i] + L[i] < b[i + 1] + L[i + 1] - eps:
+                out.append(f"tube {i} tip behind tube {i + 1} tip")
+        return out
+
+    def _within(self, a: NDArray, b: NDArray) -> bool:
+        if not self._unlimited_rotation and (np.any(a < self.rot_low) or
+                                             np.any(a > self.rot_high)):
+            return False
+        if np.any(b < self.trans_low) or np.any(b > self.trans_high):
+            return False
+        tips = b + self.lengths
+        return bool(np.all(b[:-1] <= b[1:]) and np.all(tips[:-1] >= tips[1:]))
+
+    def is_valid(self, rotations: ArrayLike, translations: ArrayLike) -> bool:
+        return not self.violations(rotations, translations)
+
+    # ------------------------------------------------------------------ moves
+    def interval(self, i: int, b: NDArray[np.float64]) -> tuple[float, float, str, str]:
+        """Allowed [low, high] for beta_i given the other tubes' current values, with the names
+        of the binding lower and upper limits."""
+        L = self.lengths
+        lo, lo_name = self.trans_low[i], f"tube {i} translation limit {self.trans_low[i]:.6g} m"
+        hi, hi_name = self.trans_high[i], f"tube {i} translation limit {self.trans_high[i]:.6g} m"
+        if i > 0:
+            c = b[i - 1]  # inner base must stay behind ours: beta_i >= beta_{i-1}
+            if c > lo:
+                lo, lo_name = c, f"tube {i - 1} base (tube {i} base cannot pass behind it)"
+            c = b[i - 1] + L[i - 1] - L[i]  # inner tip must stay beyond ours
+            if c < hi:
+                hi, hi_name = c, f"tube {i - 1} tip (tube {i} tip cannot pass beyond it)"
+        if i < self.n - 1:
+            c = b[i + 1]
+            if c < hi:
+                hi, hi_name = c, f"tube {i + 1} base (tube {i} base cannot pass ahead of it)"
+            c = b[i + 1] + L[i + 1] - L[i]
+            if c > lo:
+                lo, lo_name = c, f"tube {i + 1} tip (tube {i} tip cannot retract behind it)"
+        return lo, hi, lo_name, hi_name
+
+    def apply(self, rotations: ArrayLike, translations: ArrayLike, d_rotations: ArrayLike,
+              d_translations: ArrayLike) -> tuple[NDArray, NDArray, LimitReport]:
+        """Move from a valid actuation by the commanded increments, stopping at limits.
+
+        Returns (rotations, translations, report); the result is valid.
+        """
+        n = self.n
+        a = np.asarray(rotations, float) + np.asarray(d_rotations, float)
+        b = np.array(translations, dtype=float)
+        db = np.asarray(d_translations, float)
+        hit = np.zeros(2 * n, dtype=bool)
+        target = b + db
+        if self._within(a, target):  # the common case: nothing to enforce
+            return a, target, LimitReport(hit=hit, messages=())
+        msgs: list[str] = []
+        ac = a if self._unlimited_rotation else np.clip(a, self.rot_low, self.rot_high)
+        for i in np.flatnonzero(ac != a):
+            hit[i] = True
+            side = "upper" if a[i] > ac[i] else "lower"
+            msgs.append(f"rotations[{i}] stopped at its {side} limit {ac[i]:.6g} rad")
+        for i in range(n):
+            want = b[i] + db[i]
+            lo, hi, lo_name, hi_name = self.interval(i, b)
+            # the current value is valid, so the interval contains it (up to rounding)
+            lo, hi = min(lo, b[i]), max(hi, b[i])
+            if want < lo:
+                b[i] = lo
+                hit[n + i] = True
+                msgs.append(f"translations[{i}] stopped at {lo:.6g} m by {lo_name}")
+            elif want > hi:
+                b[i] = hi
+                hit[n + i] = True
+                msgs.append(f"translations[{i}] stopped at {hi:.6g} m by {hi_name}")
+            else:
+                b[i] = want
+        return ac, b, LimitReport(hit=hit, messages=tuple(msgs))
+
+    # ------------------------------------------------------------------ sampling
+    def sample(self, rng: np.random.Generator, count: int | None = None,
+               rotation_range: float = np.pi) -> tuple[NDArray, NDArray]:
+        """Uniform random valid actuations.
+
+        Rotations uniform in the rotation box (or [-rotation_range, rotation_range] where it is
+        unlimited); translations uniform over the valid set (rejection from the box).
+
+        Returns (rotations, translations) of shape (n,) or (count, n).
+        """
+        k = 1 if count is None else int(count)
+        lo = np.where(np.isfinite(self.rot_low), self.rot_low, -rotation_range)
+        hi = np.where(np.isfinite(self.rot_high), self.rot_high, rotation_range)
+        rot = rng.uniform(lo, hi, (k, self.n))
+        out = np.empty((k, self.n))
+        got = 0
+        for _ in range(200):
+            cand = rng.uniform(self.trans_low, self.trans_high, (max(64, 4 * k), self.n))
+            L = self.lengths
+            ok = np.ones(len(cand), dtype=bool)
+            for i in range(self.n - 1):
+                ok &= cand[:, i] <= cand[:, i + 1]
+                ok &= cand[:, i] + L[i] >= cand[:, i + 1] + L[i + 1]
+            good = cand[ok][: k - got]
+            out[got:got + len(good)] = good
+            got += len(good)
+            if got == k:
+                break
+        else:
+            raise ValueError("the translation limits leave (almost) no valid actuation: "
+                             f"low {self.trans_low.tolist()} m, high {self.trans_high.tolist()} m")
+        if count is None:
+            return rot[0], out[0]
+        return rot, out
+
+    def translation_box(self) -> tuple[NDArray, NDArray]:
+        """(low, high) per-tube translation box [m]."""
+        return self.trans_low.copy(), self.trans_high.copy()

@@ -1,0 +1,304 @@
+"""Configuration of the reaching environments: one frozen, keyword-only dataclass.
+
+Every field is JSON-serialisable (numbers, strings, lists, dicts, None), so the environments can be
+registered and created with ``gym.make("cannula_env/CannulaReach-v0", **kwargs)``, pickled for
+subprocess vector envs and written to a run folder. Validation names the field and its range.
+Lengths are in metres, angles in radians.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = ["EnvConfig", "Curriculum", "DR_KEYS", "DYNAMICS", "REWARD_TYPES", "INITIAL_STATES",
+           "GOAL_SAMPLING", "STABILITY_TESTS"]
+
+DYNAMICS = ("mujoco", "solver")
+REWARD_TYPES = ("dense", "sparse")
+INITIAL_STATES = ("random", "fixed")
+GOAL_SAMPLING = ("workspace", "fixed")
+STABILITY_TESTS = ("det", "full")
+#: Tube parameters that domain randomisation may scale (relative half-widths).
+DR_KEYS = ("youngs_modulus", "shear_modulus", "precurvature")
+CURRICULUM_SCHEDULES = ("linear", "exponential")
+
+
+def _finite(name: str, v: Any, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False, unit: str = "") -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number{unit}, got {v!r}") from None
+    bad = not math.isfinite(x)
+    if lo is not None:
+        bad = bad or (x <= lo if lo_open else x < lo)
+    if hi is not None:
+        bad = bad or x > hi
+    if bad:
+        left = "(" if lo_open else "["
+        rng = f"{left}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        raise ValueError(f"{name} must be a finite number in {rng}{unit}, got {v!r}")
+    return x
+
+
+@dataclass(frozen=True, kw_only=True)
+class Curriculum:
+    """Tolerance curriculum: the success tolerance shrinks from ``start`` to ``end``.
+
+    Parameters
+    ----------
+    start : float
+        Tolerance at step 0 [m] (e.g. 0.02).
+    end : float
+        Final tolerance [m] (e.g. 0.001), 0 < end <= start.
+    steps : int
+        Environment steps (counted by each env instance, across episodes) over which the tolerance
+        goes from ``start`` to ``end``; constant ``end`` afterwards.
+    schedule : {"linear", "exponential"}
+        Linear or geometric interpolation.
+    """
+
+    start: float = 0.02
+    end: float = 0.001
+    steps: int = 200_000
+    schedule: str = "exponential"
+
+    def __post_init__(self) -> None:
+        _finite("tolerance_curriculum.start", self.start, 0.0, lo_open=True, unit=" [m]")
+        _finite("tolerance_curriculum.end", self.end, 0.0, float(self.start), lo_open=True,
+                unit=" [m]")
+        if not isinstance(self.steps, int) or isinstance(self.steps, bool) or self.steps < 1:
+            raise ValueError(f"tolerance_curriculum.steps must be an int >= 1, got {self.steps!r}")
+        if self.schedule not in CURRICULUM_SCHEDULES:
+            raise ValueError(f"tolerance_curriculum.schedule must be one of "
+                             f"{CURRICULUM_SCHEDULES}, got {self.schedule!r}")
+
+    def tolerance(self, step: int) -> float:
+        """Tolerance [m] after ``step`` environment steps."""
+        f = min(1.0, max(0.0, step / self.steps))
+        if self.schedule == "linear":
+            return self.start + f * (self.end - self.start)
+        return self.start * (self.end / self.start) ** f
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvConfig:
+    """Options of ``CannulaReach-v0`` and ``CannulaReachGoal-v0`` (see the env docstrings).
+
+    Robot and dynamics
+        robot : preset name (``solver.presets.NAMES``), default ``"three_tube"``.
+        robot_file : path of a JSON robot file (overrides ``robot``; see
+            :func:`cannula_env.robots.load_robot_file`).
+        dynamics : ``"mujoco"`` (MuJoCo rod model) or ``"solver"`` (quasi-static equilibria with
+            branch following).
+        segments_per_tube : MuJoCo rod resolution (segments over the longest exposed length),
+            >= 4.
+        mujoco_max_substeps : mj_step budget per env step for the rod to settle (if it has not,
+            ``info["dynamics_settled"]`` is False).
+        mujoco_options : extra ``models.ModelOptions`` fields (e.g. ``{"timestep": 0.002}``).
+        solver_max_step : solver integration step [m] (solver dynamics and goal sampling);
+            None (default): the solver's default for the robot (``solver.problem.auto_step``,
+            ~1e-8 m tip error); 0.01 m stays within 1 um of it and is faster.
+        solver_tolerance : Newton tolerance on the proximal residual [rad].
+        solver_stability : ``"det"`` (sign of the Jacobian determinant along the followed branch)
+            or ``"full"`` (the solver's conjugate-point test every step; slower).
+    Actions and limits
+        max_rotation_step : largest rotation increment per step [rad] (action 1 maps to it).
+        max_translation_step : largest translation increment per step [m].
+        rotation_limits : None (unlimited) or [low, high] for every tube, or one pair per tube
+            [rad].
+        translation_limits : None (the robot's own range, -L_i <= beta_i <= 0) or one [low, high]
+            pair per tube [m], intersected with it. Nesting constraints always apply.
+        min_tube_extension : every tube's tip stays at least this far beyond the exit [m].
+    Episodes and goals
+        initial_state : ``"random"`` (a random valid actuation each reset) or ``"fixed"``.
+        initial_rotations : (n,) start rotations [rad] for ``"fixed"`` (default zeros).
+        initial_translations : preset translation-set name or (n,) start translations [m]
+            (default: the preset's default set).
+        goal_sampling : ``"workspace"`` (tip of a random valid actuation) or ``"fixed"``.
+        goal : (3,) goal [m] for ``goal_sampling="fixed"``.
+        goal_tolerance : success distance [m] (default 1 mm).
+        tolerance_curriculum : None or a dict of :class:`Curriculum` fields.
+        terminate_on_success : end the episode (terminated) when the tip is within tolerance.
+    Reward
+        reward_type : ``"dense"`` or ``"sparse"``.
+        reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
+        reward_ctrl_weight : weight of the squared action norm.
+        reward_success_bonus : added when within tolerance.
+        snap_penalty : subtracted per snap event.
+        limit_penalty : subtracted when an action was limited by the actuation constraints.
+    Noise and domain randomisation
+        observation_noise_tip : std of Gaussian noise on the observed tip position [m].
+        observation_noise_rotation, observation_noise_translation : std of noise on the observed
+            actuation [rad], [m].
+        actuation_noise_rotation, actuation_noise_translation : std of the execution error of
+            each increment [rad], [m] (the robot really moves by the perturbed amount).
+        domain_randomization : {parameter: relative half-width} for parameters in ``DR_KEYS``,
+            each tube's value scaled by U(1 - w, 1 + w) at every reset.
+    Rendering
+        render_width, render_height : rgb_array size [px].
+    """
+
+    robot: str = "three_tube"
+    robot_file: str | None = None
+    dynamics: str = "mujoco"
+    segments_per_tube: int = 20
+    mujoco_max_substeps: int = 60
+    mujoco_options: dict = field(default_factory=dict)
+    solver_max_step: float | None = None
+    solver_tolerance: float = 1e-9
+    solver_stability: str = "det"
+    max_rotation_step: float = 0.1
+    max_translation_step: float = 2e-3
+    rotation_limits: Any = None
+    translation_limits: Any = None
+    min_tube_extension: float = 1e-3
+    initial_state: str = "random"
+    initial_rotations: Any = None
+    initial_translations: Any = "default"
+    goal_sampling: str = "workspace"
+    goal: Any = None
+    goal_tolerance: float = 1e-3
+    tolerance_curriculum: Any = None
+    terminate_on_success: bool = False
+    reward_type: str = "dense"
+    reward_dist_weight: float = 100.0
+    reward_ctrl_weight: float = 0.0
+    reward_success_bonus: float = 0.0
+    snap_penalty: float = 0.0
+    limit_penalty: float = 0.0
+    observation_noise_tip: float = 0.0
+    observation_noise_rotation: float = 0.0
+    observation_noise_translation: float = 0.0
+    actuation_noise_rotation: float = 0.0
+    actuation_noise_translation: float = 0.0
+    domain_randomization: dict = field(default_factory=dict)
+    render_width: int = 480
+    render_height: int = 480
+
+    def __post_init__(self) -> None:
+        from solver import presets
+
+        if self.robot_file is None and self.robot not in presets.NAMES:
+            raise ValueError(f"robot must be one of {presets.NAMES} (or give robot_file), "
+                             f"got {self.robot!r}")
+        if self.robot_file is not None and not isinstance(self.robot_file, str):
+            raise ValueError(f"robot_file must be a path string, got {self.robot_file!r}")
+        self._choice("dynamics", DYNAMICS)
+        self._choice("solver_stability", STABILITY_TESTS)
+        self._choice("initial_state", INITIAL_STATES)
+        self._choice("goal_sampling", GOAL_SAMPLING)
+        self._choice("reward_type", REWARD_TYPES)
+        for name, low in (("segments_per_tube", 4), ("mujoco_max_substeps", 1),
+                          ("render_width", 16), ("render_height", 16)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < low:
+                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
+        if self.solver_max_step is not None:
+            _finite("solver_max_step", self.solver_max_step, 0.0, 0.05, lo_open=True,
+                    unit=" [m]")
+        _finite("solver_tolerance", self.solver_tolerance, 0.0, 1e-4, lo_open=True, unit=" [rad]")
+        _finite("max_rotation_step", self.max_rotation_step, 0.0, math.pi, lo_open=True,
+                unit=" [rad]")
+        _finite("max_translation_step", self.max_translation_step, 0.0, 0.05, lo_open=True,
+                unit=" [m]")
+        _finite("min_tube_extension", self.min_tube_extension, 0.0, 0.1, unit=" [m]")
+        _finite("goal_tolerance", self.goal_tolerance, 0.0, 1.0, lo_open=True, unit=" [m]")
+        for name in ("reward_dist_weight", "reward_ctrl_weight", "reward_success_bonus",
+                     "snap_penalty", "limit_penalty"):
+            _finite(name, getattr(self, name), 0.0)
+        for name in ("observation_noise_tip", "observation_noise_translation",
+                     "actuation_noise_translation"):
+            _finite(name, getattr(self, name), 0.0, 0.05, unit=" [m]")
+        for name in ("observation_noise_rotation", "actuation_noise_rotation"):
+            _finite(name, getattr(self, name), 0.0, math.pi, unit=" [rad]")
+        if not isinstance(self.terminate_on_success, bool):
+            raise ValueError(f"terminate_on_success must be a bool, got "
+                             f"{self.terminate_on_success!r}")
+        if self.goal_sampling == "fixed":
+            self._vector("goal", self.goal, 3, " [m]")
+        elif self.goal is not None:
+            raise ValueError("goal is only used with goal_sampling='fixed'; got goal="
+                             f"{self.goal!r} with goal_sampling={self.goal_sampling!r}")
+        if self.initial_rotations is not None:
+            self._vector("initial_rotations", self.initial_rotations, None, " [rad]")
+        if not isinstance(self.initial_translations, str):
+            self._vector("initial_translations", self.initial_translations, None, " [m]")
+        if self.rotation_limits is not None:
+            self._pairs("rotation_limits", self.rotation_limits, " [rad]")
+        if self.translation_limits is not None:
+            self._pairs("translation_limits", self.translation_limits, " [m]", per_tube=True)
+        if not isinstance(self.mujoco_options, dict):
+            raise ValueError(f"mujoco_options must be a dict of models.ModelOptions fields, got "
+                             f"{self.mujoco_options!r}")
+        if not isinstance(self.domain_randomization, dict):
+            raise ValueError("domain_randomization must be a dict {parameter: relative "
+                             f"half-width}}, got {self.domain_randomization!r}")
+        for k, v in self.domain_randomization.items():
+            if k not in DR_KEYS:
+                raise ValueError(f"domain_randomization key {k!r} unknown; choose from {DR_KEYS}")
+            _finite(f"domain_randomization[{k!r}]", v, 0.0, 0.9)
+        if self.tolerance_curriculum is not None:
+            cur = self.tolerance_curriculum
+            if isinstance(cur, Curriculum):
+                cur = dataclasses.asdict(cur)
+            if not isinstance(cur, dict):
+                raise ValueError("tolerance_curriculum must be None or a dict with keys "
+                                 f"start, end, steps, schedule; got {cur!r}")
+            unknown = set(cur) - {f.name for f in dataclasses.fields(Curriculum)}
+            if unknown:
+                raise ValueError(f"tolerance_curriculum has unknown keys {sorted(unknown)}")
+            Curriculum(**cur)  # validates
+            object.__setattr__(self, "tolerance_curriculum", dict(cur))
+
+    def _choice(self, name: str, options: tuple[str, ...]) -> None:
+        v = getattr(self, name)
+        if v not in options:
+            raise ValueError(f"{name} must be one of {options}, got {v!r}")
+
+    @staticmethod
+    def _vector(name: str, v: Any, size: int | None, unit: str) -> None:
+        try:
+            vals = [float(x) for x in v]
+        except TypeError:
+            raise ValueError(f"{name} must be a list of numbers{unit}, got {v!r}") from None
+        if size is not None and len(vals) != size:
+            raise ValueError(f"{name} must have {size} entries{unit}, got {v!r}")
+        if not all(math.isfinite(x) for x in vals):
+            raise ValueError(f"{name} must be finite{unit}, got {v!r}")
+
+    @staticmethod
+    def _pairs(name: str, v: Any, unit: str, per_tube: bool = False) -> None:
+        try:
+            arr = [[float(x) for x in p] for p in v] if not _is_pair(v) else [[float(x)
+                                                                               for x in v]]
+        except TypeError:
+            raise ValueError(f"{name} must be [low, high] or a list of [low, high] pairs{unit}, "
+                             f"got {v!r}") from None
+        if per_tube and _is_pair(v):
+            raise ValueError(f"{name} must be one [low, high] pair per tube{unit}, got {v!r}")
+        for p in arr:
+            if len(p) != 2 or not all(math.isfinite(x) for x in p) or p[0] > p[1]:
+                raise ValueError(f"{name} entries must be finite [low, high] with low <= high"
+                                 f"{unit}, got {v!r}")
+
+    @property
+    def curriculum(self) -> Curriculum | None:
+        """The tolerance curriculum, or None."""
+        if self.tolerance_curriculum is None:
+            return None
+        return Curriculum(**self.tolerance_curriculum)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable keyword arguments that recreate this config."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def _is_pair(v: Any) -> bool:
+    try:
+        return len(v) == 2 and all(isinstance(x, int | float) for x in v)
+    except TypeError:
+        return False

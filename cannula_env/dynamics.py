@@ -1,0 +1,419 @@
+"""Dynamics behind the environments: how the robot responds to a new actuation.
+
+:class:`Dynamics` is the interface the environments use; two implementations:
+
+* :class:`SolverDynamics`: quasi-static. The robot stays on the equilibrium branch it is on
+  (Newton from the previous distal angles, as :func:`solver.track`), and where that branch ends at
+  a fold it snaps to another stable equilibrium (:func:`solver.track` locates the fold and the
+  landing state and reports the elastic energy released).
+* :class:`MujocoDynamics`: the MuJoCo rod model of :mod:`models` (discrete elastic rods), settled
+  after each actuation change.
+
+Both report failures (no stable equilibrium, solver divergence, MuJoCo instability) as a
+:class:`StepResult` with ``ok=False`` and a message, never as NaN shapes.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver import Robot, equilibria, solve, track
+from solver import _kernels as K
+from solver.problem import auto_step, model_code
+
+from . import _fast as F
+
+__all__ = ["Dynamics", "DynamicsError", "StepResult", "SolverDynamics", "MujocoDynamics",
+           "make_dynamics"]
+
+
+class DynamicsError(RuntimeError):
+    """The dynamics cannot place the robot at an actuation (e.g. no stable equilibrium)."""
+
+
+@dataclass(frozen=True, eq=False)
+class StepResult:
+    """Outcome of one :meth:`Dynamics.step`.
+
+    Attributes
+    ----------
+    ok : bool
+        False if the dynamics failed; the state is then unchanged (the previous one).
+    tip_position : (3,) ndarray
+        Innermost tip position [m] after the step (before it if not ``ok``).
+    snaps : int
+        Snap events during the step (the followed branch vanished).
+    energy_released : float
+        Elastic energy released by those snaps [J].
+    message : str
+        Why the step failed ("" if ok).
+    fallback : bool
+        The fast path was rejected and the full branch tracker ran (fold search, snapping).
+    """
+
+    ok: bool
+    tip_position: NDArray[np.float64]
+    snaps: int = 0
+    energy_released: float = 0.0
+    message: str = ""
+    fallback: bool = False
+    details: dict = field(default_factory=dict)
+
+
+class Dynamics(abc.ABC):
+    """Interface between the environments and a robot simulation."""
+
+    name: str = "abstract"
+
+    @abc.abstractmethod
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+        """Place ``robot`` (it may differ from the last one: domain randomisation) at an
+        actuation, in a stable state. Raises :class:`DynamicsError` if there is none."""
+
+    @abc.abstractmethod
+    def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
+        """Move to a new (valid) actuation."""
+
+    @property
+    @abc.abstractmethod
+    def tip_position(self) -> NDArray[np.float64]:
+        """(3,) innermost tip [m] (a copy)."""
+
+    @abc.abstractmethod
+    def tube_polylines(self) -> list[NDArray[np.float64]]:
+        """Per tube (innermost first), the backbone points [m] of its part beyond the exit."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release resources."""
+
+
+class SolverDynamics(Dynamics):
+    """Quasi-static equilibria from the solver, with branch following and snapping.
+
+    Parameters
+    ----------
+    max_step : float, optional
+        Solver integration step [m]; None: the solver's default for the robot
+        (:func:`solver.problem.auto_step`).
+    tol : float
+        Newton tolerance [rad].
+    stability : {"det", "full"}
+        Stability test of the fast path (see :mod:`cannula_env._fast`).
+    model : str
+        Solver model (``"torsion"``: the full torsion model).
+    max_jump : float
+        Largest change of the distal angles accepted by the fast path [rad] (as
+        :func:`solver.track`); beyond it the tracker searches for a fold.
+    """
+
+    name = "solver"
+
+    def __init__(self, *, max_step: float | None = None, tol: float = 1e-9,
+                 stability: str = "det", model: str = "torsion", max_jump: float = 1.0):
+        if stability not in ("det", "full"):
+            raise ValueError(f"stability must be 'det' or 'full', got {stability!r}")
+        self._max_step_option = None if max_step is None else float(max_step)
+        self.max_step = self._max_step_option
+        self.tol, self.model = float(tol), model
+        self.full_stability = stability == "full"
+        self.max_jump = float(max_jump)
+        self._code = model_code(model)
+        self.robot: Robot | None = None
+        self.stats = {"steps": 0, "fallbacks": 0, "snaps": 0, "failures": 0}
+
+    # ------------------------------------------------------------------ setup
+    def _set_robot(self, robot: Robot) -> None:
+        if not robot.all_constant:
+            raise ValueError("SolverDynamics needs constant precurvature (every preset and robot "
+                             "file has it)")
+        self.robot = robot
+        self.max_step = (auto_step(robot) if self._max_step_option is None
+                         else self._max_step_option)
+        self._L = robot.lengths.astype(float)
+        self._S = robot.straight_lengths.astype(float)
+        self._U = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        self._EI = robot.bending_stiffness.astype(float)
+        self._GJ = robot.torsional_stiffness.astype(float)
+
+    def _settle(self, phi, a, b) -> bool:
+        ok, phi, Jg, off, pos, s, present, _det = F.settle_const(
+            np.asarray(phi, float), a, b, self._L, self._S, self._U, self._EI, self._GJ,
+            self._code, self.max_step, 2, self.tol, 50)
+        if not ok or not np.all(np.isfinite(pos)):
+            return False
+        self._store(phi, Jg, off, pos, s, a, b)
+        return True
+
+    def _store(self, phi, Jg, off, pos, s, a, b) -> None:
+        self._phi, self._Jg, self._off = phi, Jg, off
+        self._pos, self._s = pos, s
+        self._a, self._b = np.array(a, float), np.array(b, float)
+
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+        self._set_robot(robot)
+        a = np.asarray(rotations, float)
+        b = np.asarray(translations, float)
+        res = solve(robot, a, b, model=self.model, max_step=self.max_step, tol=self.tol)
+        if not (res.success and res.stable):
+            stable = [e for e in equilibria(robot, a, b, model=self.model, max_step=self.max_step)
+                      if e.stable]
+            if not stable:
+                raise DynamicsError(f"no stable equilibrium at rotations {a.tolist()} rad, "
+                                    f"translations {b.tolist()} m")
+            res = stable[0]
+        if not self._settle(res.distal_angles, a, b):
+            raise DynamicsError(f"could not converge at rotations {a.tolist()} rad, "
+                                f"translations {b.tolist()} m")
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
+        a = np.asarray(rotations, float)
+        b = np.asarray(translations, float)
+        self.stats["steps"] += 1
+        code, phi, Jg, off, pos, s, _present, _det, _its = F.step_const(
+            self._phi, self._Jg, self._off, a, b, self._L, self._S, self._U, self._EI, self._GJ,
+            self._code, self.max_step, 2, self.tol, 50, self.max_jump, self.full_stability)
+        if code == F.STEP_OK and np.all(np.isfinite(pos[-1])):
+            self._store(phi, Jg, off, pos, s, a, b)
+            return StepResult(ok=True, tip_position=pos[-1].copy())
+        return self._slow_step(a, b, code)
+
+    def _slow_step(self, a, b, code) -> StepResult:
+        """Full branch tracking (fold location, snapping) when the fast path was rejected."""
+        self.stats["fallbacks"] += 1
+        try:
+            phi, snaps = track(self.robot, self._phi, a, b, from_rotations=self._a,
+                               from_translations=self._b, model=self.model,
+                               max_step=self.max_step, tol=min(self.tol, 1e-10))
+        except RuntimeError as exc:
+            self.stats["failures"] += 1
+            return StepResult(ok=False, tip_position=self.tip_position,
+                              message=f"solver: {exc}", fallback=True)
+        if not self._settle(phi, a, b):
+            self.stats["failures"] += 1
+            return StepResult(ok=False, tip_position=self.tip_position, fallback=True,
+                              message="solver: Newton did not converge at the landing state")
+        self.stats["snaps"] += len(snaps)
+        energy = float(sum(e.energy_released for e in snaps))
+        details = {"fast_path_code": int(code)}
+        if snaps:
+            details["snap_rotations"] = [e.rotations.tolist() for e in snaps]
+            details["snap_translations"] = [e.translations.tolist() for e in snaps]
+        return StepResult(ok=True, tip_position=self._pos[-1].copy(), snaps=len(snaps),
+                          energy_released=energy, fallback=True, details=details)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def tip_position(self) -> NDArray[np.float64]:
+        return self._pos[-1].copy()
+
+    @property
+    def distal_angles(self) -> NDArray[np.float64]:
+        """(n,) distal twist angles of the current state [rad] (the branch being followed)."""
+        return self._phi.copy()
+
+    @property
+    def actuation(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self._a.copy(), self._b.copy()
+
+    def stable_now(self) -> bool:
+        """Full conjugate-point test of the current state (for checks; not used per step)."""
+        from solver.problem import build_problem
+
+        prob = build_problem(self.robot, self._a, self._b, self.model, self.max_step)
+        stable, _ = K.stability(self._phi, prob.s, prob.present, prob.comp, prob.ustar, prob.EI,
+                                prob.GJ, prob.translations, prob.offset, prob.trans)
+        return bool(stable)
+
+    def tube_polylines(self) -> list[NDArray[np.float64]]:
+        tips = np.maximum(self._b + self._L, 0.0)
+        out = []
+        for t in tips:
+            k = int(np.searchsorted(self._s, t - 1e-12, side="left"))
+            k = min(max(k, 0), self._s.size - 1)
+            out.append(self._pos[: k + 1].copy())
+        return out
+
+
+class MujocoDynamics(Dynamics):
+    """The MuJoCo rod model of :mod:`models` (flex discrete elastic rods), settled each step.
+
+    Each step commands the new actuation (``RodModel.set_actuation``) and runs ``mj_step`` until
+    the rod is static (tip speed and vertex motion below the tolerances for ``patience``
+    consecutive steps) or ``max_substeps`` have run (then ``details["settled"]`` is False: the
+    robot is still moving, as a real one would be). A snap is detected as a jump of a tube's
+    relative distal twist by more than ``snap_twist`` [rad] within one step (the model does not
+    report the elastic energy, so ``energy_released`` is NaN-free 0 with
+    ``details["energy_measured"] = False``). On NaN/Inf or a MuJoCo warning the step fails and the
+    state before it is restored.
+
+    Parameters
+    ----------
+    segments_per_tube : int
+        Rod segments over the longest exposed length (``models.build``).
+    max_exposed_length : float, optional
+        Grid end [m]: the longest innermost exposed length the episode may reach (the env sets
+        it from the translation limits). Default: the whole innermost tube.
+    max_substeps : int
+        mj_step budget per env step.
+    tip_speed_tol, residual_tol : float
+        Settling tolerances [m/s], [m].
+    patience : int
+        Consecutive calm steps needed.
+    reset_substeps : int
+        mj_step budget to settle at reset.
+    snap_twist : float
+        Relative distal twist jump that counts as a snap [rad].
+    model_options : dict, optional
+        Extra :class:`models.ModelOptions` fields (timestep, damping, ...).
+    """
+
+    name = "mujoco"
+
+    def __init__(self, *, segments_per_tube: int = 20, max_exposed_length: float | None = None,
+                 max_substeps: int = 60, tip_speed_tol: float = 1e-4, residual_tol: float = 1e-6,
+                 patience: int = 2, reset_substeps: int = 3000, snap_twist: float = 1.0,
+                 model_options: dict | None = None):
+        try:
+            import models
+        except ImportError as exc:  # pragma: no cover - depends on the installation
+            raise NotImplementedError(
+                "dynamics='mujoco' needs the MuJoCo rod model package `models` and mujoco>=4; "
+                f"import failed ({exc}); use dynamics='solver'") from exc
+        self._models = models
+        self.segments = int(segments_per_tube)
+        self.max_exposed_length = max_exposed_length
+        self.max_substeps, self.reset_substeps = int(max_substeps), int(reset_substeps)
+        self.snap_twist = float(snap_twist)
+        self._settle = models.SettleOptions(tip_speed_tol=tip_speed_tol,
+                                            residual_tol=residual_tol, patience=int(patience),
+                                            max_steps=int(max_substeps))
+        self._model_options = dict(model_options or {})
+        self.robot: Robot | None = None
+        self.rod = None
+        self._cache: dict = {}
+        self.stats = {"steps": 0, "substeps": 0, "unsettled": 0, "snaps": 0, "failures": 0,
+                      "builds": 0}
+
+    # ------------------------------------------------------------------ setup
+    def _build(self, robot: Robot, a, b) -> None:
+        models = self._models
+        smax = self.max_exposed_length
+        if smax is None:
+            smax = float(robot.lengths[0])
+        opts = models.ModelOptions(max_exposed_length=float(smax), **self._model_options)
+        try:
+            rod = models.build(robot, segments_per_tube=self.segments, rotations=a,
+                               translations=b, options=opts)
+        except models.DiscretisationError as exc:
+            raise DynamicsError(f"mujoco: cannot build the model at translations "
+                                f"{np.asarray(b).tolist()} m: {exc}") from exc
+        self.close()
+        self.rod = rod
+        self.robot = robot
+        self.stats["builds"] += 1
+
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+        a = np.asarray(rotations, float)
+        b = np.asarray(translations, float)
+        key = (a.tobytes(), b.tobytes())
+        if self.rod is not None and robot is self.robot:
+            if key in self._cache:  # same robot and start: restore the settled state
+                self.rod.set_state(self._cache[key])
+                self._theta = self._relative_distal()
+                return
+            try:
+                self.rod.set_actuation(a, b)
+                self.rod.reset()  # restart from the torsion-free shape at this actuation
+            except (ValueError, AttributeError):
+                self._build(robot, a, b)
+        else:
+            self._build(robot, a, b)
+        try:
+            res = self.rod.settle(self._models.SettleOptions(
+                tip_speed_tol=self._settle.tip_speed_tol, residual_tol=self._settle.residual_tol,
+                patience=self._settle.patience, max_steps=self.reset_substeps))
+        except self._models.ModelInstabilityError as exc:
+            raise DynamicsError(f"mujoco: unstable while settling at reset: {exc}") from exc
+        self._last_settle = res
+        self._theta = self._relative_distal()
+        if len(self._cache) >= 16:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = self.rod.get_state()
+
+    def _relative_distal(self) -> NDArray[np.float64]:
+        fn = getattr(self.rod, "psi_at_tips", None)
+        if fn is None:  # pragma: no cover - other backends
+            return np.zeros(self.robot.n)
+        psi = np.asarray(fn(), float)
+        return psi - psi[0]
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
+        rod = self.rod
+        self.stats["steps"] += 1
+        saved = rod.get_state()
+        try:
+            rod.set_actuation(np.asarray(rotations, float), np.asarray(translations, float))
+            res = rod.settle(self._settle)
+            tip = rod.tip_positions()[0]
+            if not np.all(np.isfinite(tip)):
+                raise self._models.ModelInstabilityError("non-finite tip position")
+        except (self._models.ModelInstabilityError, ValueError) as exc:
+            self.stats["failures"] += 1
+            rod.set_state(saved)
+            for w in rod.data.warning:  # the model's health check counts past warnings too
+                w.number = 0
+                w.lastinfo = 0
+            return StepResult(ok=False, tip_position=rod.tip_positions()[0].copy(),
+                              message=f"mujoco: {exc}")
+        self.stats["substeps"] += res.steps
+        if not res.converged:
+            self.stats["unsettled"] += 1
+        theta = self._relative_distal()
+        jump = float(np.max(np.abs(theta - self._theta))) if theta.size else 0.0
+        self._theta = theta
+        snaps = int(jump > self.snap_twist)
+        self.stats["snaps"] += snaps
+        return StepResult(ok=True, tip_position=np.array(tip, dtype=float), snaps=snaps,
+                          details={"settled": bool(res.converged), "substeps": int(res.steps),
+                                   "twist_jump": jump, "energy_measured": False})
+
+    # ------------------------------------------------------------------ state
+    @property
+    def tip_position(self) -> NDArray[np.float64]:
+        return np.array(self.rod.tip_positions()[0], dtype=float)
+
+    def tube_polylines(self) -> list[NDArray[np.float64]]:
+        bb = self.rod.backbone()
+        out = []
+        for i in range(self.robot.n):
+            keep = bb.s < bb.tip_s[i] - 1e-12
+            out.append(np.vstack([bb.positions[keep], bb.tube_tips[i][None, :]]))
+        return out
+
+    def close(self) -> None:
+        self.rod = None
+        self._cache = {}
+
+    @property
+    def model(self):
+        """The rod's MjModel (for inspection; the env renders its own scene)."""
+        return self.rod.model
+
+    @property
+    def data(self):
+        return self.rod.data
+
+
+def make_dynamics(name: str, **options) -> Dynamics:
+    """``"solver"`` or ``"mujoco"`` with their options (unknown options are errors)."""
+    if name == "solver":
+        return SolverDynamics(**options)
+    if name == "mujoco":
+        return MujocoDynamics(**options)
+    raise ValueError(f"dynamics must be 'solver' or 'mujoco', got {name!r}")

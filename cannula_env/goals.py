@@ -1,0 +1,58 @@
+"""Goals from the reachable workspace: solver forward kinematics of random valid actuations.
+
+:func:`reachable_tips` is the one place that turns actuations into tip positions for goal
+sampling; each actuation is solved from scratch (the solver's default start:
+torsion-free Newton, then continuation, then the conjugate-point test), via the solver's batched
+forward kinematics (a serial loop over :func:`solver.solve` for small batches).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from solver import Robot, solve, solve_batch
+
+from .actuation import ActuationLimits
+
+__all__ = ["reachable_tips", "sample_goal"]
+
+
+def reachable_tips(robot: Robot, rotations: ArrayLike, translations: ArrayLike, *,
+                   model: str = "torsion", max_step: float | None = None, tol: float = 1e-9
+                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Tip positions of stable equilibria at actuations (B, n) (:func:`solver.solve_batch`).
+
+    Returns tips (B, 3) [m] (NaN where ``ok`` is False) and ok (B,): converged and stable.
+    """
+    rot = np.atleast_2d(np.asarray(rotations, float))
+    tr = np.atleast_2d(np.asarray(translations, float))
+    if len(rot) < 8:  # a parallel batch costs ~10 ms to start; a serial solve ~3 ms
+        tips = np.full((len(rot), 3), np.nan)
+        ok = np.zeros(len(rot), dtype=bool)
+        for k in range(len(rot)):
+            r = solve(robot, rot[k], tr[k], model=model, max_step=max_step, tol=tol)
+            if r.success and r.stable and np.all(np.isfinite(r.tip_position)):
+                tips[k], ok[k] = r.tip_position, True
+        return tips, ok
+    res = solve_batch(robot, rot, tr, model=model, max_step=max_step, tol=tol,
+                      check_stability=True)
+    ok = res.success & res.stable & np.all(np.isfinite(res.tip_positions), axis=1)
+    tips = np.where(ok[:, None], res.tip_positions, np.nan)
+    return tips, ok
+
+
+def sample_goal(robot: Robot, limits: ActuationLimits, rng: np.random.Generator, *,
+                max_step: float | None = None, tol: float = 1e-9, tries: int = 20
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """A goal [m] from the reachable workspace and the actuation that reaches it.
+
+    Draws valid actuations uniformly (``limits.sample`` with ``rng``) until one has a stable
+    equilibrium. Returns (goal (3,), rotations (n,), translations (n,)).
+    """
+    for _ in range(tries):
+        a, b = limits.sample(rng)
+        tips, ok = reachable_tips(robot, a, b, max_step=max_step, tol=tol)
+        if ok[0]:
+            return tips[0], a, b
+    raise RuntimeError(f"no stable equilibrium found in {tries} random actuations")

@@ -1,0 +1,538 @@
+"""``CannulaReach-v0`` (Box observation) and ``CannulaReachGoal-v0`` (goal-conditioned, for HER).
+
+Both share :class:`CannulaReachBase`; they differ only in the observation and in
+:meth:`CannulaReachGoalEnv.compute_reward`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces, utils
+from numpy.typing import NDArray
+
+from .actuation import ActuationLimits
+from .config import EnvConfig
+from .dynamics import Dynamics, DynamicsError, make_dynamics
+from .goals import sample_goal
+from .robots import load_robot, randomize_robot
+
+__all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
+
+_GOAL_INDEPENDENT_TERMS = ("reward_ctrl", "reward_snap", "reward_limit")
+
+
+class CannulaReachBase(gym.Env):
+    """Shared machinery (see :class:`CannulaReachEnv` for the documentation)."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                             f"None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = cfg = EnvConfig(**kwargs)
+        self.robot_spec = load_robot(cfg.robot, cfg.robot_file)
+        self.nominal_robot = self.robot = self.robot_spec.robot
+        n = self.n = self.robot.n
+        self.limits = ActuationLimits(self.robot, cfg.rotation_limits, cfg.translation_limits,
+                                     cfg.min_tube_extension)
+        self._init_rot = (np.zeros(n) if cfg.initial_rotations is None
+                          else np.asarray(cfg.initial_rotations, float))
+        if isinstance(cfg.initial_translations, str):
+            self._init_trans = self.robot_spec.beta(
+                None if cfg.initial_translations == "default" else cfg.initial_translations)
+        else:
+            self._init_trans = np.asarray(cfg.initial_translations, float)
+        if self._init_rot.shape != (n,) or self._init_trans.shape != (n,):
+            raise ValueError(f"initial_rotations and initial_translations must have {n} entries")
+        if cfg.initial_state == "fixed":
+            bad = self.limits.violations(self._init_rot, self._init_trans)
+            if bad:
+                raise ValueError("initial_rotations/initial_translations break the actuation "
+                                 "limits: " + "; ".join(bad))
+        options: dict[str, Any]
+        if cfg.dynamics == "solver":
+            options = {"max_step": cfg.solver_max_step, "tol": cfg.solver_tolerance,
+                       "stability": cfg.solver_stability}
+        else:
+            options = {"segments_per_tube": cfg.segments_per_tube,
+                       "max_exposed_length": float(self.limits.trans_high[0]
+                                                   + self.robot.lengths[0]),
+                       "max_substeps": cfg.mujoco_max_substeps,
+                       "model_options": cfg.mujoco_options}
+        self.dynamics: Dynamics = make_dynamics(cfg.dynamics, **options)
+        self._curriculum = cfg.curriculum
+        self._curriculum_step = 0
+        self._tolerance = (cfg.goal_tolerance if self._curriculum is None
+                           else self._curriculum.tolerance(0))
+        self._scale = np.concatenate([np.full(n, cfg.max_rotation_step),
+                                      np.full(n, cfg.max_translation_step)])
+        self._act_noise = np.concatenate([np.full(n, cfg.actuation_noise_rotation),
+                                          np.full(n, cfg.actuation_noise_translation)])
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), dtype=np.float32)
+        # observation bounds: tips lie within the longest tube's length of the exit
+        self._reach = float(self.robot.lengths.max())
+        margin_t = 10 * cfg.observation_noise_translation + 1e-3
+        self._trans_lo = self.limits.trans_low - margin_t
+        self._trans_hi = self.limits.trans_high + margin_t
+        self._pos_bound = self._reach + 10 * cfg.observation_noise_tip + 1e-2
+        self._a = self._init_rot.copy()
+        self._b = self._init_trans.copy()
+        self._goal: NDArray[np.float64] | None = None
+        self._renderer = None
+        self._episode_snaps = 0
+
+    # ------------------------------------------------------------------ tolerance
+    @property
+    def tolerance(self) -> float:
+        """Current success tolerance [m] (the curriculum's value, or ``goal_tolerance``)."""
+        return self._tolerance
+
+    def set_curriculum_step(self, step: int) -> None:
+        """Set the curriculum's step count (e.g. from a training callback via ``env_method``)."""
+        self._curriculum_step = int(step)
+        if self._curriculum is not None:
+            self._tolerance = self._curriculum.tolerance(self._curriculum_step)
+
+    def set_tolerance(self, tolerance: float) -> None:
+        """Override the tolerance [m] (disables the curriculum)."""
+        if not np.isfinite(tolerance) or tolerance <= 0:
+            raise ValueError(f"tolerance must be > 0 [m], got {tolerance!r}")
+        self._curriculum = None
+        self._tolerance = float(tolerance)
+
+    # ------------------------------------------------------------------ reward
+    def _goal_terms(self, d: NDArray | float) -> tuple[NDArray, NDArray]:
+        """(distance term, success term) of the reward for tip errors d [m] (any shape)."""
+        cfg = self.config
+        d = np.asarray(d, dtype=np.float64)
+        success = d <= self._tolerance
+        if cfg.reward_type == "dense":
+            dist = -cfg.reward_dist_weight * d
+        else:
+            dist = -(~success).astype(np.float64)
+        return dist, cfg.reward_success_bonus * success.astype(np.float64)
+
+    def _reward_points(self) -> tuple[NDArray, NDArray]:
+        """(achieved, desired) positions [m] the reward is computed from."""
+        return self._meas_tip, self._goal
+
+    def _get_rew(self, action: NDArray, snaps: int, limited: bool
+                 ) -> tuple[float, dict[str, float]]:
+        cfg = self.config
+        achieved, desired = self._reward_points()
+        d = np.linalg.norm(np.asarray(achieved, np.float64) - np.asarray(desired, np.float64),
+                           axis=-1)
+        dist, succ = self._goal_terms(d)
+        terms = {
+            "reward_dist": float(dist),
+            "reward_success": float(succ),
+            "reward_ctrl": -cfg.reward_ctrl_weight * float(np.dot(action, action)),
+            "reward_snap": -cfg.snap_penalty * snaps,
+            "reward_limit": -cfg.limit_penalty * float(limited),
+        }
+        # same arithmetic as CannulaReachGoalEnv.compute_reward (bit-identical rewards)
+        extra = float(sum(terms[k] for k in _GOAL_INDEPENDENT_TERMS))
+        return float(dist + succ + extra), terms
+
+    # ------------------------------------------------------------------ observation
+    def _measure(self) -> None:
+        """Draw the sensor noise of this step (stored, so observations are reproducible)."""
+        cfg, rng = self.config, self.np_random
+        tip = self.dynamics.tip_position
+        a, b = self._a, self._b
+        if cfg.observation_noise_tip > 0:
+            tip = tip + rng.normal(0.0, cfg.observation_noise_tip, 3)
+        if cfg.observation_noise_rotation > 0:
+            a = a + rng.normal(0.0, cfg.observation_noise_rotation, self.n)
+        if cfg.observation_noise_translation > 0:
+            b = b + rng.normal(0.0, cfg.observation_noise_translation, self.n)
+        self._meas_tip = np.clip(tip, -self._pos_bound, self._pos_bound)
+        self._meas_a = a
+        self._meas_b = np.clip(b, self._trans_lo, self._trans_hi)
+
+    def _joint_obs(self) -> NDArray[np.float64]:
+        return np.concatenate([np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b])
+
+    def _joint_bounds(self) -> tuple[NDArray, NDArray]:
+        n = self.n
+        lo = np.concatenate([-np.ones(2 * n), self._trans_lo])
+        hi = np.concatenate([np.ones(2 * n), self._trans_hi])
+        return lo, hi
+
+    def _get_obs(self):  # pragma: no cover - defined by subclasses
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ info
+    def _info(self, tip_meas: NDArray) -> dict[str, Any]:
+        true_tip = self.dynamics.tip_position
+        err = float(np.linalg.norm(true_tip - self._goal))
+        d = float(np.linalg.norm(tip_meas - self._goal))
+        return {
+            "is_success": bool(d <= self._tolerance),
+            "tip_error": err,
+            "measured_error": d,
+            "tolerance": float(self._tolerance),
+            "tip_position": true_tip,
+            "goal": self._goal.copy(),
+            "rotations": self._a.copy(),
+            "translations": self._b.copy(),
+        }
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
+        """Start an episode.
+
+        ``options`` may hold ``goal`` (3,) [m], ``rotations`` (n,) [rad] and ``translations``
+        (n,) [m] (a valid start actuation), overriding the configured sampling.
+        """
+        super().reset(seed=seed)
+        cfg, rng = self.config, self.np_random
+        options = dict(options or {})
+        unknown = set(options) - {"goal", "rotations", "translations"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: goal, "
+                             "rotations, translations")
+        factors: dict[str, NDArray] = {}
+        if cfg.domain_randomization:
+            self.robot, factors = randomize_robot(self.nominal_robot, cfg.domain_randomization,
+                                                  rng)
+        else:
+            self.robot = self.nominal_robot
+        given = "rotations" in options or "translations" in options
+        for attempt in range(20):
+            if given:
+                a = np.asarray(options.get("rotations", self._init_rot), float).reshape(-1)
+                b = np.asarray(options.get("translations", self._init_trans), float).reshape(-1)
+                bad = self.limits.violations(a, b) if a.shape == b.shape == (self.n,) else [
+                    f"rotations and translations must have {self.n} entries"]
+                if bad:
+                    raise ValueError("reset options break the actuation limits: "
+                                     + "; ".join(bad))
+            elif cfg.initial_state == "random":
+                a, b = self.limits.sample(rng)
+            else:
+                a, b = self._init_rot.copy(), self._init_trans.copy()
+            try:
+                self.dynamics.reset(self.robot, a, b)
+                break
+            except DynamicsError:
+                if given or cfg.initial_state == "fixed" or attempt == 19:
+                    raise
+        self._a, self._b = np.array(a, float), np.array(b, float)
+        goal_actuation = None
+        if "goal" in options:
+            goal = np.asarray(options["goal"], float).reshape(-1)
+            if goal.shape != (3,) or not np.all(np.isfinite(goal)):
+                raise ValueError(f"reset option goal must be 3 finite numbers [m], got "
+                                 f"{options['goal']!r}")
+        elif cfg.goal_sampling == "fixed":
+            goal = np.asarray(cfg.goal, float)
+        else:
+            goal, ga, gb = sample_goal(self.robot, self.limits, rng,
+                                       max_step=cfg.solver_max_step, tol=cfg.solver_tolerance)
+            goal_actuation = (ga, gb)
+        self._goal = np.asarray(goal, float)
+        self._episode_snaps = 0
+        self._measure()
+        info = self._info(self._meas_tip)
+        if goal_actuation is not None:
+            info["goal_rotations"], info["goal_translations"] = goal_actuation
+        if factors:
+            info["domain_randomization"] = {k: v.copy() for k, v in factors.items()}
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), info
+
+    def step(self, action):
+        if self._goal is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        act = np.asarray(action, dtype=np.float64).reshape(-1)
+        n = self.n
+        if act.shape != (2 * n,):
+            raise ValueError(f"action must have {2 * n} entries (rotations then translations, "
+                             f"innermost first), got shape {np.shape(action)}")
+        if not np.all(np.isfinite(act)):
+            raise ValueError(f"action must be finite, got {act.tolist()}")
+        cmd = np.clip(act, -1.0, 1.0)
+        outside = bool(np.any(cmd != act))
+        delta = cmd * self._scale
+        if np.any(self._act_noise > 0):
+            delta = delta + self.np_random.normal(0.0, 1.0, 2 * n) * self._act_noise
+        a_new, b_new, report = self.limits.apply(self._a, self._b, delta[:n], delta[n:])
+        result = self.dynamics.step(a_new, b_new)
+        truncated = False
+        info_extra: dict[str, Any] = {}
+        applied = np.concatenate([a_new - self._a, b_new - self._b]) / self._scale
+        if result.ok:
+            self._a, self._b = a_new, b_new
+        else:
+            truncated = True
+            applied[:] = 0.0
+            info_extra["truncation_reason"] = f"dynamics failure: {result.message}"
+        self._curriculum_step += 1
+        if self._curriculum is not None:
+            self._tolerance = self._curriculum.tolerance(self._curriculum_step)
+        self._episode_snaps += result.snaps
+        self._measure()
+        reward, terms = self._get_rew(cmd, result.snaps, report.any)
+        info = self._info(self._meas_tip)
+        terminated = bool(info["is_success"] and self.config.terminate_on_success)
+        info.update(terms)
+        info.update({
+            "action_out_of_bounds": outside,
+            "applied_action": applied,
+            "actuation_limited": report.any,
+            "limit_hits": report.hit,
+            "limit_messages": report.messages,
+            "snapped": result.snaps > 0,
+            "snaps": int(result.snaps),
+            "snap_energy": float(result.energy_released),
+            "episode_snaps": int(self._episode_snaps),
+            "dynamics_ok": bool(result.ok),
+            "dynamics_fallback": bool(result.fallback),
+            "dynamics_settled": bool(result.details.get("settled", True)),
+        })
+        if self._curriculum is not None:  # training progress, not episode state
+            info["curriculum_step"] = int(self._curriculum_step)
+        info.update(info_extra)
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; create the env with "
+                            "render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from .rendering import CannulaRenderer
+
+            radii = [0.5 * t.outer_diameter for t in self.nominal_robot.tubes]
+            reach = float(np.max(self.limits.trans_high + self.robot.lengths))
+            self._renderer = CannulaRenderer(radii, reach, self.config.render_width,
+                                             self.config.render_height)
+        goal = self._goal if self._goal is not None else np.full(3, np.nan)
+        self._renderer.update(self.dynamics.tube_polylines(), goal, self._tolerance,
+                              self.dynamics.tip_position)
+        return self._renderer.render(self.render_mode)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self.dynamics.close()
+        super().close()
+
+
+class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
+    r"""Steer the tip of a concentric-tube robot to a goal (Box observation).
+
+    ## Description
+    A concentric-tube continuum robot: ``n`` nested precurved superelastic tubes (default the
+    solver's ``"three_tube"`` preset), each rotated and translated at its base. The tip must be
+    brought within ``goal_tolerance`` (default 1 mm) of a goal drawn from the reachable workspace
+    (the solver's tip position of a random valid actuation). The mechanics are the
+    torsionally compliant model of Rucker, Webster and Chirikjian (IJRR 2010), with its
+    multiple equilibria: with ``dynamics="solver"`` the robot follows its equilibrium branch
+    quasi-statically and snaps where the branch ends (a fold), releasing elastic energy; with
+    ``dynamics="mujoco"`` a MuJoCo rod model (discrete elastic rods) moves.
+
+    ## Action Space
+    ``Box(-1, 1, (2n,), float32)``: increments, innermost tube first.
+
+    | Index      | Action                                   | Scale (action 1)               |
+    |------------|------------------------------------------|--------------------------------|
+    | 0 .. n-1   | rotation increment of tube i [rad]       | ``max_rotation_step`` (0.1)    |
+    | n .. 2n-1  | translation increment of tube i [m]      | ``max_translation_step`` (2e-3)|
+
+    Actions outside [-1, 1] are clipped (``info["action_out_of_bounds"]``). The actuation limits
+    (per-tube boxes and the nesting constraints: inner bases behind outer bases, inner tips
+    beyond outer tips) stop a tube at the first limit it would cross; every such event is in
+    ``info["limit_hits"]`` ((2n,) bool) and ``info["limit_messages"]``.
+
+    ## Observation Space
+    ``Box((3n + 9,), float32)``:
+
+    | Index         | Observation                                  | Unit |
+    |---------------|----------------------------------------------|------|
+    | 0 .. n-1      | cos(alpha_i), rotation of tube i             | -    |
+    | n .. 2n-1     | sin(alpha_i)                                 | -    |
+    | 2n .. 3n-1    | beta_i, translation of tube i's base (<= 0)  | m    |
+    | 3n .. 3n+2    | tip position (x, y, z), exit at the origin   | m    |
+    | 3n+3 .. 3n+5  | goal position                                | m    |
+    | 3n+6 .. 3n+8  | error vector goal - tip                      | m    |
+
+    The exit point is the origin with the backbone tangent +z there. The tip and the actuation
+    are the measured values (with ``observation_noise_*``; clipped to the bounds). Observations
+    are fresh float32 arrays.
+
+    ## Rewards
+    With tip error ``d = |goal - measured tip|`` [m] and ``tol`` the current tolerance:
+
+    ``reward = reward_dist + reward_success + reward_ctrl + reward_snap + reward_limit``
+
+    * ``reward_dist = -reward_dist_weight * d`` (dense; weight 100 /m, i.e. -1 per cm), or
+      ``-1[d > tol]`` (sparse);
+    * ``reward_success = reward_success_bonus * 1[d <= tol]`` (default 0);
+    * ``reward_ctrl = -reward_ctrl_weight * |action|^2`` (default 0);
+    * ``reward_snap = -snap_penalty * snaps`` (snap events in this step; default 0);
+    * ``reward_limit = -limit_penalty * 1[an actuation limit stopped a tube]`` (default 0).
+
+    Each term is in ``info``.
+
+    ## Starting State
+    ``initial_state="random"`` (default): a uniformly random valid actuation (rotations in
+    [-pi, pi] or the rotation limits), placed on its default stable equilibrium;
+    ``"fixed"``: ``initial_rotations`` (zeros) and ``initial_translations`` (the preset's
+    default set). ``reset(options={"goal": ..., "rotations": ..., "translations": ...})``
+    overrides both. All randomness comes from ``self.np_random`` (seed with ``reset(seed=)``).
+
+    ## Episode End
+    * Truncation: the time limit (``max_episode_steps``, 100 by default in the registration),
+      or a dynamics failure (no stable state to land on after a snap, solver divergence, MuJoCo
+      instability) with ``info["truncation_reason"]``; the state is then left unchanged, never
+      NaN.
+    * Termination: only with ``terminate_on_success=True``, when ``d <= tol``.
+
+    ## Information
+    ``is_success``, ``tip_error`` (true error [m], without sensor noise), ``measured_error``,
+    ``tolerance``, ``tip_position``, ``goal``, ``rotations``, ``translations``, the reward
+    terms, ``actuation_limited``, ``limit_hits``, ``limit_messages``, ``action_out_of_bounds``,
+    ``snapped``, ``snaps``, ``snap_energy`` [J], ``episode_snaps``, ``dynamics_ok``,
+    ``dynamics_fallback`` (the full branch tracker ran), ``curriculum_step``; after ``reset``
+    also ``goal_rotations``/``goal_translations`` (an actuation reaching the goal) and the
+    ``domain_randomization`` factors.
+
+    ## Arguments
+    ``gym.make("cannula_env/CannulaReach-v0", render_mode=None, max_episode_steps=100, **kw)``
+    with the keyword arguments of :class:`cannula_env.config.EnvConfig` (all JSON-serialisable):
+    ``robot`` (preset, default ``"three_tube"``), ``robot_file`` (JSON robot), ``dynamics``
+    (``"mujoco"`` or ``"solver"``), ``segments_per_tube``, ``goal_tolerance`` (1e-3 m),
+    ``reward_type`` (``"dense"``/``"sparse"``), ``max_rotation_step``, ``max_translation_step``,
+    ``rotation_limits``, ``translation_limits``, ``initial_state``, ``goal_sampling``
+    (``"workspace"``/``"fixed"`` with ``goal``), ``tolerance_curriculum`` (e.g.
+    ``{"start": 0.02, "end": 0.001, "steps": 200000, "schedule": "exponential"}``; the
+    tolerance follows each env's own step count; ``set_curriculum_step`` sets it),
+    ``terminate_on_success``, the reward weights, ``observation_noise_tip``/``_rotation``/
+    ``_translation``, ``actuation_noise_rotation``/``_translation``, ``domain_randomization``
+    (e.g. ``{"youngs_modulus": 0.1, "precurvature": 0.05}``: each tube scaled by
+    U(1 - w, 1 + w) at each reset), ``solver_max_step``, ``solver_tolerance``,
+    ``solver_stability``, ``render_width``, ``render_height``.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        utils.EzPickle.__init__(self, render_mode=render_mode, **kwargs)
+        CannulaReachBase.__init__(self, render_mode=render_mode, **kwargs)
+        jlo, jhi = self._joint_bounds()
+        p = np.full(3, self._pos_bound)
+        e = np.full(3, 2 * self._pos_bound)
+        self.observation_space = spaces.Box(
+            np.concatenate([jlo, -p, -p, -e]).astype(np.float32),
+            np.concatenate([jhi, p, p, e]).astype(np.float32), dtype=np.float32)
+
+    def _get_obs(self) -> NDArray[np.float32]:
+        tip, goal = self._meas_tip, self._goal
+        return np.concatenate([self._joint_obs(), tip, goal, goal - tip]).astype(np.float32)
+
+
+class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
+    r"""Goal-conditioned version of :class:`CannulaReachEnv`, for hindsight experience replay.
+
+    ## Description
+    As ``CannulaReach-v0`` (dynamics, actions, limits, starting state, episode end, arguments);
+    the observation follows Gymnasium-Robotics' ``GoalEnv``.
+
+    ## Observation Space
+    ``Dict`` of float32 Boxes:
+
+    | Key             | Content                                                | Unit  |
+    |-----------------|--------------------------------------------------------|-------|
+    | observation     | cos(alpha_i) (n), sin(alpha_i) (n), beta_i (n), tip (3) | -, m |
+    | achieved_goal   | measured tip position (3)                              | m     |
+    | desired_goal    | goal position (3)                                      | m     |
+
+    Nothing in ``observation`` depends on the desired goal, so HER may relabel it.
+
+    ## Rewards
+    As ``CannulaReach-v0``, computed from ``achieved_goal`` and ``desired_goal`` by
+    :meth:`compute_reward`, which is vectorised over leading batch axes and returns exactly the
+    reward of :meth:`step` (the goal-independent terms ``reward_ctrl``, ``reward_snap`` and
+    ``reward_limit`` are read from ``info``). The default for this env is the sparse reward
+    (``reward_type="sparse"``: 0 on success, -1 otherwise) as in HER.
+
+    ## Version History
+    * v0: initial version.
+    """
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        kwargs.setdefault("reward_type", "sparse")
+        utils.EzPickle.__init__(self, render_mode=render_mode, **kwargs)
+        CannulaReachBase.__init__(self, render_mode=render_mode, **kwargs)
+        jlo, jhi = self._joint_bounds()
+        p = np.full(3, self._pos_bound)
+        box = spaces.Box(-p.astype(np.float32), p.astype(np.float32), dtype=np.float32)
+        self.observation_space = spaces.Dict({
+            "observation": spaces.Box(np.concatenate([jlo, -p]).astype(np.float32),
+                                      np.concatenate([jhi, p]).astype(np.float32),
+                                      dtype=np.float32),
+            "achieved_goal": box,
+            "desired_goal": box,
+        })
+
+    def _get_obs(self) -> dict[str, NDArray[np.float32]]:
+        return {
+            "observation": np.concatenate([self._joint_obs(), self._meas_tip]).astype(np.float32),
+            "achieved_goal": self._meas_tip.astype(np.float32),
+            "desired_goal": self._goal.astype(np.float32),
+        }
+
+    def _reward_points(self) -> tuple[NDArray, NDArray]:
+        obs = self._get_obs()  # the float32 goals HER will see
+        return obs["achieved_goal"], obs["desired_goal"]
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> NDArray[np.float64] | float:
+        """Reward for (batches of) achieved and desired goals [m].
+
+        Parameters
+        ----------
+        achieved_goal, desired_goal : (..., 3) array_like
+        info : dict, sequence/array of dicts (one per batch element), or None
+            Supplies the goal-independent terms (missing terms count 0).
+
+        Returns
+        -------
+        float for a single goal pair, else an ndarray of the batch shape.
+        """
+        ag = np.asarray(achieved_goal, dtype=np.float64)
+        dg = np.asarray(desired_goal, dtype=np.float64)
+        d = np.linalg.norm(ag - dg, axis=-1)
+        dist, succ = self._goal_terms(d)
+        reward = dist + succ + _info_terms(info, d.shape)
+        if reward.ndim == 0:
+            return float(reward)
+        return reward
+
+
+def _info_terms(info: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """Sum of the goal-independent reward terms in info (dict, or array/sequence of dicts)."""
+    if info is None:
+        return np.zeros(shape)
+    if isinstance(info, Mapping):
+        return np.full(shape, float(sum(float(info.get(k, 0.0))
+                                        for k in _GOAL_INDEPENDENT_TERMS)))
+    if isinstance(info, np.ndarray | Sequence):
+        flat = np.asarray(info, dtype=object).reshape(-1)
+        vals = np.array([sum(float(i.get(k, 0.0)) for k in _GOAL_INDEPENDENT_TERMS)
+                         if isinstance(i, Mapping) else 0.0 for i in flat])
+        return vals.reshape(shape) if vals.size == int(np.prod(shape)) else \
+            np.broadcast_to(vals, shape).copy()
+    raise TypeError(f"info must be a dict, a sequence of dicts or None, got {type(info)}")
