@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -25,8 +26,8 @@ def test_quick_report(tmp_path):
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), "--quick",
                            "--out", str(out)], capture_output=True, text=True, timeout=900,
-                          env={"MUJOCO_GL": "egl", "PATH": "/usr/bin:/bin",
-                               "HOME": str(tmp_path)})
+                          env={"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+                               "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "report written to" in proc.stdout
     index = (out / "index.html").read_text()
