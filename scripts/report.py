@@ -152,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="MuJoCo segments per tube for the shape comparisons (default 40)")
     ap.add_argument("--snap-segments", type=int, default=20,
                     help="MuJoCo segments per tube for the slow snapping sweep (default 20)")
-    ap.add_argument("--backend", default="flex", help="MuJoCo backend (default flex)")
+    ap.add_argument("--backend", default=None,
+                    help="MuJoCo backend for the comparisons (default: flex on MuJoCo 4, "
+                    "cable on MuJoCo 3)")
     ap.add_argument("--no-mujoco", action="store_true", help="solver sections only")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -170,11 +172,20 @@ def main(argv: list[str] | None = None) -> int:
         return sec
 
     use_mj = not args.no_mujoco
+    if use_mj and args.backend is None:
+        import models
+
+        avail = models.available_backends()
+        if not avail:
+            raise SystemExit("no MuJoCo backend is available with this MuJoCo; use --no-mujoco")
+        args.backend = avail[0]
     trace = None
     mj_tips = None
     robot = presets.get(args.preset).robot
     if use_mj:
         import report_mujoco
+
+        report_mujoco.BACKEND = args.backend
 
         run("mujoco shapes", report_mujoco.shapes_section, out, args.preset, args.segments,
             args.quick)

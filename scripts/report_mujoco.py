@@ -16,6 +16,11 @@ from solver import follow, presets, solve
 
 DEG = np.pi / 180.0
 FINE = 2.5e-4  # solver step [m] for reference shapes compared along the arc
+BACKEND = "flex"  # set by report.py --backend
+
+
+def _build(robot, **kw):
+    return models.build(robot, backend=BACKEND, **kw)
 
 
 def _theta_model(m, bb=None) -> float:
@@ -53,7 +58,7 @@ def shapes_section(out: Path, preset_name: str, segments: int, quick: bool) -> d
     angles = [0.0, 60.0, 120.0, 170.0] if robot.n == 2 else [0.0, 90.0, 180.0, 270.0]
     rot = [np.r_[-a * DEG, np.zeros(robot.n - 1)] for a in angles]
     fr = follow(robot, (np.array(rot), np.tile(beta, (len(rot), 1))))
-    m = models.build(robot, segments_per_tube=segments, rotations=rot[0], translations=beta)
+    m = _build(robot, segments_per_tube=segments, rotations=rot[0], translations=beta)
     fig = plt.figure(figsize=(13, 4.2))
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     axp = fig.add_subplot(1, 3, 2)
@@ -114,11 +119,13 @@ def telescoping_section(out: Path, segments: int, quick: bool) -> dict:
         (np.array([-1.0, 2.5, 0.5]), p.beta("retracted") + np.array([0.02, 0.0, 0.0])),
     ]
     s_max = max(float(b[0] + robot.lengths[0]) for _, b in waypoints)
-    m = models.build(robot, segments_per_tube=segments, rotations=waypoints[0][0],
+    m = _build(robot, segments_per_tube=segments, rotations=waypoints[0][0],
                      translations=waypoints[0][1],
                      options=models.ModelOptions(max_exposed_length=s_max))
     rows, rel = [], []
-    tips_m, tips_s = [], []
+    fig = plt.figure(figsize=(11, 4.2))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    axp = fig.add_subplot(1, 2, 2)
     prev = waypoints[0]
     for k, (a, b) in enumerate(waypoints):
         if k:
@@ -129,15 +136,27 @@ def telescoping_section(out: Path, segments: int, quick: bool) -> dict:
         err = float(np.linalg.norm(m.backbone().tip_position - ref.tip_position))
         exposed = float(b[0] + robot.lengths[0])
         rel.append(err / exposed * 100)
-        tips_m.append(m.backbone().tip_position)
-        tips_s.append(ref.tip_position)
+        P, Q = ref.positions * 1e3, m.backbone().positions * 1e3
+        c = f"C{k}"
+        ax3.plot(P[:, 0], P[:, 1], P[:, 2], "-", color=c)
+        ax3.plot(Q[:, 0], Q[:, 1], Q[:, 2], "o", color=c, ms=2)
+        axp.plot(P[:, 0], P[:, 2], "-", color=c, label=f"waypoint {k}")
+        axp.plot(Q[:, 0], Q[:, 2], "o", color=c, ms=2)
         rows.append([str(k), ", ".join(f"{x:.2f}" for x in a),
                      ", ".join(f"{x * 1e3:.1f}" for x in b), f"{err * 1e3:.3f}",
                      f"{rel[-1]:.3f}", "yes" if sr.converged else "NO"])
+    ax3.set_title("solver (lines), MuJoCo (dots) [mm]", fontsize=9)
+    axp.set_aspect("equal")
+    axp.set_xlabel("x [mm]")
+    axp.set_ylabel("z [mm]")
+    axp.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "mujoco_telescoping.png", dpi=110)
+    plt.close(fig)
     return {"title": f"Three-tube telescoping sweep in one simulation ({segments} segments)",
-            "images": [], "tables": [(["waypoint", "rotations [rad]", "translations [mm]",
-                                       "tip error [mm]", "% of exposed length", "converged"],
-                                      rows)],
+            "images": ["mujoco_telescoping.png"],
+            "tables": [(["waypoint", "rotations [rad]", "translations [mm]", "tip error [mm]",
+                         "% of exposed length", "converged"], rows)],
             "text": "Issue target: tip error <= 0.25 % of the exposed length.",
             "numbers": {"tip_error_percent": rel}}
 
@@ -148,38 +167,47 @@ def convergence_section(out: Path, quick: bool) -> dict:
     rot = [-60 * DEG, 0.0]
     ref = solve(robot, rot, max_step=FINE)
     segs = [10, 20, 40] if quick else [10, 20, 40, 80]
-    errs, costs = [], []
-    for n in segs:
-        m = models.build(robot, segments_per_tube=n, rotations=rot)
-        _settle(m, quick)
-        errs.append(float(np.linalg.norm(m.backbone().tip_position - ref.tip_position)))
-        t = time.perf_counter()
-        m.step(200)
-        costs.append((time.perf_counter() - t) / 200 * 1e6)
-    order = float(-np.polyfit(np.log(segs), np.log(errs), 1)[0])
     fig, axs = plt.subplots(1, 2, figsize=(9, 3.6))
-    axs[0].loglog(segs, np.array(errs) * 1e3, "o-", label=f"flex, fitted order {order:.2f}")
-    axs[0].loglog(segs, errs[0] * 1e3 * (segs[0] / np.array(segs)) ** 2, "k:", label="order 2")
+    rows, numbers = [], {"segments": segs}
+    order = float("nan")
+    for backend in models.available_backends():
+        errs, costs = [], []
+        for n in segs:
+            m = models.build(robot, segments_per_tube=n, rotations=rot, backend=backend)
+            _settle(m, quick)
+            errs.append(float(np.linalg.norm(m.backbone().tip_position - ref.tip_position)))
+            t = time.perf_counter()
+            m.step(200)
+            costs.append((time.perf_counter() - t) / 200 * 1e6)
+        fit = float(-np.polyfit(np.log(segs), np.log(errs), 1)[0])
+        if backend == BACKEND:
+            order = fit
+        axs[0].loglog(segs, np.array(errs) * 1e3, "o-", label=f"{backend}, fitted order {fit:.2f}")
+        axs[1].plot(segs, costs, "o-", label=backend)
+        rows += [[backend, str(n), f"{e * 1e3:.4f}", f"{c:.0f}"]
+                 for n, e, c in zip(segs, errs, costs, strict=True)]
+        numbers[backend] = {"tip_error_mm": [e * 1e3 for e in errs], "us_per_step": costs,
+                            "order": fit}
+    e0 = float(rows[0][2]) if rows else 1.0
+    axs[0].loglog(segs, e0 * (segs[0] / np.array(segs)) ** 2, "k:", label="order 2")
     axs[0].set_xlabel("segments per tube")
     axs[0].set_ylabel("tip error [mm]")
     axs[0].legend(fontsize=8)
-    axs[1].plot(segs, costs, "o-", label="flex")
     axs[1].set_xlabel("segments per tube")
     axs[1].set_ylabel("time per model.step [us]")
     axs[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out / "mujoco_convergence.png", dpi=110)
     plt.close(fig)
-    rows = [[str(n), f"{e * 1e3:.4f}", f"{c:.0f}"] for n, e, c in zip(segs, errs, costs,
-                                                                        strict=True)]
+    numbers["order"] = order
     backends = ", ".join(models.available_backends())
     return {"title": "MuJoCo convergence and cost (Table 1 pair, theta0 = 60 deg)",
             "images": ["mujoco_convergence.png"],
-            "tables": [(["segments", "tip error [mm]", "us per step"], rows)],
-            "text": f"Backends available here: {backends}. Fitted order {order:.2f} "
+            "tables": [(["backend", "segments", "tip error [mm]", "us per step"], rows)],
+            "text": f"Backends available with this MuJoCo ({models.mujoco.__version__}): "
+            f"{backends} (flex needs MuJoCo >= 4, cable 3.x). Fitted order {order:.2f} "
             "(issue target >= 1.5). Costs measured on this machine during this run.",
-            "numbers": {"segments": segs, "tip_error_mm": [e * 1e3 for e in errs],
-                        "us_per_step": costs, "order": order}}
+            "numbers": numbers}
 
 
 def snap_trace(robot, segments: int, quick: bool, renderer=None, frames: list | None = None):
@@ -187,7 +215,7 @@ def snap_trace(robot, segments: int, quick: bool, renderer=None, frames: list | 
     inc = 1.0 if quick else 0.25
     up = np.arange(0.0, 360.0 + 1e-9, inc)
     path = np.r_[up, up[::-1][1:]]
-    m = models.build(robot, segments_per_tube=segments, rotations=[0.0, 0.0])
+    m = _build(robot, segments_per_tube=segments, rotations=[0.0, 0.0])
     _settle(m, quick)
     th0, thl = [], []
     offset = 0.0
@@ -230,8 +258,8 @@ def table2_tips(quick: bool, segments: int):
     tips = {}
     for name, angles in configs.items():
         beta = p.beta(name)
-        m = models.build(p.robot, segments_per_tube=segments, rotations=[0.0, 0.0],
-                         translations=beta)
+        m = _build(p.robot, segments_per_tube=segments, rotations=[0.0, 0.0],
+                   translations=beta)
         prev = np.zeros(2)
         for a in angles:
             rot = np.array([-a * DEG, 0.0])
@@ -254,8 +282,8 @@ def renders_section(out: Path, segments: int, quick: bool) -> dict:
                             ("three_tube", [0.0, 1.2, -0.8], "default")):
         p = presets.get(name)
         b = p.beta(beta)
-        m = models.build(p.robot, segments_per_tube=segments, rotations=[0.0] * p.robot.n,
-                         translations=b)
+        m = _build(p.robot, segments_per_tube=segments, rotations=[0.0] * p.robot.n,
+                   translations=b)
         _move(m, np.zeros(p.robot.n), b, np.asarray(rot), b)
         _settle(m, quick)
         bb = m.backbone()
