@@ -289,6 +289,14 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
                 for j in range(n):
                     Sp[i, j] += h / 6.0 * (K1p[i, j] + 2.0 * (K2p[i, j] + K3p[i, j]) + K4p[i, j])
                     St[i, j] += h / 6.0 * (K1t[i, j] + 2.0 * (K2t[i, j] + K3t[i, j]) + K4t[i, j])
+    for i in range(n):
+        if not started[i]:  # tip exactly at the exit: zero exposed length, psi(0) = phi, tau = 0
+            psi[i] = phi[i]
+            tau[i] = 0.0
+            for j in range(n):
+                Sp[i, j] = 0.0
+                St[i, j] = 0.0
+            Sp[i, i] = 1.0
     if store:
         for i in range(n):
             psi_out[i, 0] = psi[i]
