@@ -24,6 +24,10 @@ STABILITY_TESTS = ("det", "full")
 #: Tube parameters that domain randomisation may scale (relative half-widths).
 DR_KEYS = ("youngs_modulus", "shear_modulus", "precurvature")
 CURRICULUM_SCHEDULES = ("linear", "exponential")
+#: ``models.ModelOptions`` the environments use by default: quasi-static mass scaling with
+#: lighter vertices and less damping settle a 0.1 rad / 2 mm step in ~20 mj_steps instead of
+#: several hundred (the statics do not depend on them; tests/test_env_mujoco.py checks the tip).
+MUJOCO_DEFAULTS = {"vertex_mass": 1e-8, "damping": 1e-3}
 
 
 def _finite(name: str, v: Any, lo: float | None = None, hi: float | None = None,
@@ -98,7 +102,7 @@ class EnvConfig:
             >= 4.
         mujoco_max_substeps : mj_step budget per env step for the rod to settle (if it has not,
             ``info["dynamics_settled"]`` is False).
-        mujoco_options : extra ``models.ModelOptions`` fields (e.g. ``{"timestep": 0.002}``).
+        mujoco_options : ``models.ModelOptions`` fields (default :data:`MUJOCO_DEFAULTS`).
         solver_max_step : solver integration step [m] (solver dynamics and goal sampling);
             None (default): the solver's default for the robot (``solver.problem.auto_step``,
             ~1e-8 m tip error); 0.01 m stays within 1 um of it and is faster.
@@ -147,7 +151,7 @@ class EnvConfig:
     dynamics: str = "mujoco"
     segments_per_tube: int = 20
     mujoco_max_substeps: int = 60
-    mujoco_options: dict = field(default_factory=dict)
+    mujoco_options: dict = field(default_factory=lambda: dict(MUJOCO_DEFAULTS))
     solver_max_step: float | None = None
     solver_tolerance: float = 1e-9
     solver_stability: str = "det"

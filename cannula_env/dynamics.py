@@ -270,6 +270,9 @@ class MujocoDynamics(Dynamics):
         Relative distal twist jump that counts as a snap [rad].
     model_options : dict, optional
         Extra :class:`models.ModelOptions` fields (timestep, damping, ...).
+    build_translations : (n,) array_like, optional
+        Translations [m] to compile the model at (every section must be at least one segment
+        long there; the env passes the preset's default set); then it moves to each start.
     """
 
     name = "mujoco"
@@ -277,7 +280,7 @@ class MujocoDynamics(Dynamics):
     def __init__(self, *, segments_per_tube: int = 20, max_exposed_length: float | None = None,
                  max_substeps: int = 60, tip_speed_tol: float = 1e-4, residual_tol: float = 1e-6,
                  patience: int = 2, reset_substeps: int = 3000, snap_twist: float = 1.0,
-                 model_options: dict | None = None):
+                 model_options: dict | None = None, build_translations: ArrayLike | None = None):
         try:
             import models
         except ImportError as exc:  # pragma: no cover - depends on the installation
@@ -293,6 +296,8 @@ class MujocoDynamics(Dynamics):
                                             residual_tol=residual_tol, patience=int(patience),
                                             max_steps=int(max_substeps))
         self._model_options = dict(model_options or {})
+        self.build_translations = (None if build_translations is None
+                                   else np.asarray(build_translations, float))
         self.robot: Robot | None = None
         self.rod = None
         self._cache: dict = {}
@@ -301,17 +306,26 @@ class MujocoDynamics(Dynamics):
 
     # ------------------------------------------------------------------ setup
     def _build(self, robot: Robot, a, b) -> None:
+        """Compile the model at the build translations (every section at least one segment
+        long; the preset's default set), else at the start; it then moves anywhere."""
         models = self._models
         smax = self.max_exposed_length
         if smax is None:
             smax = float(robot.lengths[0])
         opts = models.ModelOptions(max_exposed_length=float(smax), **self._model_options)
-        try:
-            rod = models.build(robot, segments_per_tube=self.segments, rotations=a,
-                               translations=b, options=opts)
-        except models.DiscretisationError as exc:
-            raise DynamicsError(f"mujoco: cannot build the model at translations "
-                                f"{np.asarray(b).tolist()} m: {exc}") from exc
+        starts = [b] if self.build_translations is None else [self.build_translations, b]
+        rod, err = None, None
+        for bb in starts:
+            try:
+                rod = models.build(robot, segments_per_tube=self.segments,
+                                   rotations=np.zeros(robot.n), translations=bb, options=opts)
+                break
+            except (models.DiscretisationError, ValueError) as exc:
+                err = exc
+        if rod is None:
+            raise DynamicsError(f"mujoco: cannot build a {self.segments}-segment model at "
+                                f"translations {[np.asarray(x).tolist() for x in starts]} m: "
+                                f"{err}") from err
         self.close()
         self.rod = rod
         self.robot = robot
@@ -321,18 +335,18 @@ class MujocoDynamics(Dynamics):
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
         key = (a.tobytes(), b.tobytes())
-        if self.rod is not None and robot is self.robot:
-            if key in self._cache:  # same robot and start: restore the settled state
-                self.rod.set_state(self._cache[key])
-                self._theta = self._relative_distal()
-                return
-            try:
-                self.rod.set_actuation(a, b)
-                self.rod.reset()  # restart from the torsion-free shape at this actuation
-            except (ValueError, AttributeError):
-                self._build(robot, a, b)
-        else:
+        if self.rod is None or robot is not self.robot:
             self._build(robot, a, b)
+        elif key in self._cache:  # same robot and start: restore the settled state
+            self.rod.set_state(self._cache[key])
+            self._theta = self._relative_distal()
+            return
+        try:
+            self.rod.set_actuation(a, b)
+            self.rod.reset()  # restart from the torsion-free shape at this actuation
+        except ValueError as exc:  # ActuationError: outside the model's range
+            raise DynamicsError(f"mujoco: cannot place the model at rotations {a.tolist()} "
+                                f"rad, translations {b.tolist()} m: {exc}") from exc
         try:
             res = self.rod.settle(self._models.SettleOptions(
                 tip_speed_tol=self._settle.tip_speed_tol, residual_tol=self._settle.residual_tol,
@@ -340,10 +354,12 @@ class MujocoDynamics(Dynamics):
         except self._models.ModelInstabilityError as exc:
             raise DynamicsError(f"mujoco: unstable while settling at reset: {exc}") from exc
         self._last_settle = res
-        self._theta = self._relative_distal()
         if len(self._cache) >= 16:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = self.rod.get_state()
+        # restore it at once (mj_forward): a fresh start and a cached one are then bit-identical
+        self.rod.set_state(self._cache[key])
+        self._theta = self._relative_distal()
 
     def _relative_distal(self) -> NDArray[np.float64]:
         fn = getattr(self.rod, "psi_at_tips", None)

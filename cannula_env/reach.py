@@ -64,7 +64,8 @@ class CannulaReachBase(gym.Env):
                        "max_exposed_length": float(self.limits.trans_high[0]
                                                    + self.robot.lengths[0]),
                        "max_substeps": cfg.mujoco_max_substeps,
-                       "model_options": cfg.mujoco_options}
+                       "model_options": cfg.mujoco_options,
+                       "build_translations": self.robot_spec.beta()}
         self.dynamics: Dynamics = make_dynamics(cfg.dynamics, **options)
         self._curriculum = cfg.curriculum
         self._curriculum_step = 0
@@ -415,7 +416,8 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``robot`` (preset, default ``"three_tube"``), ``robot_file`` (JSON robot), ``dynamics``
     (``"mujoco"`` or ``"solver"``), ``segments_per_tube``, ``goal_tolerance`` (1e-3 m),
     ``reward_type`` (``"dense"``/``"sparse"``), ``max_rotation_step``, ``max_translation_step``,
-    ``rotation_limits``, ``translation_limits``, ``initial_state``, ``goal_sampling``
+    ``rotation_limits``, ``translation_limits``, ``min_tube_extension`` (1 mm),
+    ``initial_state``, ``initial_rotations``, ``initial_translations``, ``goal_sampling``
     (``"workspace"``/``"fixed"`` with ``goal``), ``tolerance_curriculum`` (e.g.
     ``{"start": 0.02, "end": 0.001, "steps": 200000, "schedule": "exponential"}``; the
     tolerance follows each env's own step count; ``set_curriculum_step`` sets it),
@@ -423,7 +425,8 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``_translation``, ``actuation_noise_rotation``/``_translation``, ``domain_randomization``
     (e.g. ``{"youngs_modulus": 0.1, "precurvature": 0.05}``: each tube scaled by
     U(1 - w, 1 + w) at each reset), ``solver_max_step``, ``solver_tolerance``,
-    ``solver_stability``, ``render_width``, ``render_height``.
+    ``solver_stability``, ``mujoco_max_substeps``, ``mujoco_options`` (``models.ModelOptions``
+    fields), ``render_width``, ``render_height``.
 
     ## Version History
     * v0: initial version.

@@ -1,0 +1,44 @@
+# SAC hyperparameters per environment (scripts/train.py --algo sac). Loaded with yaml.safe_load.
+# env_kwargs are the environment's keyword arguments (cannula_env.EnvConfig); the
+# tolerance_curriculum "steps" count each env instance's own steps.
+
+cannula_env/CannulaReachGoal-v0:
+  n_timesteps: 1000000
+  policy: MultiInputPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  max_episode_steps: 100
+  env_kwargs:
+    dynamics: solver
+    reward_type: sparse
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 400000, schedule: exponential}
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  learning_rate: 0.001
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_starts: 1000
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [256, 256, 256]}
+
+cannula_env/CannulaReach-v0:
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  max_episode_steps: 100
+  env_kwargs:
+    dynamics: solver
+    reward_type: dense
+    reward_success_bonus: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 400000, schedule: exponential}
+  learning_rate: 0.0003
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.98
+  tau: 0.01
+  learning_starts: 1000
+  policy_kwargs: {net_arch: [256, 256, 256]}

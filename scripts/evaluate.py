@@ -1,0 +1,189 @@
+"""Evaluate a trained policy: success at 0.5 / 1 / 2 mm and tip errors over seeded goals.
+
+Runs ``--episodes`` (default 100) episodes with goals from ``reset(seed=SEED + k)``,
+deterministic actions, and records the true tip error (``info["tip_error"]``, without sensor
+noise) at the end of each episode (the time limit, or termination on success). The environment
+is the run's (``config.yml``) without its tolerance curriculum; ``--env-kwargs`` overrides it,
+e.g. ``"{'dynamics': 'mujoco'}"`` to evaluate a policy trained on solver dynamics on the MuJoCo
+rod model (sim-to-sim). Writes ``eval_<tag>.json`` and ``eval_<tag>.md`` (the table) into the run
+folder and optionally a rollout video (``--video``; MP4 with imageio-ffmpeg, else GIF) rendered
+headless with ``rgb_array``.
+
+Examples::
+
+    python scripts/evaluate.py runs/sac_CannulaReachGoal-v0_s0_...            # solver dynamics
+    python scripts/evaluate.py RUN --env-kwargs "{'dynamics': 'mujoco'}" --video rollout.gif
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+import yaml  # noqa: E402
+
+import cannula_env  # noqa: E402,F401
+
+THRESHOLDS_MM = (0.5, 1.0, 2.0)
+
+
+def _spaces_env(cfg: dict, env_kwargs: dict):
+    """A cheap env with the run's spaces (solver dynamics) for loading the model."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    kw = {**env_kwargs, "dynamics": "solver"}
+    return DummyVecEnv([lambda: gym.make(cfg["env_id"], **kw)])
+
+
+def load_policy(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
+    from train import algo_class
+
+    path = model_path or (run / "model.zip")
+    if not path.exists():
+        best = run / "best" / "best_model.zip"
+        path = best if best.exists() else path
+    # HER needs an env to load; a one-transition buffer avoids allocating the training one
+    custom = {"buffer_size": 1} if cfg["algo"] != "ppo" else None
+    model = algo_class(cfg["algo"]).load(str(path), env=_spaces_env(cfg, env_kwargs),
+                                         device="cpu", custom_objects=custom)
+    return model, path
+
+
+def load_normalizer(run: Path, cfg: dict, env_kwargs: dict):
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = run / "vecnormalize.pkl"
+    if not path.exists():
+        return None
+    vn = VecNormalize.load(str(path), _spaces_env(cfg, env_kwargs))
+    vn.training = False
+    vn.norm_reward = False
+    return vn
+
+
+def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
+             env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
+             max_episode_steps: int | None = None, model_path: Path | None = None,
+             tag: str | None = None) -> dict:
+    """Evaluate the policy of a run folder (see the module docstring); returns the results."""
+    with open(run / "config.yml") as f:
+        cfg = yaml.safe_load(f)
+    kw = dict(cfg.get("env_kwargs") or {})
+    kw.pop("tolerance_curriculum", None)
+    kw.update(env_kwargs or {})
+    steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
+    model, used = load_policy(run, cfg, kw, model_path)
+    vn = load_normalizer(run, cfg, kw)
+    env = gym.make(cfg["env_id"], max_episode_steps=steps,
+                   render_mode="rgb_array" if video else None, **kw)
+    errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
+    t0 = time.perf_counter()
+    nsteps = 0
+    for k in range(episodes):
+        obs, info = env.reset(seed=seed + k)
+        record = video is not None and k < video_episodes
+        if record:
+            frames.append(env.render())
+        done, n, closest, nsnap = False, 0, info["tip_error"], 0
+        while not done:
+            o = vn.normalize_obs(obs) if vn is not None else obs
+            action, _ = model.predict(o, deterministic=True)
+            obs, _, term, trunc, info = env.step(action)
+            n += 1
+            nsnap += int(info.get("snaps", 0))
+            closest = min(closest, info["tip_error"])
+            done = term or trunc
+            if record:
+                frames.append(env.render())
+        errors.append(info["tip_error"])
+        best.append(closest)
+        lengths.append(n)
+        snaps.append(nsnap)
+        truncs.append(info.get("truncation_reason", ""))
+        nsteps += n
+    wall = time.perf_counter() - t0
+    env.close()
+    e = np.array(errors)
+    res = {
+        "run": str(run), "model": str(used), "env_id": cfg["env_id"], "env_kwargs": kw,
+        "episodes": episodes, "seed": seed, "max_episode_steps": steps,
+        "success": {f"{t} mm": float(np.mean(e <= t * 1e-3)) for t in THRESHOLDS_MM},
+        "mean_error_mm": float(1e3 * e.mean()), "median_error_mm": float(1e3 * np.median(e)),
+        "max_error_mm": float(1e3 * e.max()),
+        "mean_closest_error_mm": float(1e3 * np.mean(best)),
+        "mean_episode_length": float(np.mean(lengths)), "snaps": int(np.sum(snaps)),
+        "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
+        "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
+    }
+    tag = tag or kw.get("dynamics", "mujoco")
+    (run / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+    (run / f"eval_{tag}.md").write_text(table(res))
+    if video is not None and frames:
+        res["video"] = str(write_video(video, frames, fps=env.metadata.get("render_fps", 20)))
+    return res
+
+
+def table(res: dict) -> str:
+    s = res["success"]
+    head = "| dynamics | episodes | " + " | ".join(f"success @ {k}" for k in s) + \
+        " | mean error [mm] | max error [mm] |\n"
+    sep = "|---" * (4 + len(s)) + "|\n"
+    row = (f"| {res['env_kwargs'].get('dynamics', 'mujoco')} | {res['episodes']} | "
+           + " | ".join(f"{100 * v:.1f} %" for v in s.values())
+           + f" | {res['mean_error_mm']:.3f} | {res['max_error_mm']:.3f} |\n")
+    return head + sep + row
+
+
+def write_video(path: Path, frames: list, fps: int = 20) -> Path:
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    if path.suffix.lower() == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            path = path.with_suffix(".gif")
+            print(f"imageio-ffmpeg is not installed: writing {path} instead")
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+    return path
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from train import parse_literal
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", help="run folder written by scripts/train.py")
+    ap.add_argument("--model", help="model zip (default RUN/model.zip)")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=1_000_000, help="first goal seed")
+    ap.add_argument("--env-kwargs", help="dict literal overriding the run's env_kwargs")
+    ap.add_argument("--max-episode-steps", type=int)
+    ap.add_argument("--video", help="rollout video path (.mp4 or .gif)")
+    ap.add_argument("--video-episodes", type=int, default=1)
+    ap.add_argument("--tag", help="suffix of the result files (default: the dynamics)")
+    args = ap.parse_args(argv)
+    extra = parse_literal(args.env_kwargs) if args.env_kwargs else {}
+    res = evaluate(Path(args.run), args.episodes, args.seed, extra,
+                   Path(args.video) if args.video else None, args.video_episodes,
+                   args.max_episode_steps, Path(args.model) if args.model else None, args.tag)
+    print(table(res))
+    print(json.dumps({k: v for k, v in res.items() if k not in ("env_kwargs",)}, indent=2))
+    return res
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,75 @@
+"""Smoke tests of scripts/train.py, scripts/evaluate.py and scripts/bench_env.py (tiny runs)."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+
+pytest.importorskip("stable_baselines3")
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+sys.path.insert(0, str(SCRIPTS))
+
+import bench_env  # noqa: E402
+import evaluate  # noqa: E402
+import train  # noqa: E402
+
+TINY = ["--hyperparams", "max_episode_steps=25", "learning_starts=60", "batch_size=32",
+        "buffer_size=2000", "policy_kwargs={'net_arch': [32, 32]}", "--verbose", "0",
+        "--eval-episodes", "1"]
+
+
+def test_sac_her_train_resume_evaluate(tmp_path):
+    run = train.main(["-n", "200", "--checkpoint-freq", "100", "--eval-freq", "100",
+                      "--log-folder", str(tmp_path), "--run-name", "sac", *TINY])
+    for name in ("config.yml", "args.yml", "command.txt", "versions.yml", "progress.csv",
+                 "model.zip", "vecnormalize.pkl", "evaluations.npz"):
+        assert (run / name).exists(), name
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    assert cfg["env_id"] == "cannula_env/CannulaReachGoal-v0" and cfg["algo"] == "sac"
+    assert cfg["replay_buffer_class"] == "HerReplayBuffer"
+    assert cfg["env_kwargs"]["dynamics"] == "solver"
+    assert yaml.safe_load((run / "versions.yml").read_text())["stable-baselines3"]
+    assert list(run.glob("events.out.tfevents.*")), "no TensorBoard log"
+    ck = sorted((run / "checkpoints").glob("model_*_steps.zip"))
+    assert [p.name for p in ck] == ["model_100_steps.zip", "model_200_steps.zip"]
+    assert len(list((run / "checkpoints").glob("model_replay_buffer_*"))) == 1
+
+    train.main(["--resume", str(run), "-n", "300", "--checkpoint-freq", "100",
+                "--eval-freq", "0", "--verbose", "0"])
+    assert (run / "checkpoints" / "model_300_steps.zip").exists()
+    assert (run / "progress_until_200.csv").exists()
+    assert len((run / "command.txt").read_text().splitlines()) == 2
+
+    res = evaluate.evaluate(run, episodes=2, max_episode_steps=4, video=tmp_path / "roll.gif")
+    assert set(res["success"]) == {"0.5 mm", "1.0 mm", "2.0 mm"}
+    assert res["episodes"] == 2 and res["max_error_mm"] >= res["mean_error_mm"] > 0
+    assert (tmp_path / "roll.gif").stat().st_size > 1000
+    saved = json.loads((run / "eval_solver.json").read_text())
+    assert saved["success"] == res["success"]
+    assert "success @ 1.0 mm" in (run / "eval_solver.md").read_text()
+
+
+def test_ppo_on_the_box_env(tmp_path):
+    run = train.main(["--algo", "ppo", "--env", "cannula_env/CannulaReach-v0", "-n", "128",
+                      "--n-envs", "1", "--hyperparams", "n_steps=64", "batch_size=32",
+                      "n_epochs=1", "--checkpoint-freq", "0", "--eval-freq", "0",
+                      "--log-folder", str(tmp_path), "--run-name", "ppo", "--verbose", "0"])
+    assert (run / "model.zip").exists()
+    res = evaluate.evaluate(run, episodes=2, max_episode_steps=3)
+    assert res["mean_episode_length"] <= 3
+
+
+def test_bench_env_writes_results(tmp_path):
+    out = tmp_path / "bench.json"
+    rows = bench_env.main(["--robots", "three_tube", "--dynamics", "solver", "--steps", "200",
+                           "--episode-steps", "50", "--out", str(out)])
+    assert rows[0]["steps_per_s"] > 0 and rows[0]["resets"] == 4
+    assert json.loads(out.read_text())["results"][0]["tubes"] == 3
+    assert "env steps/s" in out.with_suffix(".md").read_text()
