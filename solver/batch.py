@@ -14,6 +14,9 @@ from .tubes import ActuationError, Robot
 
 __all__ = ["BatchResult", "solve_batch", "validate_actuations"]
 
+#: Largest default step [m] of :func:`solve_batch` (``solve`` caps at 4 mm for dense output).
+BATCH_STEP_CAP = 1e-2
+
 
 @dataclass(frozen=True, eq=False)
 class BatchResult:
@@ -88,6 +91,8 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     guess : (B, n) array_like, optional
         Distal angles to start each Newton from (e.g. the previous batch on a path); default as
         :func:`solver.solve`.
+    max_step : float, optional
+        Largest integration step [m]; default min(10 mm, 0.1 / max precurvature).
     check_stability : bool
         Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
         the cost). Without a guess the default strategy always checks stability.
@@ -98,7 +103,9 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     """
     code = model_code(model)
     if max_step is None:
-        max_step = auto_step(robot)
+        # tips only: the node spacing does not matter for the output, so the step is set by
+        # accuracy alone (h kappa = 0.1 keeps the tip within ~1e-9 m, benchmarks/solver.md)
+        max_step = auto_step(robot, cap=BATCH_STEP_CAP)
     _validate_numerics(max_step, min_steps)
     a, b = validate_actuations(robot, rotations, translations)
     B, n = a.shape

@@ -25,7 +25,7 @@ STEP_CAP = 4e-3
 STEP_KAPPA = 0.1
 
 
-def auto_step(robot: Robot) -> float:
+def auto_step(robot: Robot, cap: float = STEP_CAP) -> float:
     """Default largest integration step [m] for ``robot`` (see :data:`DEFAULT_MAX_STEP`)."""
     kmax = 0.0
     for t in robot.tubes:
@@ -34,7 +34,7 @@ def auto_step(robot: Robot) -> float:
         else:
             u = t.precurvature_at(np.linspace(0.0, t.curved_length, 65))
         kmax = max(kmax, float(np.max(np.abs(u))))
-    return STEP_CAP if kmax == 0.0 else min(STEP_CAP, STEP_KAPPA / kmax)
+    return cap if kmax == 0.0 else min(cap, STEP_KAPPA / kmax)
 
 
 def model_code(model: str) -> int:
