@@ -44,7 +44,8 @@ def _progress(it, desc: str):
 def hysteresis_section(out: Path, preset_name: str, quick: bool, mujoco_trace=None) -> dict:
     """theta(L) vs theta0: all equilibrium branches, the followed 0 -> 360 -> 0 deg path, and
     the MuJoCo model driven along the same path (``mujoco_trace`` = (theta0, theta_L, snaps))."""
-    preset = presets.get(preset_name)
+    preset = presets.get(preset_name) if isinstance(preset_name, str) else preset_name
+    preset_name = preset_name if isinstance(preset_name, str) else preset.robot.name
     robot, beta = preset.robot, preset.beta()
     if robot.n != 2:
         return {"title": "Snapping and hysteresis", "images": [], "tables": [],
@@ -146,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", default=presets.DEFAULT, choices=presets.NAMES,
                     help="robot preset (default %(default)s)")
+    ap.add_argument("--robot-file", default=None,
+                    help="JSON robot file instead of a preset (format: cannula_env/robots.py)")
     ap.add_argument("--out", default="report", help="output folder (default %(default)s)")
     ap.add_argument("--quick", action="store_true", help="coarser sweeps (about 2 minutes)")
     ap.add_argument("--segments", type=int, default=40,
@@ -171,6 +174,12 @@ def main(argv: list[str] | None = None) -> int:
         sections.append(sec)
         return sec
 
+    target = args.preset
+    if args.robot_file:
+        from cannula_env.robots import load_robot_file
+
+        target = load_robot_file(args.robot_file)
+        args.preset = target.robot.name or Path(args.robot_file).stem
     use_mj = not args.no_mujoco
     if use_mj and args.backend is None:
         import models
@@ -181,13 +190,13 @@ def main(argv: list[str] | None = None) -> int:
         args.backend = avail[0]
     trace = None
     mj_tips = None
-    robot = presets.get(args.preset).robot
+    robot = presets.get(target).robot if isinstance(target, str) else target.robot
     if use_mj:
         import report_mujoco
 
         report_mujoco.BACKEND = args.backend
 
-        run("mujoco shapes", report_mujoco.shapes_section, out, args.preset, args.segments,
+        run("mujoco shapes", report_mujoco.shapes_section, out, target, args.segments,
             args.quick)
         if args.preset != "three_tube":
             run("mujoco telescoping", report_mujoco.telescoping_section, out, args.segments,
@@ -206,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         print("[report] mujoco table 2 inputs ...", flush=True)
         mj_tips = report_mujoco.table2_tips(args.quick, args.segments)
         timings["mujoco table 2 inputs"] = time.perf_counter() - t
-    hyst = run("hysteresis", hysteresis_section, out, args.preset, args.quick, trace)
+    hyst = run("hysteresis", hysteresis_section, out, target, args.quick, trace)
     if trace is not None:
         hyst["images"].append("snap.gif")
     run("paper fig 3-5", report_paper.fig3_fig4_fig5, out)

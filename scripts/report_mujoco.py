@@ -53,7 +53,8 @@ def _move(m, a0, b0, a1, b1, max_angle: float = 1.0 * DEG, max_shift: float = 1e
 
 def shapes_section(out: Path, preset_name: str, segments: int, quick: bool) -> dict:
     """Solver and MuJoCo backbones overlaid, error along s (paper Fig. 12 style), tables."""
-    p = presets.get(preset_name)
+    p = presets.get(preset_name) if isinstance(preset_name, str) else preset_name
+    preset_name = preset_name if isinstance(preset_name, str) else (p.robot.name or "robot")
     robot, beta = p.robot, p.beta()
     angles = [0.0, 60.0, 120.0, 170.0] if robot.n == 2 else [0.0, 90.0, 180.0, 270.0]
     rot = [np.r_[-a * DEG, np.zeros(robot.n - 1)] for a in angles]
