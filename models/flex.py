@@ -17,16 +17,34 @@ Topology (per tube ``i``, 1-based names; N segments, see :mod:`models.grid`):
   and ``tube{i}_twist_0`` gets a torsional spring of stiffness GJ_i / (-beta_i) about
   ``springref = alpha_i`` (exact: the transmission is straight with constant torsion).
 * concentric coupling: ``connect`` equalities ``tube{i}_tie{j:03d}`` (i >= 2) hold vertex j of
-  tube i on vertex j of tube 1; each tube keeps its own rest curvature, bending and twist.
+  tube i on vertex j of tube 1; each tube keeps its own rest curvature, bending and twist. Their
+  stiffness comes from ``body_invweight0``, which is set to the effective inverse inertia of each
+  vertex (see :meth:`FlexRodModel._set_constraint_weights`).
+* cells (:func:`models.grid.cell_fields`): a cell that a tube tip cuts gets series-averaged
+  bending factors, exact in bending to O(h^2).
+* the tail: tube 1's rod beyond the innermost tip (and every tube's vertices there) is not part
+  of the robot. It keeps tube 1's full stiffness with a straight rest shape and has 1e-3 of the
+  vertex mass. A load-free tail can always take its zero-energy shape, whatever the live part
+  does, so it does not change the statics; stiff and nearly massless it follows the tip
+  quasi-statically (Newton regime, h^2 K >> m).
+
+  Why (the "persistent oscillation" of retracted three-tube settings): the tail used to keep
+  1e-6 of the stiffness with the full vertex mass. Rayleigh damping is proportional to stiffness,
+  so that chain (up to 20 vertices and their twist joints, the twists spinning by ~0.1 rad per
+  step) was practically undamped and never came to rest; it is tied to the live rod at the tip
+  and kept pushing it (4-60 um tip wander, settle() never converged; the model went on moving
+  after a "converged" settle). Joint damping on the tail only turns the wander into a creep
+  (time constant damping / stiffness ~ 1 s); full stiffness with the full mass still swings
+  for ~150 steps after a retraction.
 * tip markers: mocap bodies ``tube{i}_tipmark`` with sites ``tube{i}_tip``, moved to each tube's
   tip after every :meth:`step`.
 
 Runtime edits (verified by the tests): vertex ``body_pos`` is the rod's rest shape (read every
 step); ``flex_bending`` records ``[v0, v1, v2, -1, k1, k2-k1, |kb0|, jnt, kt, b]`` hold the bending
 and torsion stiffness per vertex; ``eq_data``/``eq_active`` and ``jnt_stiffness``/``qpos_spring``
-hold the actuation. A vertex that is straight at compile time stays straight forever, so the model
-is compiled in a slightly bent shape (1e-3 rad per vertex) and the true rest shapes are written
-right after.
+hold the actuation; vertex ``body_mass`` makes the tail light. A vertex that is straight at
+compile time stays straight forever, so the model is compiled in a slightly bent shape (1e-3 rad
+per vertex) and the true rest shapes are written right after.
 """
 
 from __future__ import annotations
@@ -43,7 +61,7 @@ from solver.tubes import ActuationError
 
 from . import frames
 from .base import Backbone, RodModel
-from .grid import Grid, bending_only_guess, presence, rest_curvature, rest_polygon, twist_offset
+from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
 from .options import ModelOptions
 
 __all__ = ["FlexRodModel", "MIN_MUJOCO"]
@@ -51,7 +69,8 @@ __all__ = ["FlexRodModel", "MIN_MUJOCO"]
 MIN_MUJOCO = (4, 0, 0)
 _COMPILE_BEND = 1e-3  # rad per vertex in the compile-time shape (MuJoCo's threshold is 1e-4)
 _REC = 10  # values per 1D flex_bending record (MuJoCo 4)
-_DEAD = 1e-6  # relative stiffness kept beyond the innermost tip (keeps that chain damped)
+_TAIL = 1.0  # relative stiffness of the innermost rod beyond its tip (module docstring)
+_TAIL_MASS = 1e-3  # relative mass of the vertices beyond the innermost tip (module docstring)
 _TRANSMISSION_MIN = 1e-9  # [m] shorter transmissions are treated as rigid (equality)
 
 
@@ -209,6 +228,7 @@ class FlexRodModel(RodModel):
         if not np.allclose(rec[:, 4], self._tubes[0].k_bend, rtol=1e-6):
             raise RuntimeError("flex_bending k1 differs from EI/(l0+l1): MuJoCo's rod layout "
                                "changed; the stiffness mapping must be re-verified")
+        self._set_constraint_weights()
         self._ties = np.concatenate([t.tie_eq for t in self._tubes])
         self._tie_b1 = m.eq_obj1id[self._ties].copy()
         self._tie_b2 = m.eq_obj2id[self._ties].copy()
@@ -216,6 +236,29 @@ class FlexRodModel(RodModel):
         self._rot_eqs = np.array([t.rot_eq for t in self._tubes])
         self._twist0_qpos = np.array([t.twist_qpos[0] for t in self._tubes])
         self._loads_applied = False
+
+    def _set_constraint_weights(self) -> None:
+        """Give the tube-to-tube ties the stiffness they are specified with.
+
+        MuJoCo's constraint regulariser is R = (1 - d) / d * A_hat, A_hat built from
+        ``body_invweight0``, i.e. from the bare inverse vertex mass 1 / m. Under the discrete
+        integrator the constraint acts in the effective metric M + h^2 K, where the bending
+        stiffness of a rod vertex, K = 6 EI / l^3 (measured by finite differences), outweighs the
+        scaled vertex mass by h^2 K / m ~ 1e5: R was ~1e4 times the true A and the ties were that
+        much softer than specified. That left a gap of about (1 - d) / d * F dt^2 / m (0.1-0.3 mm,
+        independent of solref and solimp) which the integral anchor correction (``tie_gain``)
+        could only remove at ~0.5 % per step: the 1000-3000-step "sub-micron creep" of settle().
+        With the effective inverse inertia 1 / (m + dt^2 6 EI / h^3) of each tube's vertices in
+        ``body_invweight0`` the ties hold to ~1e-8 m without correction and settle() takes
+        40-120 steps. (Edge inextensibility is not affected: the bending stiffness does not resist
+        stretching, so there A_hat is right.) Uses the build timestep; not updated if
+        ``model.opt.timestep`` is edited later.
+        """
+        m, g, opt = self._model, self.grid, self.options
+        dt = opt.timestep
+        for tube, tb in zip(self.robot.tubes, self._tubes, strict=True):
+            k_vertex = 6.0 * tube.bending_stiffness / g.h ** 3
+            m.body_invweight0[tb.vbody[2:], 0] = 1.0 / (opt.vertex_mass + dt ** 2 * k_vertex)
 
     # ---- actuation ----------------------------------------------------------------------
     def _check_range(self, translations: NDArray[np.float64]) -> None:
@@ -231,24 +274,27 @@ class FlexRodModel(RodModel):
                          translations: NDArray[np.float64]) -> None:
         m, d, g, opt = self._model, self._data, self.grid, self.options
         tip1 = float(translations[0] + self.robot.tubes[0].length)
+        cf = cell_fields(g, self.robot, translations)
         for i, (tube, tb) in enumerate(zip(self.robot.tubes, self._tubes, strict=True)):
             beta = float(translations[i])
-            frac = presence(g, beta + tube.length)
-            new_rest = rest_polygon(g, rest_curvature(g, tube, beta))
+            new_rest = rest_polygon(g, cf.curvature[i])
             # keep the vertices where they are: qpos is measured from body_pos
             old = m.body_pos[tb.vbody[2:]].copy()
             m.body_pos[tb.vbody[2:]] = new_rest[2:]
             d.qpos[tb.vqpos] += old - new_rest[2:]
             rec = m.flex_bending[tb.records].reshape(-1, _REC)
-            live = frac.copy()
+            kb, kt = cf.bend[i], cf.twist[i]
             if i == 0:
-                live = np.maximum(live, _DEAD)  # keep the chain beyond the tip damped
-            rec[:, 4] = tb.k_bend * live
+                # stiff, damped, load-free tail beyond the innermost tip (module docstring)
+                tail = cf.fraction[i] <= 0.0
+                kb = np.where(tail, _TAIL, kb)
+                kt = np.where(tail, _TAIL, kt)
+            rec[:, 4] = tb.k_bend * kb
             rec[:, 5] = 0.0
-            rec[:, 8] = tb.k_twist * live
+            rec[:, 8] = tb.k_twist * kt
             m.flex_bending[tb.records] = rec.ravel()
             self._rest[i] = new_rest
-            self._frac[i] = frac
+            self._frac[i] = cf.fraction[i]
             self._phi[i] = twist_offset(tube, beta, g.s_edge)
             # base rotation / straight transmission (eq. 46): spring GJ/(-beta) or rigid
             length = -beta
@@ -267,6 +313,12 @@ class FlexRodModel(RodModel):
                 m.qpos_spring[tb.twist_qpos[0]] = rotations[i]
                 m.dof_damping[tb.twist_dof0] = opt.damping * k
         self._tip1 = tip1
+        # the tail beyond the innermost tip (every tube's vertices there) is nearly massless, so
+        # that it follows the tip quasi-statically instead of swinging on it (module docstring)
+        live = self._live()
+        for tb in self._tubes:
+            m.body_mass[tb.vbody[2:live]] = opt.vertex_mass
+            m.body_mass[tb.vbody[max(live, 2):]] = opt.vertex_mass * _TAIL_MASS
 
     def _initial_shape(self, rotations: NDArray[np.float64],
                        translations: NDArray[np.float64]) -> None:
@@ -475,7 +527,8 @@ class FlexRodModel(RodModel):
     # ---- runtime state ------------------------------------------------------------------
     def _get_runtime(self) -> Any:
         m = self._model
-        return {"body_pos": m.body_pos.copy(), "flex_bending": m.flex_bending.copy(),
+        return {"body_pos": m.body_pos.copy(), "body_mass": m.body_mass.copy(),
+                "flex_bending": m.flex_bending.copy(),
                 "eq_data": m.eq_data.copy(), "eq_active0": m.eq_active0.copy(),
                 "jnt_stiffness": m.jnt_stiffness.copy(), "qpos_spring": m.qpos_spring.copy(),
                 "dof_damping": m.dof_damping.copy(), "rest": self._rest.copy(),
@@ -484,8 +537,8 @@ class FlexRodModel(RodModel):
 
     def _set_runtime(self, value: Any) -> None:
         m = self._model
-        for key in ("body_pos", "flex_bending", "eq_data", "eq_active0", "jnt_stiffness",
-                    "qpos_spring", "dof_damping"):
+        for key in ("body_pos", "body_mass", "flex_bending", "eq_data", "eq_active0",
+                    "jnt_stiffness", "qpos_spring", "dof_damping"):
             getattr(m, key)[...] = value[key]
         self._rest = value["rest"].copy()
         self._frac = value["frac"].copy()

@@ -21,7 +21,8 @@ from numpy.typing import NDArray
 
 from solver import Robot, Tube
 
-__all__ = ["Grid", "make_grid", "presence", "rest_curvature", "rest_polygon", "twist_offset"]
+__all__ = ["Grid", "make_grid", "presence", "rest_curvature", "rest_polygon", "twist_offset",
+           "CellFields", "cell_fields"]
 
 #: Gauss-Legendre points per sub-interval for the cell averages of the precurvature.
 _NGAUSS = 4
@@ -124,11 +125,30 @@ def twist_offset(tube: Tube, beta: float, s: NDArray[np.float64]) -> NDArray[np.
     return out
 
 
+def _mean_curvature(tube: Tube, beta: float, a: float, b: float) -> NDArray[np.float64]:
+    """(2,) mean bending precurvature over backbone arc lengths [a, b] (a < b) in the model
+    material frame [1/m] (split at the straight/curved transition, Gauss-Legendre on each piece,
+    rotated by the built-in twist ``Phi``)."""
+    trans = beta + tube.straight_length
+    knots = [a] + ([trans] if a < trans < b else []) + [b]
+    acc = np.zeros(2)
+    for lo, hi in zip(knots[:-1], knots[1:], strict=True):
+        x = lo + 0.5 * (hi - lo) * (_XG + 1.0)
+        u = _ustar_material(tube, x - beta)
+        phi = twist_offset(tube, beta, x)
+        c, sn = np.cos(phi), np.sin(phi)
+        ux = c * u[:, 0] - sn * u[:, 1]
+        uy = sn * u[:, 0] + c * u[:, 1]
+        acc += 0.5 * (hi - lo) * np.array([_WG @ ux, _WG @ uy])
+    return acc / (b - a)
+
+
 def rest_curvature(grid: Grid, tube: Tube, beta: float) -> NDArray[np.float64]:
     """(N, 2) cell averages of the bending precurvature in the model material frame [1/m].
 
     Averages over the present part of each vertex cell (split at the straight/curved transition
-    and at the tip, Gauss-Legendre on each piece), rotated by the built-in twist ``Phi``.
+    and at the tip, Gauss-Legendre on each piece), rotated by the built-in twist ``Phi``; zero
+    where the tube is absent.
 
     Parameters
     ----------
@@ -137,26 +157,121 @@ def rest_curvature(grid: Grid, tube: Tube, beta: float) -> NDArray[np.float64]:
     beta : float
         Base position beta [m] (solver convention, <= 0).
     """
-    cells = grid.cells
     tip = beta + tube.length
-    trans = beta + tube.straight_length
     out = np.zeros((grid.segments, 2))
-    for j, (a, b) in enumerate(cells):
+    for j, (a, b) in enumerate(grid.cells):
         b = min(b, tip)
-        if b <= a:
-            continue
-        knots = [a] + ([trans] if a < trans < b else []) + [b]
-        acc = np.zeros(2)
-        for lo, hi in zip(knots[:-1], knots[1:], strict=True):
-            x = lo + 0.5 * (hi - lo) * (_XG + 1.0)
-            u = _ustar_material(tube, x - beta)
-            phi = twist_offset(tube, beta, x)
-            c, sn = np.cos(phi), np.sin(phi)
-            ux = c * u[:, 0] - sn * u[:, 1]
-            uy = sn * u[:, 0] + c * u[:, 1]
-            acc += 0.5 * (hi - lo) * np.array([_WG @ ux, _WG @ uy])
-        out[j] = acc / (b - a)
+        if b > a:
+            out[j] = _mean_curvature(tube, beta, a, b)
     return out
+
+
+#: Largest bending factor of the innermost tube's tip cell (1 / present fraction, see
+#: :func:`cell_fields`). Exact for fractions >= 1/2; below, the tip lies on the previous edge and
+#: the cell's rotation no longer moves it. Larger factors ill-condition MuJoCo's M + K solve.
+_CMAX = 2.0
+
+
+@dataclass(frozen=True)
+class CellFields:
+    """Per-tube stiffness factors and rest curvatures of the vertex cells (:func:`cell_fields`).
+
+    Attributes
+    ----------
+    bend : (n, N) ndarray
+        Factor c of each tube's bending stiffness EI / (2 h) in each cell (1 where the cell is
+        full of all the tubes it holds, 0 where the tube is absent).
+    twist : (n, N) ndarray
+        Factor of each tube's torsional stiffness GJ / (2 h) (1 where present, 0 if absent).
+    curvature : (n, N, 2) ndarray
+        Rest curvature of each tube in each cell, model material frame [1/m].
+    fraction : (n, N) ndarray
+        Present fraction of each cell (mass, gravity).
+    """
+
+    bend: NDArray[np.float64]
+    twist: NDArray[np.float64]
+    curvature: NDArray[np.float64]
+    fraction: NDArray[np.float64]
+
+
+def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> CellFields:
+    """Stiffness factors and rest curvatures that make every vertex cell exact in bending.
+
+    A cell cut by tube tips into sub-intervals k (length l_k, present tubes P_k, stiffness
+    K_k = sum of EI_i over P_k) is a series of bending springs: under a moment M its rotation is
+    sum_k l_k (ueq_k + M / K_k), ueq_k = sum_{P_k} EI_i R_i u_ik / K_k. One DER vertex of
+    per-tube stiffness c_i EI_i and rest curvature ub_i reproduces that for every moment M and
+    every tube orientation R_i if
+
+        K = sum_i c_i EI_i = 1 / sum_k (l_k / h) / K_k   (series compliance),
+        c_i EI_i ub_i = K EI_i v_i,   v_i = sum_{k in i} (l_k / h) u_ik / K_k,
+
+    solved by c_i = K w_i / F, ub_i = F v_i / w_i with w_i = sum_{k in i} (l_k / h) / K_k and
+    F = sum_{k non-empty} l_k / h. Scaling the stiffness by the plain presence fraction instead
+    (the previous scheme) makes the cell of an outer tube's tip too stiff (a parallel instead of a
+    series average), a rotation error O(h |u|) that acts over the rest of the backbone: the O(h)
+    tip errors once tips lie inside cells (0.1-0.13 mm at N = 40 for the three-tube preset).
+    The mutual bending torques are then exact too when at most one of two tubes is partial in the
+    cell and its partner's curvature is constant there.
+
+    The empty part of the innermost tube's tip cell counts as rigid (F < 1): the cell then turns
+    by the tip's own rotation; its factor is capped at :data:`_CMAX`.
+
+    Torsion keeps the full factor 1 in a partial cell (0 where the tube is absent). The exact
+    value, 1 / (present fraction), changed the tube-tip angles by < 0.003 deg (three-tube and
+    Table 2 presets, N = 40) but factors above ~2 on the 1e-11 kg m^2 twist bodies made MuJoCo's
+    iterative M + K solve run out of iterations (mjWARN_INERTIA) during a translation sweep; the
+    presence fraction, on the other hand, leaves the twist of a nearly absent tube's last edge
+    nearly free.
+
+    Parameters
+    ----------
+    grid : Grid
+    robot : Robot
+    translations : (n,) ndarray
+        beta [m].
+    """
+    n, nc, h = robot.n, grid.segments, grid.h
+    tips = np.asarray(translations, dtype=float) + robot.lengths
+    ei = np.array([t.bending_stiffness for t in robot.tubes])
+    bend = np.zeros((n, nc))
+    twist = np.zeros((n, nc))
+    curv = np.zeros((n, nc, 2))
+    frac = np.stack([presence(grid, float(t)) for t in tips])
+    full = frac >= 1.0 - 1e-12
+    for j, (a, b) in enumerate(grid.cells):
+        if np.all(full[:, j]):
+            # the common case: every tube fills the cell
+            bend[:, j] = 1.0
+            twist[:, j] = 1.0
+            for i, tube in enumerate(robot.tubes):
+                curv[i, j] = _mean_curvature(tube, float(translations[i]), a, b)
+            continue
+        cuts = np.unique(np.concatenate([[a, b], tips[(tips > a) & (tips < b)]]))
+        comp = 0.0  # sum_k (l_k / h) / K_k over non-empty sub-intervals
+        filled = 0.0  # F
+        w = np.zeros(n)
+        v = np.zeros((n, 2))
+        for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
+            present = tips > 0.5 * (lo + hi)
+            if not np.any(present):
+                continue
+            lk = (hi - lo) / h
+            kk = float(ei[present].sum())
+            comp += lk / kk
+            filled += lk
+            for k in np.nonzero(present)[0]:
+                w[k] += lk / kk
+                v[k] += lk / kk * _mean_curvature(robot.tubes[k], float(translations[k]), lo, hi)
+        if comp == 0.0:
+            continue
+        kbar = 1.0 / comp
+        on = w > 0.0
+        bend[on, j] = np.minimum(kbar * w[on] / filled, _CMAX)
+        curv[on, j] = filled * v[on] / w[on, None]
+        twist[on, j] = 1.0
+    return CellFields(bend=bend, twist=twist, curvature=curv, fraction=frac)
 
 
 def _rotvec(v: NDArray[np.float64]) -> NDArray[np.float64]:

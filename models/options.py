@@ -40,7 +40,8 @@ class ModelOptions:
         stiff enough to be overdamped then relaxes with this time constant. Default 2e-3.
     tie_gain : float
         Gain in [0, 1] of the per-step correction of the tube-to-tube ``connect`` anchors that
-        removes the steady-state gap of MuJoCo's soft equality constraints (see README). 0
+        removes the steady-state gap of MuJoCo's soft equality constraints (see README; with the
+        flex backend's effective constraint weights that gap is ~1e-8 m without correction). 0
         disables it. Default 0.5.
     gravity : bool
         Apply the tubes' weight (``density`` x annulus area x g) as vertex forces. Off by

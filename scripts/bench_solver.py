@@ -38,7 +38,8 @@ sys.path.insert(0, str(ROOT / "tests"))
 from _scipy_reference import reference_solve, sample_translations  # noqa: E402
 
 from solver import presets, solve, solve_batch  # noqa: E402
-from solver.problem import auto_step  # noqa: E402  (the default step, for the label only)
+from solver.batch import BATCH_STEP_CAP  # noqa: E402  (default steps, for the labels only)
+from solver.problem import auto_step  # noqa: E402
 
 TARGET_SINGLE_S = 1e-3
 TARGET_BATCH = 10_000.0
@@ -177,8 +178,13 @@ def bench_convergence(robot, A, B, steps):
                       "max_err_vs_scipy_m": max(rows_scipy[h])})
     errs = np.array([r["max_err_vs_fine_solver_m"] for r in table if r["max_step_m"] is not None])
     orders = np.log2(errs[:-1] / errs[1:]).tolist()
+    # solve_batch at its own default step (tips only, may be coarser than solve's)
+    fines = np.array([solve(robot, a, b, max_step=1.25e-4).tip_position
+                      for a, b in zip(A, B, strict=True)])
+    bt = solve_batch(robot, A, B).tip_positions
     return {"n_actuations": int(A.shape[0]), "table": table, "observed_orders": orders,
-            "fine_solver_vs_scipy_max_m": max(fine_gap)}
+            "fine_solver_vs_scipy_max_m": max(fine_gap),
+            "batch_default_max_err_m": float(np.linalg.norm(bt - fines, axis=1).max())}
 
 
 def fmt_t(s):
@@ -244,9 +250,11 @@ def markdown(res) -> str:
                  else f"{h:.2e}")
         lines.append(f"| {label} | {row['max_err_vs_fine_solver_m']:.2e} | "
                      f"{row['max_err_vs_scipy_m']:.2e} | |")
+    lines.append(f"| `solve_batch` default (None -> {res['batch_default_step_m'] * 1e3:.1f} mm) | "
+                 f"{cv['batch_default_max_err_m']:.2e} | | |")
     lines += ["", "Observed orders (log2 of successive error ratios): "
               + ", ".join(f"{o:.2f}" for o in cv["observed_orders"]),
-              "Default step (max_step=None) meets the 1e-6 m tip target: "
+              "Default steps (max_step=None, solve and solve_batch) meet the 1e-6 m tip target: "
               f"{'yes' if res['default_meets_tip_target'] else 'NO'}.", ""]
     return "\n".join(lines)
 
@@ -274,10 +282,13 @@ def main(argv=None) -> int:
     A, B = actuations(robot, rng, args.conv)
     steps = [None, 8e-3, 4e-3, 2e-3, 1e-3, 5e-4]
     res["default_step_m"] = float(auto_step(robot))
+    res["batch_default_step_m"] = float(auto_step(robot, cap=BATCH_STEP_CAP))
     res["convergence"] = bench_convergence(robot, A, B, steps)
     default_row = [r for r in res["convergence"]["table"] if r["max_step_m"] is None][0]
     res["default_meets_tip_target"] = bool(default_row["max_err_vs_fine_solver_m"] < TIP_TARGET
-                                           and default_row["max_err_vs_scipy_m"] < TIP_TARGET)
+                                           and default_row["max_err_vs_scipy_m"] < TIP_TARGET
+                                           and res["convergence"]["batch_default_max_err_m"]
+                                           < TIP_TARGET)
     res["load_after"] = load()
     busy_after = other_busy_processes()
     res["busy"] = sorted(set(res["busy"]) | set(busy_after))

@@ -91,6 +91,9 @@ class Problem:
 
 
 def _validate_numerics(max_step: float, min_steps: int) -> None:
+    if max_step is not None and np.isfinite(max_step) and 0 < max_step < 1e-6:
+        raise ValueError(f"max_step must lie in [1e-6, inf) m (a finer grid only adds round-off), "
+                         f"got {max_step!r}")
     if max_step is None or not np.isfinite(max_step) or max_step <= 0:
         raise ValueError(f"max_step must be a finite step > 0 [m], got {max_step!r}")
     if int(min_steps) < 1:

@@ -84,6 +84,8 @@ class Tube:
 
     def __post_init__(self) -> None:
         od = _positive("outer_diameter", self.outer_diameter)
+        if od > 1.0:
+            raise ValueError(f"outer_diameter must lie in (0, 1] m, got {od!r}")
         idia = float(self.inner_diameter)
         if not math.isfinite(idia) or idia < 0.0 or idia >= od:
             raise ValueError(

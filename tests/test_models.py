@@ -3,7 +3,9 @@
 Tolerances come from the discretisation: the layout is second order in the segment length h
 (edge centred on the exit and on the innermost tip, cell-averaged rest curvature), so the tip
 error behaves like C h^2. Measured C for the Table 1 pair: 0.7 mm at N = 10 -> 0.18 mm at N = 20
--> 0.045 mm at N = 40. Thresholds below leave about a factor 2 over those measurements.
+-> 0.045 mm at N = 40. Thresholds below leave about a factor 2 over those measurements. Cells
+that a tube tip cuts get series-averaged stiffness (``models.grid.cell_fields``), which keeps
+the second order when tips lie inside cells (telescoping).
 Every model test fails on any MuJoCo warning (``RodModel.step`` raises on them).
 """
 
@@ -48,11 +50,13 @@ def test_stiffness_and_names_read_back(table1):
         fid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_FLEX, f"tube{i}")
         adr = mj.flex_bendingadr[fid]
         rec = mj.flex_bending[adr + 1: adr + 1 + 10 * 10].reshape(10, 10)
+        # k = EI / (l0 + l1), kt = GJ / (l0 + l1) where the tube is (tube 2 ends on a cell
+        # boundary here); beyond its tip tube 1 keeps its stiffness (the tail), tube 2 has none
         frac = grid.presence(m.grid, tube.length)
-        # k = EI / (l0 + l1), kt = GJ / (l0 + l1), scaled by the presence of the tube in the cell
-        np.testing.assert_allclose(rec[:, 4], tube.bending_stiffness / (2 * h) * np.maximum(
-            frac, 1e-6 if i == 1 else 0.0), rtol=1e-9)
-        np.testing.assert_allclose(rec[:, 8], tube.torsional_stiffness / (2 * h) * frac,
+        full = np.where(frac > 0, frac, 1.0 if i == 1 else 0.0)
+        assert set(np.unique(full)) <= {0.0, 1.0}
+        np.testing.assert_allclose(rec[:, 4], tube.bending_stiffness / (2 * h) * full, rtol=1e-9)
+        np.testing.assert_allclose(rec[:, 8], tube.torsional_stiffness / (2 * h) * full,
                                    rtol=1e-9)
         assert mj.body(f"tube{i}_v007").id >= 0
         assert mj.site(f"tube{i}_tip").id >= 0
@@ -62,6 +66,56 @@ def test_stiffness_and_names_read_back(table1):
     assert len(ties) == 10
     xml = m.to_xml()
     assert "tube2_tie007" in xml and 'angle="radian"' in xml
+
+
+def test_partial_cells_tail_and_weights_read_back():
+    """Read back through MuJoCo what set_actuation writes when tips lie inside cells: the series
+    factors of models.grid.cell_fields, the stiff tail of tube 1 beyond its tip, the light tail
+    masses and the effective inverse vertex inertias of the ties."""
+    p = presets.get("three_tube")
+    robot = p.robot
+    m = models.build(robot, segments_per_tube=20, translations=p.beta("default"))
+    beta = np.array([-0.1825, -0.14441, -0.08722])  # tips 47.5, 15.6, 12.8 mm: inside cells
+    m.set_actuation([0.3, -0.2, 0.1], beta)
+    mj, g = m.model, m.grid
+    cf = grid.cell_fields(g, robot, beta)
+    tips = beta + robot.lengths
+    ei = np.array([t.bending_stiffness for t in robot.tubes])
+    for i, tube in enumerate(robot.tubes):
+        fid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_FLEX, f"tube{i + 1}")
+        adr = mj.flex_bendingadr[fid]
+        rec = mj.flex_bending[adr + 1: adr + 1 + 10 * g.segments].reshape(g.segments, 10)
+        factor = rec[:, 4] / (tube.bending_stiffness / (2 * g.h))
+        present = cf.fraction[i] > 0
+        np.testing.assert_allclose(factor[present], cf.bend[i, present], rtol=1e-9)
+        if i == 0:
+            np.testing.assert_allclose(factor[~present], 1.0)  # the stiff tail
+        else:
+            np.testing.assert_array_equal(factor[~present], 0.0)
+        # an outer tube's tip cell: series average, c = f K_B / (f K_B + (1 - f) K_A)
+        if i > 0:
+            j = int(np.floor(tips[i] / g.h))
+            f = cf.fraction[i, j]
+            assert 0.0 < f < 1.0
+            k_a = ei[tips > g.cells[j, 0] + f * g.h - 1e-12].sum()
+            k_b = k_a - ei[i]
+            np.testing.assert_allclose(factor[j], f * k_b / (f * k_b + (1 - f) * k_a),
+                                       rtol=1e-9)
+    # the innermost tip cell turns by the tip's own rotation: factor 1/f, curvature f u
+    j = int(np.floor(tips[0] / g.h))
+    f = cf.fraction[0, j]
+    assert 0.5 <= f < 1.0
+    np.testing.assert_allclose(cf.bend[0, j], 1.0 / f, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(cf.curvature[0, j]),
+                               f * robot.tubes[0].precurvature, rtol=1e-9)
+    live = m._live()
+    for i, tb in enumerate(m._tubes):
+        np.testing.assert_allclose(mj.body_mass[tb.vbody[2:live]], m.options.vertex_mass)
+        np.testing.assert_allclose(mj.body_mass[tb.vbody[live:]], 1e-3 * m.options.vertex_mass)
+        k_vertex = 6 * robot.tubes[i].bending_stiffness / g.h ** 3
+        np.testing.assert_allclose(
+            mj.body_invweight0[tb.vbody[2:], 0],
+            1 / (m.options.vertex_mass + m.options.timestep ** 2 * k_vertex), rtol=1e-12)
 
 
 def test_single_tube_exact_arc_and_rotation():
@@ -133,73 +187,127 @@ def test_table1_convergence_order(table1):
 
 
 @pytest.mark.slow
-def test_table1_snap_near_fold(table1):
-    """Rotating the wire slowly past 180 deg the model snaps within 1.5 deg of the solver's fold
-    (192.29 deg) and lands on the other branch (theta(L) ~290.4 deg)."""
-    m = models.build(table1.robot, segments_per_tube=20, rotations=[-170 * DEG, 0.0])
+@pytest.mark.parametrize("nseg", [20, 40])
+def test_table1_snap_near_fold(table1, nseg):
+    """Rotating the wire quasi-statically past 180 deg (settle() after every 0.05 deg) the model
+    snaps at the solver's fold (192.29 deg) and lands on the other branch (theta(L) ~290.2 deg).
+
+    Measured: N = 20 last stable at 192.30, snaps at 192.35 deg (theta(L) 122.6 -> 290.23, solver
+    290.17); N = 40 last stable at 192.25, snaps at 192.30 deg (120.9 -> 290.19). Near the fold
+    settle() needs 1000-2900 steps: the soft mode's stiffness goes to zero there. Rotating
+    instead at 0.05 deg per 40 steps (1.25 deg/s of model time) the model lags and snaps at
+    192.75 deg for both N = 20 and N = 40."""
+    m = models.build(table1.robot, segments_per_tube=nseg, rotations=[-170 * DEG, 0.0])
     assert m.settle().converged
+    for x in np.arange(172.0, 191.0, 2.0):
+        m.set_actuation([-x * DEG, 0.0])
+        assert m.settle().converged
     prev = math.degrees(_theta_tip(m))
     snap = None
-    for x in np.arange(170.0, 200.0, 0.05):
+    for x in np.arange(191.8, 194.0, 0.05):
         m.set_actuation([-x * DEG, 0.0])
-        m.step(40)
+        m.settle(models.SettleOptions(max_steps=6000))
         th = math.degrees(_theta_tip(m))
         if abs(th - prev) > 30.0:
             snap = x
             break
         prev = th
     assert snap is not None
-    assert abs(snap - 192.29) <= 1.5
-    m.settle()
+    assert abs(snap - 192.29) <= 0.2, snap
+    assert m.settle().converged
     after = math.degrees(_theta_tip(m)) % 360.0
     ref = solve(table1.robot, [-snap * DEG, 0.0], guess=[0.0, 4.82 + (snap - 180) * DEG])
     assert ref.success
     ref_t = math.degrees(ref.twist[1, ref.tip_index[1]] - ref.twist[0, ref.tip_index[1]]) % 360
-    assert abs(after - ref_t) < 1.0
+    assert abs(after - ref_t) < 0.3, (after, ref_t)
 
 
 @pytest.mark.parametrize("which", ["full", "partial"])
 def test_table2_transmissions(which):
-    """Straight transmissions active (torsion spring GJ/(-beta) on psi(0)): tip <= 0.5 mm.
-    Measured at N = 40: full <= 0.017 mm, partial <= 0.42 mm (partial is limited by the
-    transitions falling inside cells; error O(h))."""
+    """Straight transmissions active (torsion spring GJ/(-beta) on psi(0)): tip <= 0.5 mm
+    (issue target) and <= 0.05 mm (discretisation), settle() in <= 300 steps.
+    Measured at N = 40: full 0.005 mm, partial 0.015-0.018 mm (0.004-0.005 at N = 80), 17-100
+    steps. Partial puts the tube-2 tip inside a cell; with the former presence-fraction
+    stiffness that was an O(h) error, 0.42 mm (see models.grid.cell_fields)."""
     p = presets.get("table2")
     beta = p.beta(which)
     angles = (0.0, 90.0) if which == "full" else (90.0, 180.0)
     for th in angles:
         rot = [th * DEG, 0.0]
         m = models.build(p.robot, segments_per_tube=40, rotations=rot, translations=beta)
-        assert m.settle().converged
+        res = m.settle()
+        assert res.converged and res.steps <= 300, res
         c = models.compare(m.backbone(), solve(p.robot, rot, beta))
-        assert c.tip_error <= 0.5e-3, (which, th, c)
+        assert c.tip_error <= 0.05e-3, (which, th, c)
         _no_warnings(m)
 
 
-@pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="known issue: at N = 40 some retracted three-tube "
-                   "actuations end in a persistent small oscillation (tip wander 4-60 um) so "
-                   "settle() does not converge; not caused by the tie correction or the dead "
-                   "chain (both ruled out); under investigation")
-def test_three_tube_random_actuations_one_model():
-    """Random valid actuations including translation, set on one running model (N = 40: with N = 20
-    the 2 mm section between the outer tips is shorter than h = 3.5 mm and the error is 0.26 mm;
-    N = 40 measured 0.018 mm) (continuous
-    telescoping through set_actuation): tip error <= 0.25 % of the exposed length."""
+def _random_three_tube(nseg: int, count: int, seed: int = 3):
+    """Random valid actuations including translation, set one after the other on one running
+    model (continuous telescoping through set_actuation). Yields (settle result, comparison,
+    exposed length)."""
     p = presets.get("three_tube")
     robot = p.robot
-    rng = np.random.default_rng(3)
-    m = models.build(robot, segments_per_tube=40, translations=p.beta("default"))
-    lengths = robot.lengths
-    for _ in range(3):
+    rng = np.random.default_rng(seed)
+    m = models.build(robot, segments_per_tube=nseg, translations=p.beta("default"))
+    for _ in range(count):
         beta = _sample_translations(robot, rng, p.beta("retracted"), p.beta("default"))
         rot = rng.uniform(-math.pi, math.pi, 3)
         m.set_actuation(rot, beta)
-        assert m.settle().converged
+        res = m.settle()
         ref = solve(robot, rot, beta)
         assert ref.success
-        c = models.compare(m.backbone(), ref)
-        exposed = beta[0] + lengths[0]
-        assert c.tip_error <= 0.0025 * exposed, (beta, rot, c)
+        yield res, models.compare(m.backbone(), ref), beta[0] + robot.lengths[0]
+    _no_warnings(m)
+
+
+def test_three_tube_random_actuations_fast():
+    """N = 20 (h = 3.5 mm), tips inside cells, sections down to 2.8 mm < h: tip error <= 0.04 mm
+    (measured <= 0.016 mm; the former presence-fraction stiffness gave 0.49 mm, see
+    models.grid.cell_fields) and settle() in <= 300 steps (measured 47-60)."""
+    for res, c, exposed in _random_three_tube(20, 3):
+        assert res.converged and res.steps <= 300, res
+        assert c.tip_error <= min(0.04e-3, 0.0025 * exposed), c
+
+
+@pytest.mark.slow
+def test_three_tube_random_actuations_one_model():
+    """Issue target at N = 40: tip error <= 0.25 % of the exposed length (0.08-0.17 mm here;
+    measured <= 0.004 mm over 27 actuations of 7 seeds), settle() converging (39-110 steps).
+
+    This used to fail: some retracted settings never settled (4-60 um tip wander) because tube
+    1's rod beyond its tip kept 1e-6 of its stiffness with the full vertex mass and so had
+    practically no (stiffness-proportional) damping; see the models.flex module docstring."""
+    for res, c, exposed in _random_three_tube(40, 6):
+        assert res.converged and res.steps <= 300, res
+        assert c.tip_error <= 0.0025 * exposed, c
+
+
+def test_settled_model_stays_at_rest():
+    """After settle() the model does not move on (the retracted-tip oscillation, N = 40): over
+    the next 100 steps the tip moves < 0.1 um (the twists still relax by ~2e-6 rad), and then
+    nothing moves any more, tail twists included (measured 4e-16; the tail used to spin by
+    ~0.1 rad per step)."""
+    p = presets.get("three_tube")
+    m = models.build(p.robot, segments_per_tube=40, translations=p.beta("default"))
+    m.set_actuation([-2.43, -0.68, 0.11], [-0.18084, -0.14441, -0.08722])  # tip 49 of 70 mm
+    assert m.settle().converged
+    tip = m.tip_positions()[0]
+    m.step(100)
+    assert np.linalg.norm(m.tip_positions()[0] - tip) < 1e-7
+    q = m.data.qpos.copy()
+    m.step(200)
+    assert np.max(np.abs(m.data.qpos - q)) < 1e-9
+
+
+def test_ties_hold_without_correction():
+    """The ties are stiff by themselves (effective vertex inertia in body_invweight0): with the
+    anchor correction off the tube-to-tube gap stays < 1 um (measured 3e-8 m; it was 80 um)."""
+    p = presets.get("three_tube")
+    m = models.build(p.robot, segments_per_tube=20, rotations=[0.5, -0.3, 0.2],
+                     translations=p.beta("default"), options=models.ModelOptions(tie_gain=0.0))
+    assert m.settle().converged
+    assert m.tie_gap() < 1e-6
 
 
 def _sample_translations(robot, rng, lo, hi):
@@ -296,6 +404,43 @@ def test_tip_force_small_deflection():
     assert m.settle().converged
     expect = force * 0.1 ** 3 / (3 * tube.bending_stiffness)
     assert abs(m.backbone().tip_position[0] - expect) < 0.02 * expect
+
+
+def test_gravity_cantilever_and_default_off():
+    """Gravity along -x on the straight cantilever leaving the exit along +z: tip deflection
+    w = q L^4 / (8 EI), q = rho A g (0.169 mm, w / L = 1.7e-3, so geometric nonlinearity is
+    ~1e-6 relative). The weight is lumped on the vertices (cell centres) and the rod is second
+    order: measured error -1.0 % at N = 10 and -0.25 % at N = 20, hence <= 0.5 % at N = 20 and
+    a ratio >= 3 between them. The weight comes from ``density``, not from the scaled vertex
+    mass: the statics do not depend on ``vertex_mass``. Off by default (MuJoCo's own gravity is
+    always zero)."""
+    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                shear_modulus=22e9, straight_length=0.1, curved_length=0.0, precurvature=0.0)
+    robot = Robot((tube,))
+    rho, g = 6450.0, 9.81
+    area = math.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4
+    expect = rho * area * g * 0.1 ** 4 / (8 * tube.bending_stiffness)
+    errs = {}
+    strict = models.SettleOptions(tip_speed_tol=1e-8, residual_tol=1e-11)
+    for n, mass in ((10, 1e-5), (20, 1e-5), (20, 1e-6)):
+        opt = models.ModelOptions(gravity=True, gravity_vector=(-g, 0.0, 0.0), density=rho,
+                                  vertex_mass=mass)
+        m = models.build(robot, segments_per_tube=n, options=opt)
+        assert m.settle(strict).converged
+        tip = m.backbone().tip_position
+        assert abs(tip[1]) < 1e-12
+        errs[n, mass] = (-tip[0] - expect) / expect
+        _no_warnings(m)
+    assert abs(errs[20, 1e-5]) <= 0.005, errs
+    assert abs(errs[10, 1e-5]) >= 3 * abs(errs[20, 1e-5]), errs
+    assert abs(errs[20, 1e-6] - errs[20, 1e-5]) < 1e-5, errs
+    # default: no gravity at all
+    assert models.ModelOptions().gravity is False
+    m = models.build(robot, segments_per_tube=10)
+    np.testing.assert_array_equal(m.model.opt.gravity, 0.0)
+    m.step(20)
+    np.testing.assert_array_equal(m.data.xfrc_applied, 0.0)
+    assert np.linalg.norm(m.backbone().tip_position - [0.0, 0.0, 0.1]) < 1e-9
 
 
 def test_frames_transport_is_rotation():

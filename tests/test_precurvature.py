@@ -168,11 +168,14 @@ def test_callable_constant_equals_constant(uy, uz, which):
     else:  # same samples, same arithmetic
         np.testing.assert_array_equal(r1.positions, r2.positions)
         np.testing.assert_array_equal(r1.twist, r2.twist)
-    # the batched path (compiled for constants, Python loop for callables) agrees
+    # the batched path (compiled for constants, Python loop for callables) agrees; at the same
+    # step as solve (solve_batch's default step is coarser: tips only)
     b1 = solve_batch(const, [a], [b])
     b2 = solve_batch(call, [a], [b])
     np.testing.assert_allclose(b1.tip_positions, b2.tip_positions, atol=1e-13, rtol=0)
-    np.testing.assert_allclose(b1.tip_positions[0], r1.tip_position, atol=1e-13, rtol=0)
+    b3 = solve_batch(const, [a], [b], max_step=3e-3)
+    r3 = solve(const, a, b, max_step=3e-3)
+    np.testing.assert_allclose(b3.tip_positions[0], r3.tip_position, atol=1e-13, rtol=0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -251,8 +251,10 @@ def test_solve_valid_inputs(case):
 @settings(SETTINGS, max_examples=min(SETTINGS.max_examples, 100))
 @given(valid_cases(), st.integers(1, 3))
 def test_batch_matches_single(case, size):
-    """``solve_batch`` (compiled, parallel) gives the tips of ``solve`` (default guess)."""
+    """``solve_batch`` (compiled, parallel) gives the tips of ``solve`` (default guess) at the
+    same step (their default steps differ: solve_batch returns tips only and may step coarser)."""
     robot, rot, tr, model, max_step, _ = case
+    max_step = 4e-3 if max_step is None else max_step
     rots = np.array([rot] * size, dtype=float) + np.arange(size)[:, None] * 0.37
     trs = None if tr is None else np.array([tr] * size, dtype=float)
     batch = solve_batch(robot, rots, trs, model=model, max_step=max_step)
