@@ -454,3 +454,28 @@ def test_frames_transport_is_rotation():
     v = frames.transport(u, t0, t1)
     np.testing.assert_allclose(np.einsum("ij,ij->i", v, t1), 0.0, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(v, axis=1), 1.0, atol=1e-12)
+
+
+def test_variable_3d_precurvature_converges_to_the_solver():
+    """Callable precurvature (a clothoid-like ux(t) with an out-of-plane uy(t) on the wire, a
+    linearly fading ux(t) on the tube), with translations and transmissions: the model's rest
+    shape is the cell average of u*, so the tip error is second order in h. Measured: 0.0155 mm
+    at N = 20, 0.0039 mm at N = 40 (100 mm exposed)."""
+    mm = 1e-3
+    wire = Tube(outer_diameter=1.0 * mm, inner_diameter=0.0, youngs_modulus=60e9,
+                poisson_ratio=0.33, straight_length=0.02, curved_length=0.1,
+                precurvature=lambda t: (5.0 + 100.0 * t, 3.0 * math.sin(30.0 * t)))
+    tube = Tube(outer_diameter=2.0 * mm, inner_diameter=1.5 * mm, youngs_modulus=60e9,
+                poisson_ratio=0.33, straight_length=0.03, curved_length=0.06,
+                precurvature=lambda t: (8.0 * (1.0 - t / 0.06), 0.0))
+    robot = Robot((wire, tube))
+    rot, beta = [0.8, -0.5], [-0.02, -0.01]
+    ref = solve(robot, rot, beta, max_step=2.5e-4)
+    errs = []
+    for n in (20, 40):
+        m = models.build(robot, segments_per_tube=n, rotations=rot, translations=beta)
+        assert m.settle().converged
+        errs.append(float(np.linalg.norm(m.backbone().tip_position - ref.tip_position)))
+        _no_warnings(m)
+    assert errs[1] < 0.05e-3
+    assert errs[0] / errs[1] > 3.0  # second order: ratio 4, margin for the cell boundaries
