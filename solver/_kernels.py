@@ -410,8 +410,8 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
 
 
 @njit
-def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
-    """Jacobi conjugate-point test (see solver.stability). Returns (stable, det at the base)."""
+def stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """One backward pass with sensitivities, storing psi, tau and the Jacobi determinants."""
     n = phi.size
     M = s.size - 1
     psi = np.empty((n, M + 1))
@@ -419,6 +419,13 @@ def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
     det = np.empty(M + 1)
     _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
                          psi, tau, det)
+    return psi, tau, det, Sp, St
+
+
+@njit
+def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """Jacobi conjugate-point test (see stability_from). Returns (stable, det at the base)."""
+    _, _, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
     return stability_from(Sp, St, det, beta, trans)
 
 
@@ -514,10 +521,6 @@ def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxite
     found = False
     nseed = 4**m
     phi0 = np.empty(n)
-    M = s.size - 1
-    psi = np.empty((n, M + 1))
-    tau = np.empty((n, M + 1))
-    det = np.empty(M + 1)
     for q in range(nseed):
         code = q
         phi0[0] = offset[0]
@@ -528,8 +531,8 @@ def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxite
                                maxiter)
         if st != STATUS_SUCCESS:
             continue
-        _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
-                             psi, tau, det)
+        psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset,
+                                            trans)
         stab, _ = stability_from(Sp, St, det, beta, trans)
         if not stab:
             continue
@@ -544,13 +547,8 @@ def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxite
 @njit
 def stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
     """One stored pass: (stable, tip position (3,), tip frame (3, 3)) of a converged solution."""
-    n = phi.size
     M = s.size - 1
-    psi = np.empty((n, M + 1))
-    tau = np.empty((n, M + 1))
-    det = np.empty(M + 1)
-    _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
-                         psi, tau, det)
+    psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
     stab, _ = stability_from(Sp, St, det, beta, trans)
     pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
     return stab, pos[M].copy(), frames[M].copy()
