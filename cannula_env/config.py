@@ -100,8 +100,13 @@ class EnvConfig:
             branch following).
         segments_per_tube : MuJoCo rod resolution (segments over the longest exposed length),
             >= 4.
-        mujoco_max_substeps : mj_step budget per env step for the rod to settle (if it has not,
-            ``info["dynamics_settled"]`` is False).
+        mujoco_substeps : mj_steps per env step (frame skip; default 6). The rod is a damped
+            dynamic system: it relaxes towards the commanded shape over a few env steps
+            (``info["dynamics_settled"]``: tip speed below 1e-4 m/s at the end of the step).
+        mujoco_settle : quasi-static MuJoCo dynamics instead: mj_step until the rod is static,
+            up to ``mujoco_max_substeps`` (~5x slower; for sim-to-sim checks against the solver).
+        mujoco_max_substeps : mj_step budget per env step with ``mujoco_settle`` (if the rod has
+            not settled, ``info["dynamics_settled"]`` is False).
         mujoco_options : ``models.ModelOptions`` fields (default :data:`MUJOCO_DEFAULTS`).
         solver_max_step : solver integration step [m] (solver dynamics and goal sampling);
             None (default): the solver's default for the robot (``solver.problem.auto_step``,
@@ -150,6 +155,8 @@ class EnvConfig:
     robot_file: str | None = None
     dynamics: str = "mujoco"
     segments_per_tube: int = 20
+    mujoco_substeps: int = 6
+    mujoco_settle: bool = False
     mujoco_max_substeps: int = 60
     mujoco_options: dict = field(default_factory=lambda: dict(MUJOCO_DEFAULTS))
     solver_max_step: float | None = None
@@ -197,6 +204,7 @@ class EnvConfig:
         self._choice("goal_sampling", GOAL_SAMPLING)
         self._choice("reward_type", REWARD_TYPES)
         for name, low in (("segments_per_tube", 4), ("mujoco_max_substeps", 1),
+                          ("mujoco_substeps", 1),
                           ("render_width", 16), ("render_height", 16)):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < low:
@@ -219,6 +227,8 @@ class EnvConfig:
             _finite(name, getattr(self, name), 0.0, 0.05, unit=" [m]")
         for name in ("observation_noise_rotation", "actuation_noise_rotation"):
             _finite(name, getattr(self, name), 0.0, math.pi, unit=" [rad]")
+        if not isinstance(self.mujoco_settle, bool):
+            raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")

@@ -6,8 +6,8 @@
   (Newton from the previous distal angles, as :func:`solver.track`), and where that branch ends at
   a fold it snaps to another stable equilibrium (:func:`solver.track` locates the fold and the
   landing state and reports the elastic energy released).
-* :class:`MujocoDynamics`: the MuJoCo rod model of :mod:`models` (discrete elastic rods), settled
-  after each actuation change.
+* :class:`MujocoDynamics`: the MuJoCo rod model of :mod:`models` (discrete elastic rods), a
+  fixed number of mj_steps per env step (frame skip), or settled after each actuation change.
 
 Both report failures (no stable equilibrium, solver divergence, MuJoCo instability) as a
 :class:`StepResult` with ``ok=False`` and a message, never as NaN shapes.
@@ -240,16 +240,27 @@ class SolverDynamics(Dynamics):
 
 
 class MujocoDynamics(Dynamics):
-    """The MuJoCo rod model of :mod:`models` (flex discrete elastic rods), settled each step.
+    """The MuJoCo rod model of :mod:`models` (flex discrete elastic rods) as the robot's dynamics.
 
-    Each step commands the new actuation (``RodModel.set_actuation``) and runs ``mj_step`` until
-    the rod is static (tip speed and vertex motion below the tolerances for ``patience``
-    consecutive steps) or ``max_substeps`` have run (then ``details["settled"]`` is False: the
-    robot is still moving, as a real one would be). A snap is detected as a jump of a tube's
-    relative distal twist by more than ``snap_twist`` [rad] within one step (the model does not
-    report the elastic energy, so ``energy_released`` is NaN-free 0 with
-    ``details["energy_measured"] = False``). On NaN/Inf or a MuJoCo warning the step fails and the
-    state before it is restored.
+    Two modes:
+
+    * frame skip (default, ``settle=False``): each env step commands the new actuation
+      (``RodModel.set_actuation``) and runs ``substeps`` mj_steps, as Gymnasium's MuJoCo envs do.
+      The rod is a real (mass-scaled, heavily damped) dynamic system: after a command it relaxes
+      towards the new equilibrium over a few env steps (the env's default options remove ~75 %
+      of the remaining tip error per mj_step), so a moving robot lags its quasi-static shape and
+      a held one converges to it. ``details["settled"]`` reports whether the tip speed is below
+      ``tip_speed_tol`` at the end of the step.
+    * quasi-static (``settle=True``): mj_step until the rod is static (tip speed and vertex
+      motion below the tolerances for ``patience`` consecutive steps) or ``max_substeps`` have
+      run (then ``details["settled"]`` is False).
+
+    A snap is detected from the tubes' relative distal twists: the part of their change that the
+    commanded relative rotations do not explain, summed over the last ``snap_window`` env steps
+    (a snap unwinds over tens of mj_steps, several env steps in frame-skip mode), exceeding
+    ``snap_twist`` [rad] (the model does not report the elastic energy, so ``energy_released``
+    is 0 with ``details["energy_measured"] = False``). On NaN/Inf or a MuJoCo warning the step
+    fails and the state before it is restored.
 
     Parameters
     ----------
@@ -258,16 +269,22 @@ class MujocoDynamics(Dynamics):
     max_exposed_length : float, optional
         Grid end [m]: the longest innermost exposed length the episode may reach (the env sets
         it from the translation limits). Default: the whole innermost tube.
+    substeps : int
+        mj_steps per env step in frame-skip mode.
+    settle : bool
+        Quasi-static mode (see above).
     max_substeps : int
-        mj_step budget per env step.
+        mj_step budget per env step in quasi-static mode.
     tip_speed_tol, residual_tol : float
         Settling tolerances [m/s], [m].
     patience : int
-        Consecutive calm steps needed.
+        Consecutive calm steps needed (quasi-static mode and reset).
     reset_substeps : int
-        mj_step budget to settle at reset.
+        mj_step budget to settle at reset (both modes start from rest).
     snap_twist : float
-        Relative distal twist jump that counts as a snap [rad].
+        Unexplained relative distal twist that counts as a snap [rad].
+    snap_window : int, optional
+        Env steps over which it is summed (default 1 in quasi-static mode, 8 with frame skip).
     model_options : dict, optional
         Extra :class:`models.ModelOptions` fields (timestep, damping, ...).
     build_translations : (n,) array_like, optional
@@ -278,9 +295,11 @@ class MujocoDynamics(Dynamics):
     name = "mujoco"
 
     def __init__(self, *, segments_per_tube: int = 20, max_exposed_length: float | None = None,
-                 max_substeps: int = 60, tip_speed_tol: float = 1e-4, residual_tol: float = 1e-6,
-                 patience: int = 2, reset_substeps: int = 3000, snap_twist: float = 1.0,
-                 model_options: dict | None = None, build_translations: ArrayLike | None = None):
+                 substeps: int = 6, settle: bool = False, max_substeps: int = 60,
+                 tip_speed_tol: float = 1e-4, residual_tol: float = 1e-6, patience: int = 2,
+                 reset_substeps: int = 3000, snap_twist: float = 1.0,
+                 snap_window: int | None = None, model_options: dict | None = None,
+                 build_translations: ArrayLike | None = None):
         try:
             import models
         except ImportError as exc:  # pragma: no cover - depends on the installation
@@ -290,8 +309,12 @@ class MujocoDynamics(Dynamics):
         self._models = models
         self.segments = int(segments_per_tube)
         self.max_exposed_length = max_exposed_length
+        self.substeps, self.settle_mode = int(substeps), bool(settle)
         self.max_substeps, self.reset_substeps = int(max_substeps), int(reset_substeps)
+        self.tip_speed_tol = float(tip_speed_tol)
         self.snap_twist = float(snap_twist)
+        self.snap_window = int(snap_window if snap_window is not None
+                               else (1 if self.settle_mode else 8))
         self._settle = models.SettleOptions(tip_speed_tol=tip_speed_tol,
                                             residual_tol=residual_tol, patience=int(patience),
                                             max_steps=int(max_substeps))
@@ -301,6 +324,8 @@ class MujocoDynamics(Dynamics):
         self.robot: Robot | None = None
         self.rod = None
         self._cache: dict = {}
+        self._unexplained: list[NDArray[np.float64]] = []
+        self._armed = True
         self.stats = {"steps": 0, "substeps": 0, "unsettled": 0, "snaps": 0, "failures": 0,
                       "builds": 0}
 
@@ -335,6 +360,7 @@ class MujocoDynamics(Dynamics):
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
         key = (a.tobytes(), b.tobytes())
+        self._unexplained, self._armed = [], True
         if self.rod is None or robot is not self.robot:
             self._build(robot, a, b)
         elif key in self._cache:  # same robot and start: restore the settled state
@@ -369,14 +395,34 @@ class MujocoDynamics(Dynamics):
         return psi - psi[0]
 
     # ------------------------------------------------------------------ stepping
+    def _advance(self) -> tuple[bool, int, NDArray[np.float64]]:
+        """Run the mode's mj_steps; returns (settled, mj_steps run, innermost tip)."""
+        rod = self.rod
+        if self.settle_mode:
+            res = rod.settle(self._settle)
+            return bool(res.converged), int(res.steps), rod.tip_positions()[0]
+        speed_fn = getattr(rod, "tip_speed", None)
+        if speed_fn is not None:
+            rod.step(self.substeps)
+            speed = float(speed_fn())
+            tip = rod.tip_positions()[0]
+        else:  # pragma: no cover - backends without vertex velocities: finite difference
+            if self.substeps > 1:
+                rod.step(self.substeps - 1)
+            before = rod.tip_positions()[0]
+            rod.step(1)
+            tip = rod.tip_positions()[0]
+            speed = float(np.linalg.norm(tip - before)) / float(rod.model.opt.timestep)
+        return speed < self.tip_speed_tol, self.substeps, tip
+
     def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
         rod = self.rod
         self.stats["steps"] += 1
         saved = rod.get_state()
+        a_old = rod.rotations
         try:
             rod.set_actuation(np.asarray(rotations, float), np.asarray(translations, float))
-            res = rod.settle(self._settle)
-            tip = rod.tip_positions()[0]
+            settled, nsub, tip = self._advance()
             if not np.all(np.isfinite(tip)):
                 raise self._models.ModelInstabilityError("non-finite tip position")
         except (self._models.ModelInstabilityError, ValueError) as exc:
@@ -387,16 +433,27 @@ class MujocoDynamics(Dynamics):
                 w.lastinfo = 0
             return StepResult(ok=False, tip_position=rod.tip_positions()[0].copy(),
                               message=f"mujoco: {exc}")
-        self.stats["substeps"] += res.steps
-        if not res.converged:
+        self.stats["substeps"] += nsub
+        if not settled:
             self.stats["unsettled"] += 1
         theta = self._relative_distal()
-        jump = float(np.max(np.abs(theta - self._theta))) if theta.size else 0.0
+        da = rod.rotations - a_old
+        # twist change the commanded relative rotation does not explain (a snap unwinds it)
+        change = (theta - self._theta) - (da - da[0])
         self._theta = theta
+        if not self._armed:
+            # after a snap: one event per snap, re-armed once the unwinding has stopped
+            self._armed = bool(np.max(np.abs(change), initial=0.0) < 0.05 * self.snap_twist)
+        self._unexplained = ([*self._unexplained, change][-self.snap_window:]
+                             if self._armed else [])
+        jump = (float(np.max(np.abs(np.sum(self._unexplained, axis=0))))
+                if self._unexplained and theta.size else 0.0)
         snaps = int(jump > self.snap_twist)
+        if snaps:
+            self._unexplained, self._armed = [], False
         self.stats["snaps"] += snaps
         return StepResult(ok=True, tip_position=np.array(tip, dtype=float), snaps=snaps,
-                          details={"settled": bool(res.converged), "substeps": int(res.steps),
+                          details={"settled": settled, "substeps": nsub,
                                    "twist_jump": jump, "energy_measured": False})
 
     # ------------------------------------------------------------------ state

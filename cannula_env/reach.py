@@ -63,6 +63,8 @@ class CannulaReachBase(gym.Env):
             options = {"segments_per_tube": cfg.segments_per_tube,
                        "max_exposed_length": float(self.limits.trans_high[0]
                                                    + self.robot.lengths[0]),
+                       "substeps": cfg.mujoco_substeps,
+                       "settle": cfg.mujoco_settle,
                        "max_substeps": cfg.mujoco_max_substeps,
                        "model_options": cfg.mujoco_options,
                        "build_translations": self.robot_spec.beta()}
@@ -425,7 +427,9 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``_translation``, ``actuation_noise_rotation``/``_translation``, ``domain_randomization``
     (e.g. ``{"youngs_modulus": 0.1, "precurvature": 0.05}``: each tube scaled by
     U(1 - w, 1 + w) at each reset), ``solver_max_step``, ``solver_tolerance``,
-    ``solver_stability``, ``mujoco_max_substeps``, ``mujoco_options`` (``models.ModelOptions``
+    ``solver_stability``, ``mujoco_substeps`` (mj_steps per env step, default 6),
+    ``mujoco_settle`` (quasi-static: step until static), ``mujoco_max_substeps``,
+    ``mujoco_options`` (``models.ModelOptions``
     fields), ``render_width``, ``render_height``.
 
     ## Version History

@@ -235,6 +235,13 @@ class RodModel(abc.ABC):
         """Raise :class:`ModelInstabilityError` on NaN/Inf state or any ``data.warning``."""
         d = self.data
         bad = [mujoco.mjtWarning(i).name for i in range(len(d.warning)) if d.warning[i].number]
+        # an inextensible rod cannot reach beyond its arc length: a vertex 50 % farther out is a
+        # blown-up state even when MuJoCo raised no warning and the numbers are finite
+        grid = getattr(self, "grid", None)
+        if grid is not None and not bad:
+            reach = float(np.max(np.linalg.norm(self._vertex_positions(), axis=1)))
+            if not reach <= 1.5 * (grid.s_max + grid.h):
+                bad = [f"a vertex {reach:.3g} m from the exit (rod length {grid.s_max:.3g} m)"]
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise ModelInstabilityError(
                 f"simulation unstable at t = {d.time:.4g} s (warnings: {bad or 'none'}, "

@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 from solver import Robot
 from solver.tubes import ActuationError
 
-from . import frames
+from ._kernels import tube_twist_kernel
 from .base import Backbone, RodModel
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
 from .options import ModelOptions
@@ -82,6 +82,7 @@ class _Tube:
     vqpos: NDArray[np.int64]  # (N, 3) qpos addresses of the slides of vertices 2..N+1
     vdof: NDArray[np.int64]  # (N, 3)
     twist_qpos: NDArray[np.int64]  # (N+1,)
+    twist_dof: NDArray[np.int64]  # (N+1,)
     twist_dof0: int
     twist_jnt0: int
     flex: int
@@ -120,6 +121,7 @@ class FlexRodModel(RodModel):
         self._frac = np.zeros((robot.n, grid.segments))
         self._phi = np.zeros((robot.n, grid.segments + 1))
         self._rot_corr = np.zeros(robot.n)
+        self._coupled_edge: dict[int, int] = {}  # last twist-coupled edge of each outer tube
         self._apply_actuation(rotations, translations)
         self._rotations, self._translations = rotations.copy(), translations.copy()
         self._initial_shape(rotations, translations)
@@ -204,8 +206,10 @@ class FlexRodModel(RodModel):
             vb = np.array([m.body(f"{name}_v{j:03d}").id for j in range(g.segments + 2)])
             vq = np.array([m.jnt_qposadr[jid[b]] + np.arange(3) for b in vb[2:]])
             vd = np.array([m.jnt_dofadr[jid[b]] + np.arange(3) for b in vb[2:]])
-            tq = np.array([m.joint(f"{name}_twist_{e}" if e < g.segments else f"{name}_twist")
-                           .qposadr[0] for e in range(g.segments + 1)])
+            tj = [m.joint(f"{name}_twist_{e}" if e < g.segments else f"{name}_twist")
+                  for e in range(g.segments + 1)]
+            tq = np.array([j.qposadr[0] for j in tj])
+            td = np.array([j.dofadr[0] for j in tj])
             j0 = m.joint(f"{name}_twist_0")
             fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, name)
             adr = int(m.flex_bendingadr[fid])
@@ -218,7 +222,8 @@ class FlexRodModel(RodModel):
             if ties.size:
                 m.eq_data[ties, :6] = 0.0  # compiled anchors keep the starting offset: zero them
             self._tubes.append(_Tube(
-                vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof0=int(j0.dofadr[0]),
+                vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof=td,
+                twist_dof0=int(j0.dofadr[0]),
                 twist_jnt0=int(j0.id), flex=fid, records=recs,
                 k_bend=tube.bending_stiffness / (2.0 * g.h),
                 k_twist=tube.torsional_stiffness / (2.0 * g.h),
@@ -289,6 +294,8 @@ class FlexRodModel(RodModel):
                 tail = cf.fraction[i] <= 0.0
                 kb = np.where(tail, _TAIL, kb)
                 kt = np.where(tail, _TAIL, kt)
+            if i > 0:
+                self._continue_free_twist(i, kt)
             rec[:, 4] = tb.k_bend * kb
             rec[:, 5] = 0.0
             rec[:, 8] = tb.k_twist * kt
@@ -320,6 +327,25 @@ class FlexRodModel(RodModel):
             m.body_mass[tb.vbody[2:live]] = opt.vertex_mass
             m.body_mass[tb.vbody[max(live, 2):]] = opt.vertex_mass * _TAIL_MASS
 
+    def _continue_free_twist(self, i: int, kt: NDArray[np.float64]) -> None:
+        """Make the twist of tube ``i``'s edges beyond its tip continuous before new cells
+        couple them.
+
+        Beyond a tube's tip its edges' twist joints have no stiffness (cell factor 0) and drift
+        freely while the rod moves; when the tube extends and a cell switches on, that drifted
+        twist difference would act at once on a 1e-11 kg m^2 twist body (measured: velocities
+        of 1e5 rad/s and a blown-up rod within one mj_step, frame-skip env dynamics). The free
+        edges carry no load, so resetting them is not a physical change.
+        """
+        d, g, tb = self._data, self.grid, self._tubes[i]
+        last = self._coupled_edge.get(i, g.segments)
+        if last < g.segments:
+            d.qpos[tb.twist_qpos[last + 1:]] = d.qpos[tb.twist_qpos[last]]
+            d.qvel[tb.twist_dof[last + 1:]] = 0.0
+        # cell c couples edges c and c + 1: the first uncoupled cell ends the coupled chain
+        free = np.nonzero(kt <= 0.0)[0]
+        self._coupled_edge[i] = int(free[0]) if free.size else g.segments
+
     def _initial_shape(self, rotations: NDArray[np.float64],
                        translations: NDArray[np.float64]) -> None:
         """Start every tube on the torsion-free stiffness-weighted shape, twisted to alpha."""
@@ -344,11 +370,12 @@ class FlexRodModel(RodModel):
 
     # ---- stepping hooks -----------------------------------------------------------------
     def _before_step(self) -> None:
+        if not (self.options.gravity or self._loads_applied or self._tip_force.any()
+                or self._tip_moment.any()):
+            return  # the common case, checked cheaply: this runs before every mj_step
         d = self._data
         loaded = self.options.gravity or bool(np.any(self._tip_force)) or bool(
             np.any(self._tip_moment))
-        if not (loaded or self._loads_applied):
-            return
         d.xfrc_applied[:] = 0.0
         d.qfrc_applied[:] = 0.0
         self._loads_applied = loaded
@@ -457,29 +484,33 @@ class FlexRodModel(RodModel):
     def tip_positions(self) -> NDArray[np.float64]:
         """(n, 3) tube tip positions [m] (linear along tube 1's polygon; second order at edge
         centres)."""
-        tips = self._translations + self.robot.lengths
-        return np.stack([self._point(float(t)) for t in tips])
+        g = self.grid
+        s = self._translations + self.robot.lengths
+        k = np.clip(np.floor(s / g.h + 0.5), 0, g.segments).astype(int)  # as _tip_bracket
+        w = ((s - g.s_vertex[k]) / g.h)[:, None]
+        x = self._data.xpos[self._tubes[0].vbody]
+        return np.asarray((1.0 - w) * x[k] + w * x[k + 1], dtype=float)
+
+    def tip_speed(self) -> float:
+        """Speed of the innermost tip [m/s] (vertex velocities interpolated as its position)."""
+        k, w = self._tip_bracket(float(self._translations[0] + self.robot.lengths[0]))
+        vd = self._tubes[0].vdof  # (N, 3) slide dofs of vertices 2.. (0 and 1 are fixed)
+        v = np.zeros((2, 3))
+        for r, j in enumerate((k, k + 1)):
+            if j >= 2:
+                v[r] = self._data.qvel[vd[j - 2]]
+        return float(np.linalg.norm((1.0 - w) * v[0] + w * v[1]))
 
     def _twist_rows(self) -> NDArray[np.float64]:
         """(n, N+1) psi_i at every edge centre [rad] (solver convention, unwrapped)."""
         m, d, g = self._model, self._data, self.grid
         out = np.empty((self.robot.n, g.segments + 1))
         for i, tb in enumerate(self._tubes):
-            x = d.xpos[tb.vbody]
-            t = frames.tangents(x)
-            ub = frames.bishop_directors(t, np.array([1.0, 0.0, 0.0]))
             adr = int(m.flex_plasticadr[tb.flex])
             pl = np.asarray(d.plastic[adr:adr + 6 * (g.segments + 1)]).reshape(-1, 6)
-            t_old, u_old = pl[:, 0:3], pl[:, 3:6]
-            if not np.all(np.linalg.norm(t_old, axis=1) > 0.5):
-                # reference frames not initialised yet (before the first step): MuJoCo restarts
-                # them twist-free from the first edge's reference +y
-                t_old, u_old = t, frames.bishop_directors(t, np.array([0.0, 1.0, 0.0]))
-            theta = d.qpos[tb.twist_qpos]
-            m1 = frames.material_directors(t, t_old, u_old, theta)
-            raw = frames.signed_angle(ub, m1, t) - np.pi / 2.0
-            inc = np.angle(np.exp(1j * np.diff(raw)))
-            psi = theta[0] + np.concatenate([[0.0], np.cumsum(inc)])
+            psi = tube_twist_kernel(np.ascontiguousarray(d.xpos[tb.vbody]),
+                                    np.ascontiguousarray(pl),
+                                    np.ascontiguousarray(d.qpos[tb.twist_qpos]))
             out[i] = psi + self._phi[i]
         return out
 
@@ -533,7 +564,8 @@ class FlexRodModel(RodModel):
                 "jnt_stiffness": m.jnt_stiffness.copy(), "qpos_spring": m.qpos_spring.copy(),
                 "dof_damping": m.dof_damping.copy(), "rest": self._rest.copy(),
                 "frac": self._frac.copy(), "phi": self._phi.copy(),
-                "rot_corr": self._rot_corr.copy(), "tip1": self._tip1}
+                "rot_corr": self._rot_corr.copy(), "tip1": self._tip1,
+                "coupled_edge": dict(self._coupled_edge)}
 
     def _set_runtime(self, value: Any) -> None:
         m = self._model
@@ -545,3 +577,4 @@ class FlexRodModel(RodModel):
         self._phi = value["phi"].copy()
         self._rot_corr = value["rot_corr"].copy()
         self._tip1 = float(value["tip1"])
+        self._coupled_edge = dict(value["coupled_edge"])

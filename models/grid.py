@@ -21,6 +21,8 @@ from numpy.typing import NDArray
 
 from solver import Robot, Tube
 
+from ._kernels import rest_polygon_kernel
+
 __all__ = ["Grid", "make_grid", "presence", "rest_curvature", "rest_polygon", "twist_offset",
            "CellFields", "cell_fields"]
 
@@ -130,6 +132,11 @@ def _mean_curvature(tube: Tube, beta: float, a: float, b: float) -> NDArray[np.f
     material frame [1/m] (split at the straight/curved transition, Gauss-Legendre on each piece,
     rotated by the built-in twist ``Phi``)."""
     trans = beta + tube.straight_length
+    const = tube.constant_precurvature
+    if const is not None and const[2] == 0.0:
+        # constant, twist-free precurvature (the common case): the mean is the curved share
+        curved = max(0.0, min(b, beta + tube.length) - max(a, trans))
+        return np.array([const[0], const[1]]) * (curved / (b - a))
     knots = [a] + ([trans] if a < trans < b else []) + [b]
     acc = np.zeros(2)
     for lo, hi in zip(knots[:-1], knots[1:], strict=True):
@@ -141,6 +148,18 @@ def _mean_curvature(tube: Tube, beta: float, a: float, b: float) -> NDArray[np.f
         uy = sn * u[:, 0] + c * u[:, 1]
         acc += 0.5 * (hi - lo) * np.array([_WG @ ux, _WG @ uy])
     return acc / (b - a)
+
+
+def _mean_curvature_cells(tube: Tube, beta: float,
+                          cells: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k, 2) :func:`_mean_curvature` of each cell ``[a, b]`` of ``cells`` (k, 2) [1/m]."""
+    const = tube.constant_precurvature
+    if const is not None and const[2] == 0.0:
+        lo = np.maximum(cells[:, 0], beta + tube.straight_length)
+        curved = np.maximum(0.0, np.minimum(cells[:, 1], beta + tube.length) - lo)
+        return np.outer(curved / (cells[:, 1] - cells[:, 0]), [const[0], const[1]])
+    return np.array([_mean_curvature(tube, beta, float(a), float(b)) for a, b in cells]
+                    ).reshape(-1, 2)
 
 
 def rest_curvature(grid: Grid, tube: Tube, beta: float) -> NDArray[np.float64]:
@@ -240,14 +259,17 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
     curv = np.zeros((n, nc, 2))
     frac = np.stack([presence(grid, float(t)) for t in tips])
     full = frac >= 1.0 - 1e-12
-    for j, (a, b) in enumerate(grid.cells):
-        if np.all(full[:, j]):
-            # the common case: every tube fills the cell
-            bend[:, j] = 1.0
-            twist[:, j] = 1.0
-            for i, tube in enumerate(robot.tubes):
-                curv[i, j] = _mean_curvature(tube, float(translations[i]), a, b)
-            continue
+    cells = grid.cells
+    # the common case: no tip inside the cell, every tube fills it or is absent (the series
+    # average below then reduces to factor 1 and the plain mean curvature)
+    simple = np.all(full | (frac <= 0.0), axis=0)
+    for i, tube in enumerate(robot.tubes):
+        on = simple & full[i]
+        bend[i, on] = 1.0
+        twist[i, on] = 1.0
+        curv[i, on] = _mean_curvature_cells(tube, float(translations[i]), cells[on])
+    for j in np.nonzero(~simple)[0]:
+        a, b = cells[j]
         cuts = np.unique(np.concatenate([[a, b], tips[(tips > a) & (tips < b)]]))
         comp = 0.0  # sum_k (l_k / h) / K_k over non-empty sub-intervals
         filled = 0.0  # F
@@ -274,15 +296,6 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
     return CellFields(bend=bend, twist=twist, curvature=curv, fraction=frac)
 
 
-def _rotvec(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    ang = float(np.linalg.norm(v))
-    if ang == 0.0:
-        return np.eye(3)
-    k = v / ang
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(ang) * kx + (1.0 - np.cos(ang)) * (kx @ kx)
-
-
 def rest_polygon(grid: Grid, curvature: NDArray[np.float64]) -> NDArray[np.float64]:
     """(N+2, 3) rest vertex positions [m] of a rod with per-vertex curvature ``curvature``.
 
@@ -297,15 +310,9 @@ def rest_polygon(grid: Grid, curvature: NDArray[np.float64]) -> NDArray[np.float
     curvature : (N, 2) ndarray
         Material-frame curvature (ux, uy) at vertices 1..N [1/m].
     """
-    h = grid.h
-    pts = np.zeros((grid.segments + 2, 3))
-    pts[0] = (0.0, 0.0, -0.5 * h)
-    pts[1] = (0.0, 0.0, 0.5 * h)
-    rot = np.eye(3)
-    for j in range(grid.segments):
-        rot = rot @ _rotvec(h * np.array([curvature[j, 0], curvature[j, 1], 0.0]))
-        pts[j + 2] = pts[j + 1] + h * rot[:, 2]
-    return pts
+    # compiled (models._kernels): this runs for every tube at every set_actuation
+    return np.asarray(rest_polygon_kernel(float(grid.h), np.ascontiguousarray(
+        curvature[:grid.segments], dtype=float)))
 
 
 def bending_only_guess(grid: Grid, robot: Robot, rotations: NDArray[np.float64],

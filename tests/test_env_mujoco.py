@@ -42,7 +42,7 @@ def test_gymnasium_and_sb3_check_env(env_id):
 
 
 def test_mujoco_tip_follows_the_solver_branch():
-    env = make()
+    env = make(mujoco_settle=True)
     obs, info = env.reset(seed=0)
     robot = env.unwrapped.robot
     a0, b0 = info["rotations"], info["translations"]
@@ -75,18 +75,19 @@ def test_observations_are_copies_not_views_of_mjdata():
         np.testing.assert_array_equal(obs[k], before[k])
 
 
-def test_instability_truncates_restores_the_state_and_never_returns_nan(monkeypatch):
-    env = make(GOAL)
+@pytest.mark.parametrize("settle", [False, True])
+def test_instability_truncates_restores_the_state_and_never_returns_nan(monkeypatch, settle):
+    env = make(GOAL, mujoco_settle=settle)
     obs0, info0 = env.reset(seed=0)
     dyn = env.unwrapped.dynamics
     rod = dyn.rod
-    real_settle = rod.settle
+    real_step = rod.step
 
-    def blow_up(options=None):
+    def blow_up(nstep=1):
         rod.data.qvel[:] = np.inf  # the next mj_step produces NaN: check_health raises
-        return real_settle(options)
+        return real_step(nstep)
 
-    monkeypatch.setattr(rod, "settle", blow_up)
+    monkeypatch.setattr(rod, "step", blow_up)
     obs, r, term, trunc, info = env.step(np.ones(6, np.float32))
     assert trunc and not term and info["truncation_reason"].startswith("dynamics failure: mujoco")
     assert np.isfinite(r) and all(np.all(np.isfinite(v)) for v in obs.values())
@@ -94,7 +95,7 @@ def test_instability_truncates_restores_the_state_and_never_returns_nan(monkeypa
     # restored state (mj_forward after set_state: within the settling tolerance of the old read)
     np.testing.assert_allclose(info["tip_position"], info0["tip_position"], atol=1e-6)
     assert np.all(np.isfinite(rod.data.qpos)) and np.all(np.isfinite(rod.data.qvel))
-    monkeypatch.setattr(rod, "settle", real_settle)
+    monkeypatch.setattr(rod, "step", real_step)
     _, _, _, trunc, info = env.step(np.ones(6, np.float32))  # the restored model runs on
     assert not trunc and info["dynamics_ok"]
 
@@ -120,7 +121,8 @@ def test_domain_randomisation_rebuilds_the_model():
 def test_mujoco_rod_snaps_where_the_solver_branch_ends():
     # Table 1 pair: rotating the wire from theta0 = 0 the stable branch ends at 192.29 deg
     env = make(GOAL, robot="table1", initial_rotations=[0.0, 0.0],
-               initial_translations=[0.0, 0.0], mujoco_max_substeps=200, snap_penalty=1.0)
+               initial_translations=[0.0, 0.0], mujoco_settle=True, mujoco_max_substeps=200,
+               snap_penalty=1.0)
     env.reset(seed=0)
     act = np.array([-1.0, 0.0, 0.0, 0.0], np.float32)  # theta0 grows by 0.1 rad per step
     snapped = []
@@ -155,3 +157,45 @@ def test_seeded_mujoco_rollouts_are_identical():
         out.append(steps)
     for a, b in zip(*out, strict=True):
         assert gym.utils.env_checker.data_equivalence(a, b)
+
+
+def test_frame_skip_rod_lags_then_relaxes_to_the_quasi_static_state():
+    """Default MuJoCo dynamics (6 mj_steps per env step) against the settled ones on the same
+    actions. The damped rod removes ~75 % of its remaining tip error per mj_step (measured), so
+    after a step of at most 0.1 rad / 2 mm per tube (~1.5 mm of tip motion) it lags by well under
+    half a millimetre, and once the actions stop it converges to the same equilibrium: to within
+    the settled run's own stopping tolerance (vertex motion 1e-6 m per mj_step)."""
+    fs, qs = make(GOAL), make(GOAL, mujoco_settle=True)
+    fs.reset(seed=0)
+    qs.reset(seed=0)
+    for a in np.random.default_rng(5).uniform(-1, 1, (5, 6)).astype(np.float32):
+        _, _, _, _, i_fs = fs.step(a)
+        _, _, _, _, i_qs = qs.step(a)
+        assert not i_fs["dynamics_settled"] and i_qs["dynamics_settled"]
+        assert np.linalg.norm(i_fs["tip_position"] - i_qs["tip_position"]) < 0.5e-3
+    errors, settled = [], []
+    for _ in range(10):
+        _, _, _, _, i_fs = fs.step(np.zeros(6, np.float32))
+        errors.append(np.linalg.norm(i_fs["tip_position"] - i_qs["tip_position"]))
+        settled.append(i_fs["dynamics_settled"])
+    assert errors[1] < errors[0] / 5  # relaxing: several-fold per env step
+    assert errors[-1] < 1e-6
+    assert all(settled[4:])
+
+
+def test_frame_skip_rod_snaps_once_after_the_fold():
+    """Rotating the Table 1 wire at 0.03 rad per env step, the driven damped rod snaps once,
+    after the quasi-static fold at 192.29 deg: near a fold the unstable mode's stiffness goes to
+    zero, so the snap builds up over several env steps (measured 204.5 deg here, 217.7 deg at
+    0.1 rad per step). The bound allows the measured lag with margin."""
+    env = make(GOAL, robot="table1", initial_rotations=[0.0, 0.0],
+               initial_translations=[0.0, 0.0], snap_penalty=1.0, max_episode_steps=200)
+    env.reset(seed=0)
+    snapped = []
+    for _ in range(140):
+        _, _, _, trunc, info = env.step(np.array([-0.3, 0.0, 0.0, 0.0], np.float32))
+        assert not trunc
+        if info["snapped"]:
+            snapped.append(np.degrees(info["rotations"][1] - info["rotations"][0]))
+    assert len(snapped) == 1
+    assert 192.29 <= snapped[0] <= 215.0
