@@ -54,6 +54,11 @@ def available_backends() -> tuple[str, ...]:
     out = []
     if _mujoco_version() >= (4, 0, 0):
         out.append("flex")
+    else:
+        from .cable import plugin_available
+
+        if plugin_available():
+            out.append("cable")
     return tuple(out)
 
 
@@ -110,7 +115,7 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
         raise BackendUnavailableError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in available_backends():
         need = ">= 4.0 (1D flex rods)" if backend == "flex" else "3.x (cable plugin)"
-        extra = "" if backend == "flex" else "; the cable backend is not implemented yet"
+        extra = "" if backend == "flex" else " (mujoco==3.17.0 is the last release with it)"
         raise BackendUnavailableError(
             f"backend {backend!r} needs MuJoCo {need}, installed {mujoco.__version__}{extra}")
     opt = options or ModelOptions()
@@ -150,6 +155,10 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
             f"too few segments: the section [{cuts[k]:.6g}, {cuts[k + 1]:.6g}] m is shorter than "
             f"one segment (h = {h:.6g} m); use segments_per_tube >= {nmin}")
     grid = make_grid(s_max, nseg)
+    if backend == "cable":
+        from .cable import CableRodModel
+
+        return CableRodModel(robot, grid, opt, a, b)
     from .flex import FlexRodModel
 
     return FlexRodModel(robot, grid, opt, a, b)

@@ -276,7 +276,8 @@ class RodModel(abc.ABC):
     # ---- state --------------------------------------------------------------------------
     #: everything mj_step depends on; mjSTATE_PLASTIC (the rods' time-parallel reference frames
     #: and reference twists) is named explicitly although INTEGRATION contains it.
-    _STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION) | int(mujoco.mjtState.mjSTATE_PLASTIC)
+    _STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION) | int(
+        getattr(mujoco.mjtState, "mjSTATE_PLASTIC", 0))  # MuJoCo 3.x has no plastic state
 
     def get_state(self) -> dict[str, Any]:
         """Snapshot: the MuJoCo physics state *including* ``mjSTATE_PLASTIC`` (rod reference
