@@ -25,7 +25,8 @@ from .base import Backbone, Comparison, ModelInstabilityError, RodModel, SettleR
 from .grid import Grid, make_grid
 from .options import ModelOptions, SettleOptions
 
-__all__ = ["build", "BACKENDS", "available_backends", "BackendUnavailableError",
+__all__ = ["build", "BACKENDS", "available_backends", "default_backend",
+           "BackendUnavailableError",
            "DiscretisationError", "RodModel", "Backbone", "SettleResult", "Comparison",
            "compare", "ModelOptions", "SettleOptions", "ModelInstabilityError",
            "ActuationError", "Grid", "sections", "MIN_SEGMENTS"]
@@ -74,8 +75,19 @@ def sections(robot: Robot, translations: np.ndarray) -> np.ndarray:
     return np.unique(np.round(np.array(cuts), 12))
 
 
+def default_backend() -> str:
+    """The backend :func:`build` uses when none is named: the first of
+    :func:`available_backends` (``"flex"`` on MuJoCo >= 4, ``"cable"`` on 3.x)."""
+    have = available_backends()
+    if not have:
+        raise BackendUnavailableError(
+            f"MuJoCo {mujoco.__version__} has no usable rod backend: flex rods need MuJoCo >= "
+            "4.0, the cable plugin MuJoCo 3.x (mujoco==3.17.0 is the last release with it)")
+    return have[0]
+
+
 def build(robot: Robot, *, segments_per_tube: int | None = None,
-          segment_length: float | None = None, backend: str = "flex",
+          segment_length: float | None = None, backend: str | None = None,
           rotations: ArrayLike | None = None, translations: ArrayLike | None = None,
           options: ModelOptions | None = None) -> RodModel:
     """Generate and compile a MuJoCo model of ``robot``.
@@ -90,7 +102,9 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
         one of ``segments_per_tube`` and ``segment_length``.
     segment_length : float, optional
         Largest segment length [m]; N = ceil(s_max / segment_length).
-    backend : {"flex", "cable"}
+    backend : {"flex", "cable"}, optional
+        Default: the one the installed MuJoCo has (:func:`default_backend`: flex rods on
+        MuJoCo >= 4, the cable plugin on 3.x).
     rotations, translations : (n,) array_like, optional
         Build actuation alpha [rad], beta [m] (solver conventions; default zeros).
     options : ModelOptions, optional
@@ -111,6 +125,8 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
     """
     from solver import validate_actuation
 
+    if backend is None:
+        backend = default_backend()
     if backend not in BACKENDS:
         raise BackendUnavailableError(f"backend must be one of {BACKENDS}, got {backend!r}")
     if backend not in available_backends():

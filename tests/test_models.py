@@ -364,6 +364,9 @@ def test_bad_input(table1):
         models.build(robot, segments_per_tube=10, backend="cable")
     with pytest.raises(models.BackendUnavailableError):
         models.build(robot, segments_per_tube=10, backend="nope")
+    # no backend named: the installed MuJoCo's (4.x here: flex rods)
+    assert models.default_backend() == "flex"
+    assert models.build(robot, segments_per_tube=10).backend == "flex"
     with pytest.raises(ValueError, match="timestep"):
         models.ModelOptions(timestep=-1.0)
     with pytest.raises(ValueError, match="damping"):

@@ -63,6 +63,9 @@ def test_backend_available_and_flex_refused(table1):
     assert "flex" not in models.available_backends()
     with pytest.raises(models.BackendUnavailableError, match="flex"):
         models.build(table1.robot, segments_per_tube=10, backend="flex")
+    # no backend named: the installed MuJoCo's (3.x: the cable plugin)
+    assert models.default_backend() == "cable"
+    assert models.build(table1.robot, segments_per_tube=10).backend == "cable"
 
 
 def test_stiffness_layout_and_names_read_back(table1):
