@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from solver._jit import njit
 
-__all__ = ["rest_polygon_kernel", "tube_twist_kernel"]
+__all__ = ["cell_fields_constant_kernel", "rest_polygon_kernel", "tube_twist_kernel"]
 
 
 @njit
@@ -121,3 +121,73 @@ def tube_twist_kernel(x: NDArray[np.float64], plastic: NDArray[np.float64],
         out[e] = acc
         prev = raw
     return out
+
+
+@njit
+def cell_fields_constant_kernel(h: float, nc: int, tips: NDArray[np.float64],
+                                betas: NDArray[np.float64], straight: NDArray[np.float64],
+                                lengths: NDArray[np.float64], kxy: NDArray[np.float64],
+                                ei: NDArray[np.float64], cmax: float):
+    """:func:`models.grid.cell_fields` for tubes of constant, twist-free precurvature ``kxy``
+    (n, 2) [1/m]: the same series averages, with the cell means in closed form.
+
+    Returns (bend, twist, curvature, fraction) with shapes (n, nc), (n, nc), (n, nc, 2),
+    (n, nc).
+    """
+    n = tips.shape[0]
+    bend = np.zeros((n, nc))
+    twist = np.zeros((n, nc))
+    curv = np.zeros((n, nc, 2))
+    frac = np.zeros((n, nc))
+    cuts = np.empty(n + 2)
+    w = np.zeros(n)
+    v = np.zeros((n, 2))
+    for j in range(nc):
+        a, b = j * h, (j + 1) * h
+        m = 0
+        cuts[m] = a
+        m += 1
+        for k in range(n):
+            frac[k, j] = min(1.0, max(0.0, (tips[k] - a) / h))
+            if a < tips[k] < b:
+                cuts[m] = tips[k]
+                m += 1
+        cuts[m] = b
+        m += 1
+        cs = np.sort(cuts[:m])
+        comp = 0.0
+        filled = 0.0
+        w[:] = 0.0
+        v[:] = 0.0
+        for q in range(m - 1):
+            lo, hi = cs[q], cs[q + 1]
+            if hi <= lo:
+                continue
+            mid = 0.5 * (lo + hi)
+            kk = 0.0
+            for k in range(n):
+                if tips[k] > mid:
+                    kk += ei[k]
+            if kk == 0.0:
+                continue
+            lk = (hi - lo) / h
+            comp += lk / kk
+            filled += lk
+            for k in range(n):
+                if tips[k] > mid:
+                    w[k] += lk / kk
+                    # closed-form mean of the constant precurvature over [lo, hi]
+                    cur = max(0.0, min(hi, betas[k] + lengths[k]) - max(lo, betas[k] + straight[k]))
+                    f = lk / kk * cur / (hi - lo)
+                    v[k, 0] += f * kxy[k, 0]
+                    v[k, 1] += f * kxy[k, 1]
+        if comp == 0.0:
+            continue
+        kbar = 1.0 / comp
+        for k in range(n):
+            if w[k] > 0.0:
+                bend[k, j] = min(kbar * w[k] / filled, cmax)
+                curv[k, j, 0] = filled * v[k, 0] / w[k]
+                curv[k, j, 1] = filled * v[k, 1] / w[k]
+                twist[k, j] = 1.0
+    return bend, twist, curv, frac

@@ -239,9 +239,10 @@ class RodModel(abc.ABC):
         # blown-up state even when MuJoCo raised no warning and the numbers are finite
         grid = getattr(self, "grid", None)
         if grid is not None and not bad:
-            reach = float(np.max(np.linalg.norm(self._vertex_positions(), axis=1)))
+            reach = float(np.max(np.abs(d.xpos)))  # every body: vertices and tip markers
             if not reach <= 1.5 * (grid.s_max + grid.h):
-                bad = [f"a vertex {reach:.3g} m from the exit (rod length {grid.s_max:.3g} m)"]
+                bad = [f"a body {reach:.3g} m from the exit along an axis (rod length "
+                       f"{grid.s_max:.3g} m)"]
         if bad or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise ModelInstabilityError(
                 f"simulation unstable at t = {d.time:.4g} s (warnings: {bad or 'none'}, "

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from solver import Robot, Tube
 
-from ._kernels import rest_polygon_kernel
+from ._kernels import cell_fields_constant_kernel, rest_polygon_kernel
 
 __all__ = ["Grid", "make_grid", "presence", "rest_curvature", "rest_polygon", "twist_offset",
            "CellFields", "cell_fields"]
@@ -253,13 +253,22 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
     """
     n, nc, h = robot.n, grid.segments, grid.h
     tips = np.asarray(translations, dtype=float) + robot.lengths
-    ei = np.array([t.bending_stiffness for t in robot.tubes])
+    consts = [t.constant_precurvature for t in robot.tubes]
+    if all(c is not None and c[2] == 0.0 for c in consts):
+        # the common robot (constant, twist-free precurvature): compiled, closed-form means
+        out = cell_fields_constant_kernel(
+            float(h), int(nc), tips, np.asarray(translations, dtype=float),
+            robot.straight_lengths, robot.lengths,
+            np.array([[c[0], c[1]] for c in consts if c is not None]),
+            np.array([t.bending_stiffness for t in robot.tubes]), _CMAX)
+        return CellFields(bend=out[0], twist=out[1], curvature=out[2], fraction=out[3])
+    ei = [t.bending_stiffness for t in robot.tubes]
     bend = np.zeros((n, nc))
     twist = np.zeros((n, nc))
     curv = np.zeros((n, nc, 2))
-    frac = np.stack([presence(grid, float(t)) for t in tips])
-    full = frac >= 1.0 - 1e-12
     cells = grid.cells
+    frac = np.clip((tips[:, None] - cells[None, :, 0]) / h, 0.0, 1.0)  # presence() per tube
+    full = frac >= 1.0 - 1e-12
     # the common case: no tip inside the cell, every tube fills it or is absent (the series
     # average below then reduces to factor 1 and the plain mean curvature)
     simple = np.all(full | (frac <= 0.0), axis=0)
@@ -268,22 +277,24 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
         bend[i, on] = 1.0
         twist[i, on] = 1.0
         curv[i, on] = _mean_curvature_cells(tube, float(translations[i]), cells[on])
+    tip_list = [float(t) for t in tips]
     for j in np.nonzero(~simple)[0]:
-        a, b = cells[j]
-        cuts = np.unique(np.concatenate([[a, b], tips[(tips > a) & (tips < b)]]))
+        a, b = float(cells[j, 0]), float(cells[j, 1])
+        cuts = sorted({a, b, *(t for t in tip_list if a < t < b)})
         comp = 0.0  # sum_k (l_k / h) / K_k over non-empty sub-intervals
         filled = 0.0  # F
         w = np.zeros(n)
         v = np.zeros((n, 2))
         for lo, hi in zip(cuts[:-1], cuts[1:], strict=True):
-            present = tips > 0.5 * (lo + hi)
-            if not np.any(present):
+            mid = 0.5 * (lo + hi)
+            present = [k for k in range(n) if tip_list[k] > mid]
+            if not present:
                 continue
             lk = (hi - lo) / h
-            kk = float(ei[present].sum())
+            kk = sum(ei[k] for k in present)
             comp += lk / kk
             filled += lk
-            for k in np.nonzero(present)[0]:
+            for k in present:
                 w[k] += lk / kk
                 v[k] += lk / kk * _mean_curvature(robot.tubes[k], float(translations[k]), lo, hi)
         if comp == 0.0:

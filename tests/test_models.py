@@ -383,6 +383,19 @@ def test_instability_is_reported(table1):
         m.step(1)
 
 
+def test_blown_up_but_finite_state_is_reported(table1):
+    """A finite state with a vertex far beyond the rod's length (seen once in frame-skip env
+    dynamics before the free-twist fix: a 379 m tip without any MuJoCo warning) is an error;
+    a settled rod is far inside the bound (1.5 x its length)."""
+    m = models.build(table1.robot, segments_per_tube=10)
+    m.step(5)
+    m.check_health()
+    m.data.qpos[m._tubes[0].vqpos[3, 0]] += 10.0  # 10 m: unphysical for a 0.1 m rod
+    mujoco.mj_forward(m.model, m.data)
+    with pytest.raises(models.ModelInstabilityError, match="from the exit"):
+        m.check_health()
+
+
 def test_state_roundtrip_includes_plastic(table1):
     m = models.build(table1.robot, segments_per_tube=10, rotations=[1.0, 0.0])
     m.step(30)

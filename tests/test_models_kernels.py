@@ -108,8 +108,10 @@ def test_cell_fields_fast_paths_match_general_quadrature():
         for t in robot.tubes))
     g = grid.make_grid(0.12, 20)
     rng = np.random.default_rng(4)
-    for _ in range(5):
-        beta = pre.beta() + rng.uniform(-0.01, 0.01, 3)
+    tips0 = pre.beta() + robot.lengths
+    same_cell = pre.beta() + (tips0[1] + 0.3 * g.h - tips0) * np.array([0, 0, 1])  # 2 tips, 1 cell
+    exact = pre.beta() + (np.round(tips0 / g.h) * g.h - tips0)  # every tip on a cell boundary
+    for beta in [same_cell, exact, *(pre.beta() + rng.uniform(-0.01, 0.01, 3) for _ in range(5))]:
         a, b = grid.cell_fields(g, robot, beta), grid.cell_fields(g, slow, beta)
         for name in ("bend", "twist", "curvature", "fraction"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
