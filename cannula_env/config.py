@@ -95,7 +95,7 @@ class EnvConfig:
     Robot and dynamics
         robot : preset name (``solver.presets.NAMES``), default ``"three_tube"``.
         robot_file : path of a JSON robot file (overrides ``robot``; see
-            :func:`cannula_env.robots.load_robot_file`).
+            :func:`solver.presets.load_file`).
         dynamics : ``"mujoco"`` (MuJoCo rod model) or ``"solver"`` (quasi-static equilibria with
             branch following).
         segments_per_tube : MuJoCo rod resolution (segments over the longest exposed length),

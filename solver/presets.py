@@ -1,19 +1,36 @@
-"""Named robots: the paper's Table 1 and Table 2 pairs and a three-tube Nitinol robot.
+"""Named robots: the paper's Table 1 and Table 2 pairs and a three-tube Nitinol robot, and
+robots read from JSON files.
 
 Each preset is a :class:`Preset` (a robot plus named base translations). Get one with
-``presets.get(name)``; ``presets.NAMES`` lists them.
+``presets.get(name)``; ``presets.NAMES`` lists them. A robot file (:func:`load_file`) is JSON
+with SI units, tubes innermost first::
+
+    {"name": "my_robot",
+     "tubes": [{"outer_diameter": 8e-4, "inner_diameter": 5e-4, "youngs_modulus": 6e10,
+                "poisson_ratio": 0.33, "straight_length": 0.23, "curved_length": 0.09,
+                "precurvature": 14.3, "name": "inner"}, ...],
+     "translations": {"default": [-0.2, -0.13, -0.1]}}
+
+``precurvature`` is a float (about the material x axis) or a constant vector ``[ux, uy]`` /
+``[ux, uy, uz]`` [1/m]; give exactly one of ``poisson_ratio`` and ``shear_modulus`` [Pa].
+``translations`` is optional (default: every tube's straight part just behind the exit,
+beta_i = -straight_length_i); ``default_translation`` names the default set.
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .tubes import Robot, Tube
 
-__all__ = ["Preset", "get", "NAMES", "DEFAULT"]
+__all__ = ["Preset", "get", "NAMES", "DEFAULT", "load_file", "from_dict", "TUBE_KEYS"]
 
 MM = 1e-3
 GPA = 1e9
@@ -133,3 +150,53 @@ def get(name: str) -> Preset:
         return _BUILDERS[name]()
     except KeyError:
         raise KeyError(f"unknown preset {name!r}; choose from {list(NAMES)}") from None
+
+
+#: Keys a tube entry of a robot file may have (the :class:`solver.Tube` fields).
+TUBE_KEYS = frozenset({"outer_diameter", "inner_diameter", "youngs_modulus", "shear_modulus",
+                       "poisson_ratio", "straight_length", "curved_length", "precurvature",
+                       "name"})
+
+
+def load_file(path: str | Path) -> Preset:
+    """Read a JSON robot file (format in the module docstring); errors name the file and field."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"robot_file {str(path)!r} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"robot_file {str(path)!r} is not valid JSON: {exc}") from None
+    return from_dict(data, source=str(path))
+
+
+def from_dict(data: Mapping[str, Any], source: str = "robot dict") -> Preset:
+    """A :class:`Preset` from the parsed contents of a robot file."""
+    if not isinstance(data, Mapping) or "tubes" not in data:
+        raise ValueError(f"{source}: expected an object with a 'tubes' list (innermost first)")
+    tubes = []
+    for k, td in enumerate(data["tubes"]):
+        unknown = set(td) - TUBE_KEYS
+        if unknown:
+            raise ValueError(f"{source}: tubes[{k}] has unknown keys {sorted(unknown)}; "
+                             f"allowed {sorted(TUBE_KEYS)}")
+        td = dict(td)
+        pc = td.get("precurvature")
+        if isinstance(pc, list):
+            td["precurvature"] = tuple(float(x) for x in pc)
+        try:
+            tubes.append(Tube(**td))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{source}: tubes[{k}]: {exc}") from None
+    name = str(data.get("name", Path(source).stem))
+    robot = Robot(tuple(tubes), name=name)
+    trans = data.get("translations")
+    if trans is None:
+        trans = {"default": tuple(float(x) for x in -robot.straight_lengths)}
+    else:
+        trans = {str(k): tuple(float(x) for x in v) for k, v in trans.items()}
+    default = str(data.get("default_translation", "default"))
+    if default not in trans:
+        default = sorted(trans)[0]
+    return Preset(name=name, robot=robot, description=f"robot file {source}",
+                  translations=trans, default_translation=default)

@@ -240,3 +240,31 @@ def test_positions_at_is_fourth_order_dense_output():
     # interpolation would be h^2 kappa / 8 = 1.7e-5 m
     assert err < 1e-9
     assert np.allclose(coarse.positions_at(coarse.s), coarse.positions, atol=1e-15)
+
+
+def test_robot_file_round_trip_and_errors(tmp_path):
+    """A preset written as a JSON robot file reads back as the same robot (same solved tip to
+    rounding); bad files name the file, the tube and the field."""
+    import json
+
+    from solver import presets, solve
+
+    pre = presets.get("three_tube")
+    data = {"name": "copy", "translations": {"default": pre.beta().tolist()}, "tubes": [
+        {"outer_diameter": t.outer_diameter, "inner_diameter": t.inner_diameter,
+         "youngs_modulus": t.youngs_modulus, "shear_modulus": t.shear,
+         "straight_length": t.straight_length, "curved_length": t.curved_length,
+         "precurvature": list(t.constant_precurvature), "name": t.name}
+        for t in pre.robot.tubes]}
+    path = tmp_path / "copy.json"
+    path.write_text(json.dumps(data))
+    got = presets.load_file(path)
+    assert got.name == "copy" and got.robot.n == 3
+    a = np.array([0.3, -0.2, 0.1])
+    np.testing.assert_allclose(solve(got.robot, a, got.beta()).tip_position,
+                               solve(pre.robot, a, pre.beta()).tip_position, rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="does not exist"):
+        presets.load_file(tmp_path / "missing.json")
+    bad = dict(data, tubes=[dict(data["tubes"][0], outer_diameter=-1.0), *data["tubes"][1:]])
+    with pytest.raises(ValueError, match=r"tubes\[0\].*outer_diameter"):
+        presets.from_dict(bad, source="bad.json")
