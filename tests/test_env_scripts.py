@@ -9,6 +9,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import yaml  # noqa: E402
 
@@ -18,6 +19,7 @@ sys.path.insert(0, str(SCRIPTS))
 
 import bench_env  # noqa: E402
 import evaluate  # noqa: E402
+import plot_training  # noqa: E402
 import train  # noqa: E402
 
 TINY = ["--hyperparams", "max_episode_steps=25", "learning_starts=60", "batch_size=32",
@@ -54,6 +56,13 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     saved = json.loads((run / "eval_solver.json").read_text())
     assert saved["success"] == res["success"]
     assert "success @ 1.0 mm" in (run / "eval_solver.md").read_text()
+
+    steps, success = plot_training.read_evaluations(run)
+    assert steps.tolist() == [100, 200] and np.all((success >= 0) & (success <= 1))
+    plot_training.main([str(run), "--labels", "tiny", "--out", str(tmp_path / "lc.png")])
+    assert (tmp_path / "lc.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="labels"):
+        plot_training.main([str(run), "--labels", "a", "b"])
 
 
 def test_ppo_on_the_box_env(tmp_path):
