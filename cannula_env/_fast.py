@@ -4,9 +4,9 @@ One call does what :func:`solver.track` does on its first attempt, without leavi
 code: the grid of the new actuation, Newton from the previous distal angles (with a tangent
 predictor for the rotation part of the move), the acceptance test of ``track`` (converged, at
 most ``max_jump`` rad from the previous state, stable) and the backbone of the accepted state.
-The solver's own kernels (:mod:`solver._kernels`) do the mechanics; only the Newton loop is
-repeated here, to return the Jacobian at the solution (for the stability test and the next
-predictor) and to skip the Python round trips.
+The solver's own kernels (:mod:`solver._kernels`) do the mechanics, including the Newton solve
+(``newton_jac``, which also returns the Jacobian at the solution for the stability test and the
+next predictor); this module only chains them without Python round trips.
 
 Stability: along a branch followed in small steps from a stable state, stability can only be lost
 where the Jacobian of the proximal residual becomes singular (a fold), so its determinant changes
@@ -27,90 +27,6 @@ STEP_OK = 0
 STEP_NOT_CONVERGED = 1
 STEP_JUMPED = 2
 STEP_UNSTABLE = 3
-
-
-@njit
-def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
-    """:func:`solver._kernels.newton` that also returns the reduced Jacobian at the solution.
-
-    Returns (phi (n,), status, residual, iterations, Jg (n-1, n-1)).
-    """
-    n = phi0.size
-    dummy2 = np.zeros((1, 1))
-    dummy1 = np.zeros(1)
-    m = n - 1
-    phi = phi0.copy()
-    Jg = np.zeros((max(m, 1), max(m, 1)))
-    if n == 1:
-        r, J, _, _ = K.shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False,
-                             False, dummy2, dummy2, dummy1)
-        if not np.isfinite(r[0]):
-            return phi, K.STATUS_NONFINITE, np.inf, 0, Jg
-        phi[0] -= r[0]
-        Jg[0, 0] = 1.0
-        return phi, K.STATUS_SUCCESS, 0.0, 1, Jg
-    d = np.empty(m)
-    for j in range(m):
-        d[j] = phi0[j + 1] - phi0[0]
-    g = np.empty(m)
-    gt = np.empty(m)
-    Jt = np.empty((m, m))
-    trial = np.zeros(n)
-    for j in range(m):
-        trial[j + 1] = d[j]
-    r, J, _, _ = K.shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, False,
-                         dummy2, dummy2, dummy1)
-    norm, ok = K._reduced(r, J, g, Jg)
-    r0 = r[0]
-    status = K.STATUS_MAXITER
-    it = 0
-    while True:
-        if not ok:
-            status = K.STATUS_NONFINITE
-            break
-        if norm < tol:
-            status = K.STATUS_SUCCESS
-            break
-        if it >= maxiter:
-            status = K.STATUS_MAXITER
-            break
-        if abs(np.linalg.det(Jg)) < 1e-300:
-            status = K.STATUS_SINGULAR
-            break
-        step = np.linalg.solve(Jg, -g)
-        smax = np.abs(step).max()
-        if smax > 1.0:
-            step *= 1.0 / smax
-        t = 1.0
-        accepted = False
-        nt = np.inf
-        rt0 = r0
-        for _ls in range(30):
-            for j in range(m):
-                trial[j + 1] = d[j] + t * step[j]
-            rt, JJ, _, _ = K.shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans,
-                                   True, False, dummy2, dummy2, dummy1)
-            nt, okt = K._reduced(rt, JJ, gt, Jt)
-            rt0 = rt[0]
-            if okt and nt <= (1.0 - 1e-4 * t) * norm:
-                accepted = True
-                break
-            t *= 0.5
-        it += 1
-        if not accepted:
-            status = K.STATUS_SINGULAR
-            break
-        for j in range(m):
-            d[j] += t * step[j]
-            g[j] = gt[j]
-            for q in range(m):
-                Jg[j, q] = Jt[j, q]
-        norm = nt
-        r0 = rt0
-    phi[0] = -r0
-    for j in range(m):
-        phi[j + 1] = d[j] - r0
-    return phi, status, norm, it, Jg
 
 
 @njit
@@ -155,8 +71,8 @@ def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon
             if big < 0.5:
                 for j in range(m):
                     guess[j + 1] += dd[j]
-    phi, st, _res, its, Jg = newton_jac(guess, s, present, comp, ustar, EI, GJ, beta, offset,
-                                        trans, tol, maxiter)
+    phi, st, _res, its, Jg = K.newton_jac(guess, s, present, comp, ustar, EI, GJ, beta, offset,
+                                          trans, tol, maxiter)
     M = s.size - 1
     pos = np.zeros((M + 1, 3))
     det = np.linalg.det(Jg) if m > 0 else 1.0
@@ -199,8 +115,8 @@ def settle_const(phi0, alpha, beta, lengths, straight, ucon, EI, GJ, model, max_
     s, present, comp, ustar, offset = K.grid_and_offset_const(alpha, beta, lengths, straight, ucon,
                                                               model, max_step, min_steps)
     trans = 0.0 if model == K.MODEL_BENDING else 1.0
-    phi, st, _res, _its, Jg = newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset,
-                                         trans, tol, maxiter)
+    phi, st, _res, _its, Jg = K.newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                           trans, tol, maxiter)
     det = np.linalg.det(Jg) if phi0.size > 1 else 1.0
     if st != K.STATUS_SUCCESS:
         return False, phi, Jg, offset, np.zeros((s.size, 3)), s, present, det

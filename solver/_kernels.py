@@ -328,10 +328,12 @@ def _reduced(r, J, g, Jg):
 
 
 @njit
-def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
     """Newton's method with backtracking on the n - 1 relative distal angles.
 
-    Returns (phi, status, residual, iterations).
+    Returns (phi, status, residual, iterations, Jg): Jg (max(n-1, 1), max(n-1, 1)) is the
+    reduced Jacobian at the last iterate (1 for one tube), which the environments' branch
+    follower uses for its stability sign and its next predictor.
     """
     n = phi0.size
     dummy2 = np.zeros((1, 1))
@@ -340,10 +342,11 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     if n == 1:
         r, J, _, _ = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
                            dummy2, dummy2, dummy1)
+        one = np.ones((1, 1))
         if not np.isfinite(r[0]):
-            return phi, STATUS_NONFINITE, np.inf, 0
+            return phi, STATUS_NONFINITE, np.inf, 0, one
         phi[0] -= r[0]
-        return phi, STATUS_SUCCESS, 0.0, 1
+        return phi, STATUS_SUCCESS, 0.0, 1, one
     m = n - 1
     d = np.empty(m)
     for j in range(m):
@@ -406,6 +409,14 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     phi[0] = -r0
     for j in range(m):
         phi[j + 1] = d[j] - r0
+    return phi, status, norm, it, Jg
+
+
+@njit
+def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """:func:`newton_jac` without the Jacobian: returns (phi, status, residual, iterations)."""
+    phi, status, norm, it, _ = newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                          trans, tol, maxiter)
     return phi, status, norm, it
 
 
