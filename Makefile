@@ -3,8 +3,10 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 EXTRAS ?= dev
+# second environment: MuJoCo 3.17.0, the last release with the cable plugin (backend="cable")
+VENV317 ?= .venv317
 
-.PHONY: install report test test-all lint bench clean
+.PHONY: install venv317 report test test-all lint bench clean
 
 $(VENV)/.installed-$(EXTRAS): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,18 +16,33 @@ $(VENV)/.installed-$(EXTRAS): pyproject.toml
 
 install: $(VENV)/.installed-$(EXTRAS)
 
-# Main job: the report on the bundled default robot (headless).
-report: install
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) scripts/report.py --out report
+$(VENV317)/.installed:
+	$(PYTHON) -m venv $(VENV317)
+	$(VENV317)/bin/python -m pip install -q --upgrade pip
+	$(VENV317)/bin/python -m pip install -q "mujoco==3.17.0" "numpy>=1.26" "scipy>=1.11" \
+		"numba>=0.59" "pytest>=8" "hypothesis>=6.100"
+	touch $@
 
-# Default test run (slow tests deselected), then lint.
-test: install
+venv317: $(VENV317)/.installed
+
+# Main job: the report on the bundled default robot (headless); solver vs flex vs cable side by
+# side (the cable rows run in $(VENV317)).
+report: install venv317
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) scripts/report.py --out report \
+		--cable-python $(VENV317)/bin/python
+
+# Default test run (slow tests deselected; the cable backend's tests under MuJoCo 3.17.0 in
+# $(VENV317)), then lint.
+test: install venv317
 	$(PY) -m pytest -q
+	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q tests/test_models_cable.py
 	$(PY) -m ruff check .
 	$(PY) -m mypy solver models
 
-test-all: install
+test-all: install venv317
 	$(PY) -m pytest -q -m "slow or not slow"
+	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q -m "slow or not slow" \
+		tests/test_models_cable.py
 
 lint: install
 	$(PY) -m ruff check .
@@ -35,4 +52,4 @@ bench: install
 	$(PY) scripts/bench_solver.py
 
 clean:
-	rm -rf $(VENV) report .pytest_cache
+	rm -rf $(VENV) $(VENV317) report .pytest_cache

@@ -4,6 +4,11 @@ Writes ``<out>/index.html`` with PNG figures and ``<out>/numbers.json`` (every n
 page, from this run), then prints a summary table.
 
 Usage: python scripts/report.py [--preset table1] [--out report] [--quick]
+    [--cable-python .venv317/bin/python]
+
+The section "Solver vs flex vs cable" runs scripts/model_rows.py in-process for this MuJoCo's
+backend and with ``--cable-python`` (a Python with mujoco==3.17.0, ``make venv317``) for the
+cable backend; without one it says so and the report still completes.
 """
 
 from __future__ import annotations
@@ -30,6 +35,13 @@ import report_paper  # noqa: E402
 from solver import equilibria, follow, presets, rotation_sweep  # noqa: E402
 
 DEG = np.pi / 180.0
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def default_cable_python() -> str | None:
+    """``<repo>/.venv317/bin/python`` if it exists (``make venv317``), else None."""
+    py = ROOT / ".venv317" / "bin" / "python"
+    return str(py) if py.exists() else None
 
 
 def _progress(it, desc: str):
@@ -158,6 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default=None,
                     help="MuJoCo backend for the comparisons (default: flex on MuJoCo 4, "
                     "cable on MuJoCo 3)")
+    ap.add_argument("--cable-python", default=default_cable_python(),
+                    help="Python with mujoco==3.17.0 for the cable backend's rows (default: "
+                    ".venv317/bin/python in the repo root if it exists, from `make venv317`; "
+                    "'none' skips it)")
+    ap.add_argument("--compare-segments", type=int, default=20,
+                    help="segments per tube of the solver vs flex vs cable section (default 20;"
+                    " the cable backend's cost grows ~N^3)")
     ap.add_argument("--no-mujoco", action="store_true", help="solver sections only")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -198,6 +217,10 @@ def main(argv: list[str] | None = None) -> int:
 
         run("mujoco shapes", report_mujoco.shapes_section, out, target, args.segments,
             args.quick)
+        cable_py = None if str(args.cable_python).lower() in ("", "none") else args.cable_python
+        run("solver vs flex vs cable", report_mujoco.side_by_side_section, out,
+            args.preset if isinstance(target, str) else presets.DEFAULT,
+            args.compare_segments, args.quick, cable_py)
         if args.preset != "three_tube":
             run("mujoco telescoping", report_mujoco.telescoping_section, out, args.segments,
                 args.quick)

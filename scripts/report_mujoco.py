@@ -9,13 +9,14 @@ import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import model_rows
 import numpy as np
 
 import models
 from solver import follow, presets, solve
 
 DEG = np.pi / 180.0
-FINE = 2.5e-4  # solver step [m] for reference shapes compared along the arc
+FINE = model_rows.FINE  # solver step [m] for reference shapes compared along the arc
 BACKEND = "flex"  # set by report.py --backend
 
 
@@ -35,8 +36,7 @@ def _theta_solver(r) -> float:
     return float(r.twist[1, i] - r.twist[0, i])
 
 
-def _settle(m, quick: bool):
-    return m.settle(models.SettleOptions(max_steps=1500 if quick else 4000))
+_settle = model_rows.settle
 
 
 def _move(m, a0, b0, a1, b1, max_angle: float = 1.0 * DEG, max_shift: float = 1e-3,
@@ -209,6 +209,148 @@ def convergence_section(out: Path, quick: bool) -> dict:
             f"{backends} (flex needs MuJoCo >= 4, cable 3.x). Fitted order {order:.2f} "
             "(issue target >= 1.5). Costs measured on this machine during this run.",
             "numbers": numbers}
+
+
+SIDE_TITLE = "Solver vs flex vs cable"
+SIDE_BACKENDS = ("flex", "cable")
+
+
+def _unavailable(backend: str) -> str:
+    """Why ``backend`` has no rows in this run and how to get them."""
+    if backend == "cable":
+        return ("cable backend not run: it needs a Python with mujoco==3.17.0 (MuJoCo 4 removed "
+                "the cable plugin). Create it with `make venv317` (.venv317 in the repo root, "
+                "used by default) or pass --cable-python PATH.")
+    return (f"flex backend not run: it needs MuJoCo >= 4 (this report runs MuJoCo "
+            f"{models.mujoco.__version__}).")
+
+
+def backend_rows(out: Path, preset: str, segments: int, quick: bool,
+                 cable_python: str | None) -> dict[str, dict]:
+    """:mod:`model_rows` results per backend: in-process for the installed MuJoCo's backend,
+    with ``cable_python`` for the cable backend otherwise; ``{"unavailable": why}`` or
+    ``{"failed": message}`` where there are none."""
+    res: dict[str, dict] = {}
+    for b in SIDE_BACKENDS:
+        if b in models.available_backends():
+            res[b] = model_rows.compute_rows(b, preset, segments, quick)
+        elif b == "cable" and cable_python:
+            try:
+                res[b] = model_rows.rows_from_python(cable_python, out / "model_rows_cable.json",
+                                                     b, preset, segments, quick)
+            except model_rows.RowsError as exc:
+                res[b] = {"failed": f"cable backend failed (--cable-python {cable_python}): "
+                                    f"{exc}"}
+        else:
+            res[b] = {"unavailable": _unavailable(b)}
+    return res
+
+
+def _cell(row: dict | None, key: str, fmt: str) -> str:
+    if row is None:
+        return "-"
+    if "error" in row:
+        return "failed"
+    v = row.get(key)
+    return "-" if v is None else format(v, fmt)
+
+
+def _by_case(res: dict[str, dict]) -> tuple[list[str], dict[str, dict[str, dict]]]:
+    """Configuration labels (in order) and rows[backend][label]."""
+    labels: list[str] = []
+    rows: dict[str, dict[str, dict]] = {}
+    for b, r in res.items():
+        rows[b] = {row["case"]: row for row in r.get("rows", [])}
+        labels += [k for k in rows[b] if k not in labels]
+    return labels, rows
+
+
+def _side_tables(res: dict[str, dict]) -> list[tuple[list[str], list[list[str]]]]:
+    """The per-configuration table and the per-backend cost table."""
+    labels, rows = _by_case(res)
+    head = ["configuration", "solver tip x, y, z [mm]"]
+    head += [f"{b} tip error [mm]" for b in SIDE_BACKENDS]
+    head += [f"{b} theta(L) error [deg]" for b in SIDE_BACKENDS]
+    head += [f"{b} us / mj_step" for b in SIDE_BACKENDS]
+    body = []
+    for lab in labels:
+        got = [rows[b].get(lab) for b in SIDE_BACKENDS]
+        ref = next((r for r in got if r is not None and "solver_tip_mm" in r), None)
+        tip = ", ".join(f"{x:.2f}" for x in ref["solver_tip_mm"]) if ref else "-"
+        body.append([lab, tip] + [_cell(r, "tip_error_mm", ".4f") for r in got]
+                    + [_cell(r, "theta_error_deg", ".4f") for r in got]
+                    + [_cell(r, "us_per_mj_step", ".0f") for r in got])
+    cost = []
+    for b in SIDE_BACKENDS:
+        r = res[b]
+        ok = [row for row in r.get("rows", []) if "error" not in row]
+        if not ok:
+            status = ("every row failed" if "rows" in r else "failed" if "failed" in r
+                      else "not run")
+            cost.append([b, "-", "-", "-", "-", "-", "-", status])
+            continue
+        th = [row["theta_error_deg"] for row in ok if row["theta_error_deg"] is not None]
+        failed = len(r["rows"]) - len(ok)
+        cost.append([b, r["mujoco_version"], str(r["segments"]),
+                     f"{max(row['tip_error_mm'] for row in ok):.4f}",
+                     f"{max(th):.4f}" if th else "-",
+                     f"{np.median([row['us_per_mj_step'] for row in ok]):.0f}",
+                     f"{np.median([row['settle_steps'] for row in ok]):.0f}",
+                     f"ok ({r['elapsed_s']:.1f} s)" + (f", {failed} rows failed" if failed
+                                                       else "")])
+    cost_head = ["backend", "MuJoCo", "segments", "max tip error [mm]",
+                 "max theta(L) error [deg]", "median us / mj_step", "median settle() steps",
+                 "status"]
+    return [(head, body), (cost_head, cost)]
+
+
+def _side_figure(out: Path, res: dict[str, dict]) -> str | None:
+    """Grouped bars per configuration: tip error, theta(L) error, cost per step."""
+    labels, rows = _by_case(res)
+    have = [b for b in SIDE_BACKENDS if rows.get(b)]
+    if not have:
+        return None
+    x = np.arange(len(labels))
+    width = 0.8 / len(have)
+    fig, axs = plt.subplots(1, 3, figsize=(14, 4.2))
+    keys = (("tip_error_mm", "tip error [mm]", True),
+            ("theta_error_deg", "theta(L) error [deg]", False),
+            ("us_per_mj_step", "wall time per mj_step [us]", False))
+    for ax, (key, ylabel, log) in zip(axs, keys, strict=True):
+        for k, b in enumerate(have):
+            vals = [rows[b].get(lab, {}).get(key) for lab in labels]
+            y = np.array([np.nan if v is None else v for v in vals], dtype=float)
+            ax.bar(x + (k - (len(have) - 1) / 2) * width, y, width, label=b, color=f"C{k}")
+        if log:
+            ax.set_yscale("log")
+        ax.set_xticks(x, labels, rotation=35, ha="right", fontsize=7)
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=8)
+    fig.suptitle("MuJoCo backends against the solver (fresh model per configuration, settled)",
+                 fontsize=10)
+    fig.tight_layout()
+    name = "mujoco_backends.png"
+    fig.savefig(out / name, dpi=110)
+    plt.close(fig)
+    return name
+
+
+def side_by_side_section(out: Path, preset: str, segments: int, quick: bool,
+                         cable_python: str | None) -> dict:
+    """One section: the solver, the flex and the cable backend on the same actuations
+    (:mod:`model_rows`), errors per configuration and the cost per step of each backend."""
+    res = backend_rows(out, preset, segments, quick, cable_python)
+    notes = [r.get("unavailable") or r.get("failed") for r in res.values()]
+    text = (f"{segments} segments per tube. Each backend builds a fresh model at every "
+            "configuration, settles it and is compared with the solver (fine step); tip errors "
+            "in mm, theta(L) = psi_2 - psi_1 at the second tube's tip in deg, us / mj_step = "
+            "median wall time of one mj_step over "
+            f"{200 if quick else 500} steps (cable: with its torque correction), measured "
+            "during this run on this machine. ")
+    text += " ".join(n for n in notes if n)
+    fig = _side_figure(out, res)
+    return {"title": SIDE_TITLE, "images": [fig] if fig else [], "tables": _side_tables(res),
+            "text": text, "numbers": res}
 
 
 def snap_trace(robot, segments: int, quick: bool, renderer=None, frames: list | None = None):

@@ -1,4 +1,6 @@
-"""The main job (scripts/report.py --quick) writes a complete report with finite numbers."""
+"""The main job (scripts/report.py --quick) writes a complete report with finite numbers; its
+"Solver vs flex vs cable" section runs the cable rows (scripts/model_rows.py) in the MuJoCo 3.17
+venv: ``CANNULA_CABLE_PYTHON``, else ``<repo>/.venv317/bin/python`` (``make venv317``, CI)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,28 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
+SIDE = "Solver vs flex vs cable"
+# tests/test_models_cable.py: Table 1 pair at N = 20, tip <= 0.3 mm and theta(L) <= 0.3 deg
+CABLE_TIP_MM, CABLE_THETA_DEG = 0.3, 0.3
+
+
+def _cable_python() -> str | None:
+    """The MuJoCo 3.17 Python, or None if it does not exist."""
+    py = Path(os.environ.get("CANNULA_CABLE_PYTHON", ROOT / ".venv317" / "bin" / "python"))
+    return str(py) if py.exists() else None
+
+
+def _report_mujoco(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    monkeypatch.syspath_prepend(str(ROOT / "scripts"))
+    import report_mujoco
+
+    return report_mujoco
 
 
 def _finite(x) -> bool:
@@ -24,8 +47,10 @@ def _finite(x) -> bool:
 
 def test_quick_report(tmp_path):
     out = tmp_path / "report"
+    cable_py = _cable_python()
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "report.py"), "--quick",
-                           "--out", str(out)], capture_output=True, text=True, timeout=900,
+                           "--out", str(out), "--cable-python", cable_py or "none"],
+                          capture_output=True, text=True, timeout=900,
                           env={"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
                                "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -53,3 +78,57 @@ def test_quick_report(tmp_path):
     msnaps = hyst["mujoco_snaps_deg"]
     assert len(msnaps) == 2
     assert abs(msnaps[0] - 192.29) < 5.0 and abs(msnaps[1] - 167.71) < 5.0
+    # one side-by-side section; the cable column is filled when the MuJoCo 3.17 venv exists
+    side = secs[SIDE]
+    assert "rows" in side["flex"]
+    assert ("rows" in side["cable"]) == (cable_py is not None), side["cable"]
+    assert "mujoco_backends.png" in index and "cable tip error [mm]" in index
+
+
+def test_cable_rows_side_by_side(tmp_path, monkeypatch):
+    """model_rows.py under the MuJoCo 3.17 Python (--quick, 20 segments): the cable rows meet
+    tests/test_models_cable.py's tolerances and the section's table has solver, flex and cable
+    columns, all filled."""
+    py = _cable_python()
+    if py is None:
+        pytest.skip("no MuJoCo 3.17 Python for the cable backend: run `make venv317` or set "
+                    "CANNULA_CABLE_PYTHON")
+    rm = _report_mujoco(monkeypatch)
+    sec = rm.side_by_side_section(tmp_path, "table1", 20, True, py)
+    cable = sec["numbers"]["cable"]
+    assert "rows" in cable, cable
+    assert cable["backend"] == "cable" and cable["mujoco_version"].startswith("3.")
+    assert cable["segments"] == 20
+    for row in cable["rows"]:
+        assert "error" not in row and row["settled"], row
+        assert math.isfinite(row["us_per_mj_step"]) and row["us_per_mj_step"] > 0.0
+    table1 = [r for r in cable["rows"] if r["preset"] == "table1"]
+    assert len(table1) == 4
+    for row in table1:
+        assert row["tip_error_mm"] <= CABLE_TIP_MM, row
+        assert row["theta_error_deg"] <= CABLE_THETA_DEG, row
+    head, body = sec["tables"][0]
+    for col in ("solver tip x, y, z [mm]", "flex tip error [mm]", "cable tip error [mm]",
+                "flex theta(L) error [deg]", "cable theta(L) error [deg]",
+                "flex us / mj_step", "cable us / mj_step"):
+        assert col in head
+    assert len(body) == len(cable["rows"])
+    assert all(c not in ("-", "failed") for row in body for c in row), body
+    assert (tmp_path / sec["images"][0]).stat().st_size > 10_000
+    assert _finite(sec["numbers"])
+
+
+@pytest.mark.parametrize("python", [None, "/bin/false"])
+def test_side_by_side_without_cable(tmp_path, monkeypatch, python):
+    """No cable Python: the section says how to get one; a failing one: it says so. Either way
+    the flex column is there and nothing raises."""
+    rm = _report_mujoco(monkeypatch)
+    sec = rm.side_by_side_section(tmp_path, "table1", 20, True, python)
+    assert "rows" in sec["numbers"]["flex"]
+    if python is None:
+        assert "make venv317" in sec["text"] and "--cable-python" in sec["text"]
+        assert sec["tables"][1][1][1][-1] == "not run"
+    else:
+        assert "cable backend failed" in sec["text"] and "/bin/false" in sec["text"]
+        assert sec["tables"][1][1][1][-1] == "failed"
+    assert all(row[3] == "-" for row in sec["tables"][0][1])  # the cable tip column
