@@ -60,10 +60,28 @@ def load_policy(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None 
     return model, path
 
 
-def load_normalizer(run: Path, cfg: dict, env_kwargs: dict):
+def normalizer_path(run: Path, model_path: Path | None = None) -> Path:
+    """The observation statistics belonging to a model: a checkpoint ``model_<N>_steps.zip``
+    has its own ``model_vecnormalize_<N>_steps.pkl`` (a run stopped before its end has no final
+    ``vecnormalize.pkl``); otherwise the run's final one."""
+    if model_path is not None:
+        name = Path(model_path).name
+        if name.startswith("model_") and name.endswith("_steps.zip"):
+            ck = Path(model_path).with_name(name.replace("model_", "model_vecnormalize_", 1)
+                                            .replace(".zip", ".pkl"))
+            if ck.exists():
+                return ck
+    return run / "vecnormalize.pkl"
+
+
+def load_normalizer(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
     from stable_baselines3.common.vec_env import VecNormalize
 
-    path = run / "vecnormalize.pkl"
+    path = normalizer_path(run, model_path)
+    if not path.exists() and cfg.get("normalize"):
+        raise SystemExit(f"{run}: the policy was trained on normalised observations but "
+                         f"{path.name} is missing (a stopped run: pass a checkpoint with "
+                         "--model RUN/checkpoints/model_<N>_steps.zip)")
     if not path.exists():
         return None
     vn = VecNormalize.load(str(path), _spaces_env(cfg, env_kwargs))
@@ -84,7 +102,7 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
     kw.update(env_kwargs or {})
     steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
     model, used = load_policy(run, cfg, kw, model_path)
-    vn = load_normalizer(run, cfg, kw)
+    vn = load_normalizer(run, cfg, kw, model_path)
     env = gym.make(cfg["env_id"], max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **kw)
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []

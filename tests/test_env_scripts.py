@@ -82,3 +82,17 @@ def test_bench_env_writes_results(tmp_path):
     assert rows[0]["steps_per_s"] > 0 and rows[0]["resets"] == 4
     assert json.loads(out.read_text())["results"][0]["tubes"] == 3
     assert "env steps/s" in out.with_suffix(".md").read_text()
+
+
+def test_checkpoint_uses_its_own_observation_statistics(tmp_path):
+    ck = tmp_path / "checkpoints"
+    ck.mkdir()
+    (ck / "model_100_steps.zip").write_bytes(b"")
+    assert evaluate.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
+        tmp_path / "vecnormalize.pkl"  # no checkpoint statistics: the run's final ones
+    (ck / "model_vecnormalize_100_steps.pkl").write_bytes(b"")
+    assert evaluate.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
+        ck / "model_vecnormalize_100_steps.pkl"
+    assert evaluate.normalizer_path(tmp_path) == tmp_path / "vecnormalize.pkl"
+    with pytest.raises(SystemExit, match="missing"):
+        evaluate.load_normalizer(tmp_path, {"normalize": {"norm_obs": True}}, {})
