@@ -255,12 +255,16 @@ class MujocoDynamics(Dynamics):
       motion below the tolerances for ``patience`` consecutive steps) or ``max_substeps`` have
       run (then ``details["settled"]`` is False).
 
-    A snap is detected from the tubes' relative distal twists: the part of their change that the
-    commanded relative rotations do not explain, summed over the last ``snap_window`` env steps
-    (a snap unwinds over tens of mj_steps, several env steps in frame-skip mode), exceeding
-    ``snap_twist`` [rad] (the model does not report the elastic energy, so ``energy_released``
-    is 0 with ``details["energy_measured"] = False``). On NaN/Inf or a MuJoCo warning the step
-    fails and the state before it is restored.
+    Snaps are detected with a quasi-static shadow: a :class:`SolverDynamics` follows the
+    equilibrium branch the rod is on (synchronised to the rod's distal twists at reset). When
+    that branch ends at a fold the shadow snaps and lands on another stable equilibrium: a snap
+    event, with the elastic energy the solver computes (``details["energy_measured"] = True``).
+    The driven, damped rod follows physically over the next few env steps (it unwinds after the
+    fold, a few degrees of rotation later). If the rod's relative distal twists leave the
+    shadow's by more than ``snap_twist`` [rad] for ``snap_window`` consecutive env steps
+    without a shadow snap just before (a dynamic jump to another branch), that counts as a snap
+    too (energy not measured) and the shadow re-synchronises to the rod's state. On NaN/Inf or a
+    MuJoCo warning the step fails and the state before it is restored.
 
     Parameters
     ----------
@@ -282,9 +286,15 @@ class MujocoDynamics(Dynamics):
     reset_substeps : int
         mj_step budget to settle at reset (both modes start from rest).
     snap_twist : float
-        Unexplained relative distal twist that counts as a snap [rad].
+        Departure of the rod's relative distal twists from the shadow's that counts as a jump to
+        another branch [rad].
     snap_window : int, optional
-        Env steps over which it is summed (default 1 in quasi-static mode, 8 with frame skip).
+        Env steps it must persist (default 1 in quasi-static mode, 8 with frame skip: the rod's
+        own snap takes several env steps to unwind), and the steps after a shadow snap during
+        which the shadow re-synchronises silently.
+    shadow_options : dict, optional
+        :class:`SolverDynamics` options of the shadow (default ``max_step=0.01``: within 1 um
+        of the solver's default step and ~2x faster).
     model_options : dict, optional
         Extra :class:`models.ModelOptions` fields (timestep, damping, ...).
     build_translations : (n,) array_like, optional
@@ -299,7 +309,8 @@ class MujocoDynamics(Dynamics):
                  tip_speed_tol: float = 1e-4, residual_tol: float = 1e-6, patience: int = 2,
                  reset_substeps: int = 3000, snap_twist: float = 1.0,
                  snap_window: int | None = None, model_options: dict | None = None,
-                 build_translations: ArrayLike | None = None):
+                 build_translations: ArrayLike | None = None,
+                 shadow_options: dict | None = None):
         try:
             import models
         except ImportError as exc:  # pragma: no cover - depends on the installation
@@ -324,10 +335,12 @@ class MujocoDynamics(Dynamics):
         self.robot: Robot | None = None
         self.rod = None
         self._cache: dict = {}
-        self._unexplained: list[NDArray[np.float64]] = []
-        self._armed = True
+        self._shadow = SolverDynamics(**{"max_step": 0.01, **(shadow_options or {})})
+        self._shadow_ok = False
+        self._off_branch = 0  # consecutive steps the rod is away from the shadow's branch
+        self._since_shadow_snap = 10 ** 9
         self.stats = {"steps": 0, "substeps": 0, "unsettled": 0, "snaps": 0, "failures": 0,
-                      "builds": 0}
+                      "builds": 0, "shadow_resyncs": 0}
 
     # ------------------------------------------------------------------ setup
     def _build(self, robot: Robot, a, b) -> None:
@@ -360,12 +373,12 @@ class MujocoDynamics(Dynamics):
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
         key = (a.tobytes(), b.tobytes())
-        self._unexplained, self._armed = [], True
+        self._off_branch, self._since_shadow_snap = 0, 10 ** 9
         if self.rod is None or robot is not self.robot:
             self._build(robot, a, b)
         elif key in self._cache:  # same robot and start: restore the settled state
             self.rod.set_state(self._cache[key])
-            self._theta = self._relative_distal()
+            self._sync_shadow(robot, a, b)
             return
         try:
             self.rod.set_actuation(a, b)
@@ -385,14 +398,36 @@ class MujocoDynamics(Dynamics):
         self._cache[key] = self.rod.get_state()
         # restore it at once (mj_forward): a fresh start and a cached one are then bit-identical
         self.rod.set_state(self._cache[key])
-        self._theta = self._relative_distal()
+        self._sync_shadow(robot, a, b)
 
-    def _relative_distal(self) -> NDArray[np.float64]:
+    def _distal(self) -> NDArray[np.float64] | None:
+        """(n,) the rod's distal twists psi_i(L_i) [rad] (solver convention), or None."""
         fn = getattr(self.rod, "psi_at_tips", None)
-        if fn is None:  # pragma: no cover - other backends
-            return np.zeros(self.robot.n)
-        psi = np.asarray(fn(), float)
-        return psi - psi[0]
+        if fn is None:  # pragma: no cover - backends without the read-out
+            return None
+        return np.asarray(fn(), float)
+
+    def _sync_shadow(self, robot: Robot, a, b) -> bool:
+        """Put the shadow on the equilibrium nearest the rod's state (Newton from its twists)."""
+        psi = self._distal()
+        self._shadow_ok = False
+        if psi is None or not np.all(np.isfinite(psi)) or not robot.all_constant:
+            return False
+        try:
+            if self._shadow.robot is not robot:
+                self._shadow._set_robot(robot)
+            # Newton from the rod's twists; only a stable equilibrium is a branch to follow
+            self._shadow_ok = bool(self._shadow._settle(psi, np.asarray(a, float),
+                                                        np.asarray(b, float))
+                                   and self._shadow.stable_now())
+        except (DynamicsError, ValueError, FloatingPointError, RuntimeError):
+            self._shadow_ok = False
+        return self._shadow_ok
+
+    def _off_shadow(self, psi: NDArray[np.float64]) -> float:
+        """Largest difference of relative distal twists, rod vs shadow [rad]."""
+        ref = self._shadow.distal_angles
+        return float(np.max(np.abs((psi - psi[0]) - (ref - ref[0])), initial=0.0))
 
     # ------------------------------------------------------------------ stepping
     def _advance(self) -> tuple[bool, int, NDArray[np.float64]]:
@@ -419,12 +454,14 @@ class MujocoDynamics(Dynamics):
         rod = self.rod
         self.stats["steps"] += 1
         saved = rod.get_state()
-        a_old = rod.rotations
         try:
             rod.set_actuation(np.asarray(rotations, float), np.asarray(translations, float))
             settled, nsub, tip = self._advance()
             if not np.all(np.isfinite(tip)):
                 raise self._models.ModelInstabilityError("non-finite tip position")
+            psi = self._distal()
+            if psi is not None and not np.all(np.isfinite(psi)):
+                raise self._models.ModelInstabilityError("non-finite twist read-out")
         except (self._models.ModelInstabilityError, ValueError) as exc:
             self.stats["failures"] += 1
             rod.set_state(saved)
@@ -436,25 +473,44 @@ class MujocoDynamics(Dynamics):
         self.stats["substeps"] += nsub
         if not settled:
             self.stats["unsettled"] += 1
-        theta = self._relative_distal()
-        da = rod.rotations - a_old
-        # twist change the commanded relative rotation does not explain (a snap unwinds it)
-        change = (theta - self._theta) - (da - da[0])
-        self._theta = theta
-        if not self._armed:
-            # after a snap: one event per snap, re-armed once the unwinding has stopped
-            self._armed = bool(np.max(np.abs(change), initial=0.0) < 0.05 * self.snap_twist)
-        self._unexplained = ([*self._unexplained, change][-self.snap_window:]
-                             if self._armed else [])
-        jump = (float(np.max(np.abs(np.sum(self._unexplained, axis=0))))
-                if self._unexplained and theta.size else 0.0)
-        snaps = int(jump > self.snap_twist)
-        if snaps:
-            self._unexplained, self._armed = [], False
+        snaps, energy, measured, off = self._detect_snaps(psi, rod.rotations, rod.translations)
         self.stats["snaps"] += snaps
         return StepResult(ok=True, tip_position=np.array(tip, dtype=float), snaps=snaps,
+                          energy_released=energy,
                           details={"settled": settled, "substeps": nsub,
-                                   "twist_jump": jump, "energy_measured": False})
+                                   "off_branch_twist": off, "energy_measured": measured,
+                                   "shadow_ok": self._shadow_ok})
+
+    def _detect_snaps(self, psi, a, b) -> tuple[int, float, bool, float]:
+        """Advance the shadow to the new actuation and compare with the rod's distal twists
+        ``psi``; returns (snaps, energy [J], energy measured, departure from the shadow's branch
+        [rad])."""
+        if psi is None:  # pragma: no cover - backends without the twist read-out
+            return 0, 0.0, False, 0.0
+        if not self._shadow_ok:
+            self._sync_shadow(self.robot, a, b)
+            return 0, 0.0, False, 0.0
+        res = self._shadow.step(a, b)
+        if not res.ok:  # no stable landing state found: start again from the rod's state
+            self.stats["shadow_resyncs"] += 1
+            self._sync_shadow(self.robot, a, b)
+            return 0, 0.0, False, 0.0
+        snaps, energy, measured = int(res.snaps), float(res.energy_released), res.snaps > 0
+        self._since_shadow_snap = 0 if snaps else self._since_shadow_snap + 1
+        off = self._off_shadow(psi)
+        if self._since_shadow_snap <= 4 * self.snap_window:
+            # after a shadow snap the rod is still unwinding towards the landing state
+            self._off_branch = 0
+            return snaps, energy, measured, off
+        self._off_branch = self._off_branch + 1 if off > self.snap_twist else 0
+        if self._off_branch >= self.snap_window:
+            # the rod jumped to another branch on its own (dynamically): an event, and the
+            # shadow follows it there
+            snaps += 1
+            self.stats["shadow_resyncs"] += 1
+            self._sync_shadow(self.robot, a, b)
+            self._off_branch = 0
+        return snaps, energy, measured, off
 
     # ------------------------------------------------------------------ state
     @property

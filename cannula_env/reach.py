@@ -44,8 +44,11 @@ class CannulaReachBase(gym.Env):
         self._init_rot = (np.zeros(n) if cfg.initial_rotations is None
                           else np.asarray(cfg.initial_rotations, float))
         if isinstance(cfg.initial_translations, str):
-            self._init_trans = self.robot_spec.beta(
-                None if cfg.initial_translations == "default" else cfg.initial_translations)
+            try:
+                self._init_trans = self.robot_spec.beta(
+                    None if cfg.initial_translations == "default" else cfg.initial_translations)
+            except KeyError as exc:
+                raise ValueError(f"initial_translations: {exc.args[0]}") from None
         else:
             self._init_trans = np.asarray(cfg.initial_translations, float)
         if self._init_rot.shape != (n,) or self._init_trans.shape != (n,):

@@ -337,10 +337,20 @@ class FlexRodModel(RodModel):
         of 1e5 rad/s and a blown-up rod within one mj_step, frame-skip env dynamics). The free
         edges carry no load, so resetting them is not a physical change.
         """
-        d, g, tb = self._data, self.grid, self._tubes[i]
+        m, d, g, tb = self._model, self._data, self.grid, self._tubes[i]
         last = self._coupled_edge.get(i, g.segments)
         if last < g.segments:
-            d.qpos[tb.twist_qpos[last + 1:]] = d.qpos[tb.twist_qpos[last]]
+            # equal material-frame twist psi (not equal joint angles: the edges' reference
+            # frames differ once the rod has turned), i.e. no twist strain across the free edges
+            adr = int(m.flex_plasticadr[tb.flex])
+            pl = np.asarray(d.plastic[adr:adr + 6 * (g.segments + 1)]).reshape(-1, 6)
+            theta = np.array(d.qpos[tb.twist_qpos])
+            psi = tube_twist_kernel(np.ascontiguousarray(d.xpos[tb.vbody]),
+                                    np.ascontiguousarray(pl), theta)
+            if np.all(np.isfinite(psi)):
+                d.qpos[tb.twist_qpos[last + 1:]] = theta[last + 1:] + (psi[last] - psi[last + 1:])
+            else:  # no geometry yet (before the first mj_forward): equal joint angles
+                d.qpos[tb.twist_qpos[last + 1:]] = theta[last]
             d.qvel[tb.twist_dof[last + 1:]] = 0.0
         # cell c couples edges c and c + 1: the first uncoupled cell ends the coupled chain
         free = np.nonzero(kt <= 0.0)[0]

@@ -512,6 +512,9 @@ def test_snapping_is_reported_and_penalised():
     ({"goal_sampling": "fixed"}, "goal"),
     ({"initial_state": "fixed", "initial_translations": [0.0, -0.1, 0.0]}, "initial_"),
     ({"segments_per_tube": 2}, "segments_per_tube"),
+    ({"mujoco_substeps": 0}, "mujoco_substeps"),
+    ({"mujoco_settle": "yes"}, "mujoco_settle"),
+    ({"initial_translations": "nope"}, "initial_translations"),
 ])
 def test_config_validation_names_the_field(kw, field):
     with pytest.raises(ValueError, match=field):

@@ -183,11 +183,11 @@ def test_frame_skip_rod_lags_then_relaxes_to_the_quasi_static_state():
     assert all(settled[4:])
 
 
-def test_frame_skip_rod_snaps_once_after_the_fold():
-    """Rotating the Table 1 wire at 0.03 rad per env step, the driven damped rod snaps once,
-    after the quasi-static fold at 192.29 deg: near a fold the unstable mode's stiffness goes to
-    zero, so the snap builds up over several env steps (measured 204.5 deg here, 217.7 deg at
-    0.1 rad per step). The bound allows the measured lag with margin."""
+def test_frame_skip_rod_snaps_once_at_the_fold_with_its_energy():
+    """Rotating the Table 1 wire at 0.03 rad per env step: one snap, reported by the
+    quasi-static shadow in the step that passes the fold at 192.29 deg (1.7 deg per step), with
+    the solver's released energy; the damped rod then unwinds over the next steps (no second
+    event)."""
     env = make(GOAL, robot="table1", initial_rotations=[0.0, 0.0],
                initial_translations=[0.0, 0.0], snap_penalty=1.0, max_episode_steps=200)
     env.reset(seed=0)
@@ -196,6 +196,37 @@ def test_frame_skip_rod_snaps_once_after_the_fold():
         _, _, _, trunc, info = env.step(np.array([-0.3, 0.0, 0.0, 0.0], np.float32))
         assert not trunc
         if info["snapped"]:
-            snapped.append(np.degrees(info["rotations"][1] - info["rotations"][0]))
+            snapped.append((np.degrees(info["rotations"][1] - info["rotations"][0]),
+                            info["snap_energy"]))
     assert len(snapped) == 1
-    assert 192.29 <= snapped[0] <= 215.0
+    assert 192.29 <= snapped[0][0] <= 192.29 + np.degrees(0.03) + 1e-9
+    assert snapped[0][1] > 0.0
+
+
+def test_counter_rotation_is_not_a_snap():
+    """Counter-rotating both tubes (0.2 rad of relative rotation per step) changes the distal
+    twists by much less than the commanded rotation (dtheta(L)/dtheta0 ~ 0.3 here): no snap
+    before the fold, exactly one after it (a review found the earlier twist-sum detector
+    reporting one at 92 deg)."""
+    env = make(GOAL, robot="table1", initial_rotations=[0.0, 0.0],
+               initial_translations=[0.0, 0.0])
+    env.reset(seed=0)
+    at = []
+    for _ in range(25):  # to 286 deg
+        _, _, _, _, info = env.step(np.array([-1.0, 1.0, 0.0, 0.0], np.float32))
+        if info["snapped"]:
+            at.append(np.degrees(info["rotations"][1] - info["rotations"][0]))
+    assert len(at) == 1 and 192.29 <= at[0] <= 192.29 + np.degrees(0.2) + 1e-9
+
+
+def test_no_snaps_on_the_snap_free_three_tube_preset():
+    """The three_tube preset has one stable equilibrium everywhere (solver/presets.py): random
+    full-size actions in frame-skip MuJoCo dynamics must not report snaps."""
+    env = make(GOAL, initial_state="random")
+    rng = np.random.default_rng(0)
+    for ep in range(2):
+        env.reset(seed=ep)
+        for _ in range(100):
+            _, _, _, _, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+            assert info["dynamics_ok"] and not info["snapped"], info
+    assert env.unwrapped.dynamics.stats["shadow_resyncs"] == 0
