@@ -3,26 +3,30 @@
 # tolerance_curriculum "steps" count each env instance's own steps.
 
 cannula_env/CannulaReachGoal-v0:
-  n_timesteps: 1000000
+  # the 2-hour run of cannula_env/README.md ("Results"): ~250k steps on the 2-core machine.
+  # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
+  # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
+  n_timesteps: 250000
   policy: MultiInputPolicy
   n_envs: 1
   normalize: {norm_obs: true, norm_reward: false}
   max_episode_steps: 100
   env_kwargs:
     dynamics: solver
-    reward_type: sparse
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 400000, schedule: exponential}
+    reward_type: dense
+    reward_success_bonus: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 0.001
-  buffer_size: 500000
+  buffer_size: 1000000
   batch_size: 256
   gamma: 0.95
   tau: 0.05
   learning_starts: 1000
   train_freq: 1
   gradient_steps: 1
-  policy_kwargs: {net_arch: [256, 256, 256]}
+  policy_kwargs: {net_arch: [256, 256]}
 
 cannula_env/CannulaReach-v0:
   n_timesteps: 1000000
