@@ -20,7 +20,7 @@ $(VENV317)/.installed:
 	$(PYTHON) -m venv $(VENV317)
 	$(VENV317)/bin/python -m pip install -q --upgrade pip
 	$(VENV317)/bin/python -m pip install -q "mujoco==3.17.0" "numpy>=1.26" "scipy>=1.11" \
-		"numba>=0.59" "pytest>=8" "hypothesis>=6.100"
+		"numba>=0.59" "pytest>=8" "hypothesis>=6.100" "gymnasium>=1.0"
 	touch $@
 
 venv317: $(VENV317)/.installed

@@ -107,7 +107,9 @@ class EnvConfig:
             up to ``mujoco_max_substeps`` (~5x slower; for sim-to-sim checks against the solver).
         mujoco_max_substeps : mj_step budget per env step with ``mujoco_settle`` (if the rod has
             not settled, ``info["dynamics_settled"]`` is False).
-        mujoco_options : ``models.ModelOptions`` fields (default :data:`MUJOCO_DEFAULTS`).
+        mujoco_options : ``models.ModelOptions`` fields; None (default): :data:`MUJOCO_DEFAULTS`
+            on the flex backend (MuJoCo 4), the backend's own defaults on the cable backend
+            (MuJoCo 3.x: its bodies need a real mass and inertia).
         solver_max_step : solver integration step [m] (solver dynamics and goal sampling);
             None (default): the solver's default for the robot (``solver.problem.auto_step``,
             ~1e-8 m tip error); 0.01 m stays within 1 um of it and is faster.
@@ -158,7 +160,7 @@ class EnvConfig:
     mujoco_substeps: int = 6
     mujoco_settle: bool = False
     mujoco_max_substeps: int = 60
-    mujoco_options: dict = field(default_factory=lambda: dict(MUJOCO_DEFAULTS))
+    mujoco_options: dict | None = None
     solver_max_step: float | None = None
     solver_tolerance: float = 1e-9
     solver_stability: str = "det"
@@ -245,7 +247,7 @@ class EnvConfig:
             self._pairs("rotation_limits", self.rotation_limits, " [rad]")
         if self.translation_limits is not None:
             self._pairs("translation_limits", self.translation_limits, " [m]", per_tube=True)
-        if not isinstance(self.mujoco_options, dict):
+        if self.mujoco_options is not None and not isinstance(self.mujoco_options, dict):
             raise ValueError(f"mujoco_options must be a dict of models.ModelOptions fields, got "
                              f"{self.mujoco_options!r}")
         if not isinstance(self.domain_randomization, dict):

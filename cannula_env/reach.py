@@ -15,7 +15,7 @@ from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
 from .actuation import ActuationLimits
-from .config import EnvConfig
+from .config import MUJOCO_DEFAULTS, EnvConfig
 from .dynamics import Dynamics, DynamicsError, make_dynamics
 from .goals import sample_goal
 from .robots import load_robot, randomize_robot
@@ -69,7 +69,7 @@ class CannulaReachBase(gym.Env):
                        "substeps": cfg.mujoco_substeps,
                        "settle": cfg.mujoco_settle,
                        "max_substeps": cfg.mujoco_max_substeps,
-                       "model_options": cfg.mujoco_options,
+                       "model_options": _mujoco_options(cfg.mujoco_options),
                        "build_translations": self.robot_spec.beta()}
         self.dynamics: Dynamics = make_dynamics(cfg.dynamics, **options)
         self._curriculum = cfg.curriculum
@@ -530,6 +530,18 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         if reward.ndim == 0:
             return float(reward)
         return reward
+
+
+def _mujoco_options(options: dict | None) -> dict:
+    """The rod model options: the given ones, else the env's defaults for the installed backend
+    (quasi-static mass scaling on flex rods; the cable plugin's bodies keep their own)."""
+    if options is not None:
+        return dict(options)
+    try:
+        import models
+    except ImportError:  # pragma: no cover - MujocoDynamics reports it
+        return {}
+    return dict(MUJOCO_DEFAULTS) if models.default_backend() == "flex" else {}
 
 
 def _info_terms(info: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:

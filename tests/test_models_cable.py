@@ -442,3 +442,26 @@ def test_options_and_bad_input(table1):
     m = build(robot, 16, translations=[-0.05, 0.0])
     with pytest.raises(ActuationError, match="grid end"):
         m.set_actuation([0, 0], [0.0, 0.0])
+
+
+def test_environment_runs_on_the_cable_backend():
+    """On MuJoCo 3.x the environments' MuJoCo dynamics use the cable backend (with its own
+    body masses: the flex rods' quasi-static mass scaling is below MuJoCo's minimum for cable
+    bodies). Random actions run without failures, and once the actions stop the tip settles to
+    the solver's equilibrium within the 20-segment discretisation error (0.1-0.2 mm for these
+    tubes, as the accuracy tests above)."""
+    gym = pytest.importorskip("gymnasium")
+    import cannula_env
+    from solver import solve
+
+    env = gym.make(cannula_env.ENV_IDS[1], dynamics="mujoco", max_episode_steps=200)
+    env.reset(seed=0)
+    assert isinstance(env.unwrapped.dynamics.rod, cable.CableRodModel)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        _, _, _, trunc, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+        assert not trunc and info["dynamics_ok"]
+    for _ in range(40):
+        _, _, _, _, info = env.step(np.zeros(6, np.float32))
+    ref = solve(env.unwrapped.robot, info["rotations"], info["translations"])
+    assert np.linalg.norm(ref.tip_position - info["tip_position"]) < 0.3e-3
