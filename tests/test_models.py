@@ -495,3 +495,30 @@ def test_variable_3d_precurvature_converges_to_the_solver():
         _no_warnings(m)
     assert errs[1] < 0.05e-3
     assert errs[0] / errs[1] > 3.0  # second order: ratio 4, margin for the cell boundaries
+
+
+def test_drifted_free_twist_beyond_a_tip_does_not_kick_when_the_tube_extends():
+    """Regression (frame-skip env dynamics, ~300 random steps): the twist joints of an outer
+    tube's edges beyond its tip are free and drift; extending the tube into the next cell then
+    coupled a large twist difference to a 1e-11 kg m^2 body (1e5 rad/s, a 379 m tip in one
+    mj_step). Drift them by hand by 2 rad and extend: the twist velocities stay those of the
+    ordinary actuation response (< 100 rad/s; without the continuity fix this case gives
+    ~1000 rad/s in the first mj_step)."""
+    p = presets.get("three_tube")
+    m = models.build(p.robot, segments_per_tube=20, translations=p.beta(),
+                     options=models.ModelOptions(vertex_mass=1e-8, damping=1e-3,
+                                                 max_exposed_length=0.23))
+    m.step(50)
+    tb, h = m._tubes[2], m.grid.h
+    last = m._coupled_edge[2]
+    assert last < m.grid.segments - 1
+    m.data.qpos[tb.twist_qpos[last + 1:]] += 2.0  # drift of the free edges
+    tip3 = p.beta()[2] + p.robot.lengths[2]
+    # every tube out by the same amount (nesting kept): tube 3's tip into its next cell
+    b = p.beta() + (np.ceil(tip3 / h) * h - tip3) + 0.3 * h
+    m.set_actuation(np.zeros(3), b)
+    assert m._coupled_edge[2] == last + 1
+    for _ in range(6):
+        m.step(1)
+        assert np.max(np.abs(m.data.qvel[tb.twist_dof])) < 100.0
+    m.check_health()
