@@ -1,0 +1,13 @@
+python: 3.11.7
+platform: Linux-6.18.44-fc-v1607-x86_64-with-glibc2.36
+numpy: 2.4.6
+scipy: 1.17.1
+numba: 0.68.1
+gymnasium: 1.4.0
+mujoco: 4.0.1
+stable-baselines3: 2.9.2
+torch: 2.13.0+cpu
+pyyaml: 6.0.4
+tensorboard: 2.22.0
+git_commit: fb990e19adb249d02d2df0db583321025e9ea21f
+git_dirty: false
