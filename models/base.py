@@ -159,16 +159,31 @@ class RodModel(abc.ABC):
         self._tip_force = np.zeros(3)
         self._tip_moment = np.zeros(3)
 
-    # ---- owned MuJoCo objects -----------------------------------------------------------
-    @property
-    @abc.abstractmethod
-    def model(self) -> mujoco.MjModel:
-        """The compiled mjModel (its runtime fields are edited by set_actuation)."""
+    # ---- owned MuJoCo objects (the backends set _spec, _model, _data, _tubes) ------------
+    _spec: mujoco.MjSpec
+    _model: mujoco.MjModel
+    _data: mujoco.MjData
+    _tubes: list[Any]  # per tube: the backend's index record, with ``tip_mocap``
 
     @property
-    @abc.abstractmethod
+    def model(self) -> mujoco.MjModel:
+        """The compiled mjModel (its runtime fields are edited by set_actuation)."""
+        return self._model
+
+    @property
     def data(self) -> mujoco.MjData:
         """The mjData."""
+        return self._data
+
+    @property
+    def spec(self) -> mujoco.MjSpec:
+        """The MjSpec the model was compiled from (build-time shape)."""
+        return self._spec
+
+    def _update_markers(self) -> None:
+        """Move the tip marker mocap bodies to the tube tips (viewer and renders)."""
+        for tb, p in zip(self._tubes, self.tip_positions(), strict=True):
+            self._data.mocap_pos[tb.tip_mocap] = p
 
     @property
     def rotations(self) -> NDArray[np.float64]:

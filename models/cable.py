@@ -629,24 +629,7 @@ class CableRodModel(RodModel):
             w = self.options.density * area * length  # (N+1,) kg per body
             d.xfrc_applied[self._tubes[i].body, 0:3] += w[:, None] * gvec[None, :]
 
-    def _update_markers(self) -> None:
-        tips = self.tip_positions()
-        for tb, p in zip(self._tubes, tips, strict=True):
-            self._data.mocap_pos[tb.tip_mocap] = p
-
     # ---- read-out -----------------------------------------------------------------------
-    @property
-    def model(self) -> mujoco.MjModel:
-        return self._model
-
-    @property
-    def data(self) -> mujoco.MjData:
-        return self._data
-
-    @property
-    def spec(self) -> mujoco.MjSpec:
-        """The MjSpec the model was compiled from (build-time rest shape)."""
-        return self._spec
 
     @property
     def correction(self) -> cc.TorqueCorrection:

@@ -446,24 +446,7 @@ class FlexRodModel(RodModel):
         w = (s - g.s_vertex[k]) / g.h
         return k, float(w)
 
-    def _update_markers(self) -> None:
-        tips = self.tip_positions()
-        for tb, p in zip(self._tubes, tips, strict=True):
-            self._data.mocap_pos[tb.tip_mocap] = p
-
     # ---- read-out -----------------------------------------------------------------------
-    @property
-    def model(self) -> mujoco.MjModel:
-        return self._model
-
-    @property
-    def data(self) -> mujoco.MjData:
-        return self._data
-
-    @property
-    def spec(self) -> mujoco.MjSpec:
-        """The MjSpec the model was compiled from (compile-time shape)."""
-        return self._spec
 
     def _live(self) -> int:
         """Number of vertices up to the one just beyond the innermost tip."""

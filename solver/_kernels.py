@@ -191,6 +191,18 @@ def det_small(A, m):
     return np.linalg.det(A[:m, :m].copy())
 
 
+@njit_inline
+def _start_tube(i, phi, psi, tau, Sp, St):
+    """Distal conditions of tube i where the backward shooting reaches its tip: psi = phi_i,
+    zero torque (tau = 0), sensitivities d psi / d phi = e_i."""
+    psi[i] = phi[i]
+    tau[i] = 0.0
+    for j in range(psi.size):
+        Sp[i, j] = 0.0
+        St[i, j] = 0.0
+    Sp[i, i] = 1.0
+
+
 @njit
 def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
           det_out):
@@ -237,12 +249,7 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
             if present[k, i] > 0.5 and not started[i]:
                 started[i] = True
                 nstarted += 1
-                psi[i] = phi[i]
-                tau[i] = 0.0
-                for j in range(n):
-                    Sp[i, j] = 0.0
-                    St[i, j] = 0.0
-                Sp[i, i] = 1.0
+                _start_tube(i, phi, psi, tau, Sp, St)
         if store:
             for i in range(n):
                 if started[i]:
@@ -291,12 +298,7 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
                     St[i, j] += h / 6.0 * (K1t[i, j] + 2.0 * (K2t[i, j] + K3t[i, j]) + K4t[i, j])
     for i in range(n):
         if not started[i]:  # tip exactly at the exit: zero exposed length, psi(0) = phi, tau = 0
-            psi[i] = phi[i]
-            tau[i] = 0.0
-            for j in range(n):
-                Sp[i, j] = 0.0
-                St[i, j] = 0.0
-            Sp[i, i] = 1.0
+            _start_tube(i, phi, psi, tau, Sp, St)
     if store:
         for i in range(n):
             psi_out[i, 0] = psi[i]
