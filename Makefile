@@ -6,17 +6,21 @@ EXTRAS ?= dev
 # second environment: MuJoCo 3.17.0, the last release with the cable plugin (backend="cable")
 VENV317 ?= .venv317
 
-.PHONY: install venv317 report test test-all lint bench clean
+.PHONY: install venv317 report test test-all fuzz lint bench clean
 
 $(VENV)/.installed-$(EXTRAS): pyproject.toml
+	@echo "== make install: creating $(VENV) and installing .[$(EXTRAS)] (a few minutes on a fresh machine)"
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[$(EXTRAS)]"
+	$(PY) -m pip install --progress-bar off -e ".[$(EXTRAS)]"
+	@echo "== make install: compiling the numba kernels for this machine (about 2 minutes of CPU, once)"
+	$(PY) -m cannula_env.warmup
 	touch $@
 
 install: $(VENV)/.installed-$(EXTRAS)
 
 $(VENV317)/.installed:
+	@echo "== creating $(VENV317) (MuJoCo 3.17.0 for the cable backend; about a minute)"
 	$(PYTHON) -m venv $(VENV317)
 	$(VENV317)/bin/python -m pip install -q --upgrade pip
 	$(VENV317)/bin/python -m pip install -q "mujoco==3.17.0" "numpy>=1.26" "scipy>=1.11" \
@@ -28,7 +32,7 @@ venv317: $(VENV317)/.installed
 # Main job: the report on the bundled default robot (headless); solver vs flex vs cable side by
 # side (the cable rows run in $(VENV317)).
 report: install venv317
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) scripts/report.py --out report \
+	$(PY) scripts/report.py --out report \
 		--cable-python $(VENV317)/bin/python
 
 # Default test run (slow tests deselected; the cable backend's tests under MuJoCo 3.17.0 in
@@ -43,6 +47,15 @@ test-all: install venv317
 	$(PY) -m pytest -q -m "slow or not slow"
 	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q -m "slow or not slow" \
 		tests/test_models_cable.py
+
+# Property tests with random examples, 20x as many as the default run (CANNULA_FUZZ_SCALE), the
+# seed printed first: `make fuzz SEED=<seed>` replays a run.
+FUZZ_TESTS ?= tests/test_solver_fuzz.py tests/test_env.py::test_limit_projection_fuzz
+fuzz: install
+	@seed=$${SEED:-$$($(PY) -c "import random; print(random.randrange(2**32))")}; \
+	echo "make fuzz: hypothesis seed $$seed (replay: make fuzz SEED=$$seed)"; \
+	CANNULA_HYPOTHESIS_PROFILE=fuzz $(PY) -m pytest -q -p no:randomly \
+		--hypothesis-seed=$$seed $(FUZZ_TESTS)
 
 lint: install
 	$(PY) -m ruff check .

@@ -95,6 +95,11 @@ class ActuationLimits:
         self._unlimited_rotation = bool(np.all(np.isinf(self.rot_low))
                                         and np.all(np.isinf(self.rot_high)))
         self.trans_low, self.trans_high = low, high
+        # Commanded increments below these are round-off of the caller's arithmetic (a few ulps
+        # of the actuation's scale: the longest tube, a full turn), not moves: treating them as
+        # moves would report a limit hit for a tube that sits exactly on a limit.
+        self.translation_tol = 16.0 * np.finfo(float).eps * float(self.lengths.max())
+        self.rotation_tol = 16.0 * np.finfo(float).eps * 2.0 * np.pi
 
     # ------------------------------------------------------------------ checks
     def violations(self, rotations: ArrayLike, translations: ArrayLike, eps: float = 1e-12
@@ -157,12 +162,16 @@ class ActuationLimits:
               d_translations: ArrayLike) -> tuple[NDArray, NDArray, LimitReport]:
         """Move from a valid actuation by the commanded increments, stopping at limits.
 
-        Returns (rotations, translations, report); the result is valid.
+        Returns (rotations, translations, report); the result is valid. Increments smaller
+        than ``translation_tol`` [m] / ``rotation_tol`` [rad] (round-off) are no moves.
         """
         n = self.n
-        a = np.asarray(rotations, float) + np.asarray(d_rotations, float)
+        da = np.asarray(d_rotations, float)
+        da = np.where(np.abs(da) <= self.rotation_tol, 0.0, da)
+        a = np.asarray(rotations, float) + da
         b = np.array(translations, dtype=float)
         db = np.asarray(d_translations, float)
+        db = np.where(np.abs(db) <= self.translation_tol, 0.0, db)
         hit = np.zeros(2 * n, dtype=bool)
         target = b + db
         if self._within(a, target):  # the common case: nothing to enforce

@@ -4,17 +4,17 @@ The scene is independent of the dynamics: each tube's exposed backbone is drawn 
 capsules (its outer diameter, one colour per tube) on mocap bodies, the goal as a translucent
 sphere whose radius is the current tolerance, the tip as a small red sphere. Frames come from
 Gymnasium's :class:`~gymnasium.envs.mujoco.mujoco_rendering.MujocoRenderer` ("rgb_array"
-off-screen, "human" in a window). The library never sets ``MUJOCO_GL``; headless callers set
-``MUJOCO_GL=egl`` before importing mujoco.
+off-screen, "human" in a window). On a headless machine the GL backend is chosen when
+:mod:`models` is imported (EGL, else OSMesa; an explicit ``MUJOCO_GL`` always wins, see
+:mod:`models.gl`); when none can work, the first frame raises a clear error naming the packages.
 """
 
 from __future__ import annotations
 
-import os
-import sys
-
 import numpy as np
 from numpy.typing import NDArray
+
+from models import gl
 
 __all__ = ["CannulaRenderer"]
 
@@ -149,11 +149,12 @@ class CannulaRenderer:
     def render(self, render_mode: str):
         """A frame (H, W, 3) uint8 for "rgb_array"; None for "human" (window)."""
         if self._renderer is None:
-            if render_mode == "human" and sys.platform.startswith("linux") and not (
-                    os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            if render_mode == "human" and not gl.has_display():
                 # GLFW aborts the process without a display; fail cleanly instead
                 raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); "
-                                   "use render_mode='rgb_array' with MUJOCO_GL=egl headless")
+                                   "use render_mode='rgb_array' (off-screen: EGL or OSMesa)")
+            if render_mode == "rgb_array":
+                gl.require_offscreen()
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
             self._renderer = MujocoRenderer(self.model, self.data, width=self.width,

@@ -14,6 +14,10 @@ from __future__ import annotations
 
 import math
 
+from . import gl
+
+gl.select_backend()  # before MuJoCo's GL is first used: headless machines render without setup
+
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike

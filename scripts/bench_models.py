@@ -1,11 +1,12 @@
 """Benchmark the MuJoCo rod models (flex or cable backend): time per mj_step and time to settle.
 
-Writes ``benchmarks/models.json`` and ``benchmarks/models.md`` (a markdown table per backend)
+Writes ``models.json`` and ``models.md`` to ``--out`` (a temporary folder unless ``--update``:
+the tracked ``benchmarks/``), a markdown table per backend,
 and prints the table. A run replaces the rows of its own backend and keeps the other backend's,
 so the flex (MuJoCo 4) and cable (MuJoCo 3.17) numbers sit side by side. Machine-dependent; not
 a test. Usage::
 
-    python scripts/bench_models.py [--backend flex] [--out benchmarks] [--segments 20 50 100]
+    python scripts/bench_models.py [--backend flex] [--out DIR | --update] [--segments 20 50 100]
         [--note "shared with two training jobs"]
     PYTHONPATH=. .venv317/bin/python scripts/bench_models.py --backend cable
 
@@ -29,6 +30,7 @@ import math
 import os
 import platform
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -176,11 +178,19 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backend", choices=models.BACKENDS, default=models.default_backend(),
                     help="rod backend (default: the installed MuJoCo's, %(default)s)")
-    ap.add_argument("--out", default="benchmarks")
-    ap.add_argument("--segments", type=int, nargs="+", default=[20, 50, 100])
+    ap.add_argument("--out", default=None,
+                    help="folder for models.json / models.md (default: a new temporary folder)")
+    ap.add_argument("--update", action="store_true",
+                    help="update the tracked benchmarks/models.* (other backends' rows kept)")
+    ap.add_argument("--segments", type=int, nargs="+", default=[20, 50, 100],
+                    help="segments per tube to time")
     ap.add_argument("--note", default="",
                     help="conditions to record with the numbers (e.g. other jobs running)")
     args = ap.parse_args()
+    if args.update:
+        args.out = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    elif args.out is None:
+        args.out = tempfile.mkdtemp(prefix="bench_models-")
     rows = []
     for preset, which in (("table1", None), ("three_tube", "default")):
         for n in args.segments:
@@ -193,6 +203,7 @@ def main() -> None:
     (out / "models.json").write_text(json.dumps({"backends": backends}, indent=2))
     (out / "models.md").write_text(markdown(backends))
     print("\n".join(_table(rows)))
+    print(f"written to {out}")
 
 
 if __name__ == "__main__":

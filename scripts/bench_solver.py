@@ -13,7 +13,8 @@ Measures
   (iv)  tip error vs ``max_step`` (and at the default, automatic step) against a fine reference
         (solver at max_step = 1.25e-4 m, and the DOP853 shooting reference at rtol = 1e-12).
 
-Writes benchmarks/solver.json and benchmarks/solver.md and prints the table.
+Writes solver.json and solver.md to --out (a temporary folder unless --update: the tracked
+benchmarks/) and prints the table.
 
     python scripts/bench_solver.py [--single 300] [--batch 10000] [--scipy 50] [--conv 6]
 """
@@ -26,6 +27,7 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -261,13 +263,23 @@ def markdown(res) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--single", type=int, default=300)
-    ap.add_argument("--batch", type=int, default=10_000)
-    ap.add_argument("--scipy", type=int, default=50)
-    ap.add_argument("--conv", type=int, default=6)
-    ap.add_argument("--seed", type=int, default=2010)
-    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks")
+    ap.add_argument("--single", type=int, default=300,
+                    help="random actuations timed with single solve() calls")
+    ap.add_argument("--batch", type=int, default=10_000, help="actuations in the solve_batch run")
+    ap.add_argument("--scipy", type=int, default=50,
+                    help="actuations solved with the scipy baselines (slow)")
+    ap.add_argument("--conv", type=int, default=6,
+                    help="actuations in the step-size convergence study")
+    ap.add_argument("--seed", type=int, default=2010, help="seed of the random actuations")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="folder for solver.json / solver.md (default: a new temporary folder)")
+    ap.add_argument("--update", action="store_true",
+                    help="write the tracked benchmarks/solver.* instead")
     args = ap.parse_args(argv)
+    if args.update:
+        args.out = ROOT / "benchmarks"
+    elif args.out is None:
+        args.out = Path(tempfile.mkdtemp(prefix="bench_solver-"))
 
     robot = presets.get("three_tube").robot
     rng = np.random.default_rng(args.seed)
@@ -303,6 +315,7 @@ def main(argv=None) -> int:
     md = markdown(res)
     (args.out / "solver.md").write_text(md)
     print(md)
+    print(f"written to {args.out}")
     return 0
 
 

@@ -19,12 +19,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -32,6 +30,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
+from tqdm.auto import tqdm  # noqa: E402
 
 import cannula_env  # noqa: E402,F401
 
@@ -93,7 +92,7 @@ def load_normalizer(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | N
 def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
              env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
              max_episode_steps: int | None = None, model_path: Path | None = None,
-             tag: str | None = None) -> dict:
+             tag: str | None = None, progress: bool = True) -> dict:
     """Evaluate the policy of a run folder (see the module docstring); returns the results."""
     with open(run / "config.yml") as f:
         cfg = yaml.safe_load(f)
@@ -108,7 +107,9 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
     t0 = time.perf_counter()
     nsteps = 0
-    for k in range(episodes):
+    bar = tqdm(range(episodes), desc=f"evaluating {run.name} ({kw.get('dynamics', 'mujoco')})",
+               unit="episode", disable=not progress)
+    for k in bar:
         obs, info = env.reset(seed=seed + k)
         record = video is not None and k < video_episodes
         if record:
@@ -130,6 +131,8 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
         snaps.append(nsnap)
         truncs.append(info.get("truncation_reason", ""))
         nsteps += n
+        bar.set_postfix(error_mm=f"{1e3 * errors[-1]:.2f}",
+                        success_1mm=f"{np.mean(np.array(errors) <= 1e-3):.0%}")
     wall = time.perf_counter() - t0
     env.close()
     e = np.array(errors)
@@ -186,12 +189,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder written by scripts/train.py")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
-    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
     ap.add_argument("--seed", type=int, default=1_000_000, help="first goal seed")
     ap.add_argument("--env-kwargs", help="dict literal overriding the run's env_kwargs")
-    ap.add_argument("--max-episode-steps", type=int)
+    ap.add_argument("--max-episode-steps", type=int,
+                    help="time limit per episode (default: the run's)")
     ap.add_argument("--video", help="rollout video path (.mp4 or .gif)")
-    ap.add_argument("--video-episodes", type=int, default=1)
+    ap.add_argument("--video-episodes", type=int, default=1,
+                    help="episodes recorded in the video")
     ap.add_argument("--tag", help="suffix of the result files (default: the dynamics)")
     args = ap.parse_args(argv)
     extra = parse_literal(args.env_kwargs) if args.env_kwargs else {}

@@ -79,7 +79,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", type=Path, help="run folders")
     ap.add_argument("--labels", nargs="+", help="one label per run (default: folder names)")
-    ap.add_argument("--out", type=Path, default=Path("learning_curve.png"))
+    ap.add_argument("--out", type=Path, default=Path("learning_curve.png"),
+                    help="figure path (PNG; default %(default)s)")
     args = ap.parse_args(argv)
     labels = args.labels or [r.name for r in args.runs]
     if len(labels) != len(args.runs):

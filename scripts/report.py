@@ -16,12 +16,10 @@ from __future__ import annotations
 import argparse
 import html
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # scripts set the GL backend, never the library
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -27,15 +27,14 @@ import argparse
 import ast
 import datetime as _dt
 import json
-import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -278,27 +277,32 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default=DEFAULT_ENV, help="environment id")
-    ap.add_argument("--algo", default="sac", choices=ALGOS)
+    ap.add_argument("--algo", default="sac", choices=ALGOS, help="learning algorithm")
     ap.add_argument("--config", help="YAML hyperparameters (default configs/<algo>.yml)")
     ap.add_argument("--env-kwargs", help="dict literal merged into env_kwargs")
     ap.add_argument("--hyperparams", nargs="*", metavar="KEY=VALUE",
                     help="override hyperparameters (literal values)")
     ap.add_argument("-n", "--total-timesteps", type=int, help="override n_timesteps")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--n-envs", type=int)
-    ap.add_argument("--vec-env", choices=("dummy", "subproc"))
-    ap.add_argument("--log-folder", default="runs")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (envs, networks, goals)")
+    ap.add_argument("--n-envs", type=int, help="parallel training envs (default from config)")
+    ap.add_argument("--vec-env", choices=("dummy", "subproc"),
+                    help="vector env type (default from config)")
+    ap.add_argument("--log-folder", default="runs", help="parent folder of the run folders")
     ap.add_argument("--run-name", help="run folder name (default algo_env_sSEED_time)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an existing run folder of the same name")
     ap.add_argument("--resume", help="run folder to continue from its latest checkpoint")
     ap.add_argument("--checkpoint-freq", type=int, default=50_000, help="steps; 0 disables")
     ap.add_argument("--eval-freq", type=int, default=25_000, help="steps; 0 disables")
-    ap.add_argument("--eval-episodes", type=int, default=20)
+    ap.add_argument("--eval-episodes", type=int, default=20,
+                    help="episodes per periodic evaluation")
     ap.add_argument("--eval-env-kwargs", help="dict literal for the evaluation env "
                     "(e.g. \"{'dynamics': 'mujoco'}\"); the curriculum is always removed")
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--device", default="cpu", help="torch device")
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
-    ap.add_argument("--progress-bar", action="store_true")
-    ap.add_argument("--verbose", type=int, default=1)
+    ap.add_argument("--progress-bar", action="store_true",
+                    help="tqdm/rich progress bar of the timesteps (extras 'train' or 'dev')")
+    ap.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (0, 1, 2)")
     return ap
 
 
@@ -331,7 +335,12 @@ def main(argv: list[str] | None = None) -> Path:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{args.algo}_{args.env.split('/')[-1]}_s{args.seed}_{stamp}"
         run = Path(args.log_folder) / name
-        run.mkdir(parents=True, exist_ok=False)
+        if run.exists():
+            if not args.overwrite:
+                raise SystemExit(f"run folder {run} exists: continue it with --resume {run}, "
+                                 "replace it with --overwrite, or choose another --run-name")
+            shutil.rmtree(run)
+        run.mkdir(parents=True)
         with open(run / "config.yml", "w") as f:
             yaml.safe_dump(cfg, f, sort_keys=False)
         with open(run / "args.yml", "w") as f:

@@ -8,6 +8,8 @@ as plain Python (identical results, about 100x slower).
 from __future__ import annotations
 
 import os
+import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -28,11 +30,54 @@ def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
-def njit_inline(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Like :func:`njit` but inlined into its callers (no per-call array reference counting)."""
-    if HAVE_NUMBA:
-        return numba.njit(cache=True, inline="always")(fn)
-    return fn
+def njit_sig(*signatures: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """:func:`njit` compiled once, at import, for exactly the given signatures.
+
+    Numba specialises a kernel for every distinct argument type it is called with, and inside
+    compiled code a literal argument (``det_small(A, 0)``, ``newton(..., 30)``, ``sens=True``) is
+    its own type: each specialisation is a full compilation of the kernel and of everything it
+    calls. Fixed signatures make each kernel compile once; compilation is announced on stderr
+    when the on-disk cache does not have the kernel yet. Without numba the function itself is
+    returned and the signatures are ignored.
+    """
+
+    def wrap(fn: Callable[..., Any]) -> Callable[..., Any]:
+        if not HAVE_NUMBA:
+            return fn
+        dispatcher = numba.njit(cache=True)(fn)
+        cached = _is_cached(dispatcher)
+        t0 = time.perf_counter()
+        if not cached:
+            _announce(fn)
+        for sig in signatures:
+            dispatcher.compile(sig)
+        dispatcher.disable_compile()
+        if not cached:
+            print(f"  {fn.__module__}.{fn.__name__}: {time.perf_counter() - t0:.1f} s",
+                  file=sys.stderr, flush=True)
+        return dispatcher
+
+    return wrap
+
+
+_announced: set[str] = set()
+
+
+def _announce(fn: Callable[..., Any]) -> None:
+    """One line per module the first time one of its kernels is compiled on this machine."""
+    if fn.__module__ in _announced:
+        return
+    _announced.add(fn.__module__)
+    print(f"cannula_env: compiling the numba kernels of {fn.__module__} for this machine (once; "
+          "cached on disk afterwards; `make install` does it ahead)", file=sys.stderr, flush=True)
+
+
+def _is_cached(dispatcher: Any) -> bool:
+    """Whether numba's on-disk cache already holds this kernel (False when it cannot tell)."""
+    try:
+        return os.path.exists(dispatcher._cache._cache_file._index_path)
+    except AttributeError:  # pragma: no cover - numba internals moved
+        return False
 
 
 def njit_parallel(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -42,7 +87,25 @@ def njit_parallel(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+# Argument types for :func:`njit_sig` (C-contiguous float64 arrays of 1 to 4 dimensions); None
+# without numba, where signatures are ignored.
+f8: Any
+i8: Any
+b1: Any
+f8_1: Any
+f8_2: Any
+f8_3: Any
+f8_4: Any
 if HAVE_NUMBA:  # pragma: no cover
-    from numba import prange
+    from numba import prange, types
+
+    f8 = types.float64
+    i8 = types.int64
+    b1 = types.boolean
+    f8_1 = types.float64[::1]
+    f8_2 = types.float64[:, ::1]
+    f8_3 = types.float64[:, :, ::1]
+    f8_4 = types.float64[:, :, :, ::1]
 else:  # pragma: no cover
     prange = range  # type: ignore[misc]
+    f8 = i8 = b1 = f8_1 = f8_2 = f8_3 = f8_4 = None

@@ -33,7 +33,11 @@ import math
 
 import numpy as np
 
-from ._jit import njit, njit_inline, njit_parallel, prange
+from ._jit import b1, f8, f8_1, f8_2, f8_4, i8, njit, njit_parallel, njit_sig, prange
+
+# Argument types of the problem arrays (see problem.Problem): s (M+1,), present and comp (M, n),
+# ustar (M, 3, n, 3), EI, GJ, beta, offset (n,), trans.
+_PROB = (f8_1, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8_1, f8)
 
 MODEL_TORSION = 0
 MODEL_TRANSMISSION = 1
@@ -127,7 +131,8 @@ def constant_ustar(curved, ucon):
     return us
 
 
-@njit_inline
+@njit_sig((f8_1, f8_1, f8_2, f8_2, f8_2, f8_1, f8_1, f8_1, f8_1, b1,
+           f8_1, f8_1, f8_2, f8_2, f8_1, f8_1))
 def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx, wy):
     n = psi.size
     eis = 0.0
@@ -177,7 +182,44 @@ def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx
                 dSt[i, j] += a_ii * Sp[i, j]
 
 
-@njit
+@njit_sig((f8_2, f8_1, f8_1))
+def lu_solve(A, b, x):
+    """Solve A x = b (A square, small) by Gaussian elimination with partial pivoting.
+
+    Returns det(A); x is left undefined when det(A) == 0. Written out instead of calling
+    ``np.linalg``, whose LAPACK bindings multiply the kernels' compile time for m <= 4 systems.
+    """
+    m = b.size
+    L = A[:m, :m].copy()
+    y = b.copy()
+    det = 1.0
+    for c in range(m):
+        piv = c
+        for r in range(c + 1, m):
+            if abs(L[r, c]) > abs(L[piv, c]):
+                piv = r
+        if L[piv, c] == 0.0:
+            return 0.0
+        if piv != c:
+            det = -det
+            for q in range(m):
+                L[c, q], L[piv, q] = L[piv, q], L[c, q]
+            y[c], y[piv] = y[piv], y[c]
+        det *= L[c, c]
+        for r in range(c + 1, m):
+            f = L[r, c] / L[c, c]
+            for q in range(c, m):
+                L[r, q] -= f * L[c, q]
+            y[r] -= f * y[c]
+    for r in range(m - 1, -1, -1):
+        acc = y[r]
+        for q in range(r + 1, m):
+            acc -= L[r, q] * x[q]
+        x[r] = acc / L[r, r]
+    return det
+
+
+@njit_sig((f8_2, i8))
 def det_small(A, m):
     """Determinant of the leading m x m block of A (closed form up to 3 x 3)."""
     if m == 1:
@@ -188,10 +230,13 @@ def det_small(A, m):
         return (A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
                 - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
                 + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]))
-    return np.linalg.det(A[:m, :m].copy())
+    if m == 0:
+        return 1.0
+    x = np.empty(m)
+    return lu_solve(A, np.zeros(m), x)
 
 
-@njit_inline
+@njit_sig((i8, f8_1, f8_1, f8_1, f8_2, f8_2))
 def _start_tube(i, phi, psi, tau, Sp, St):
     """Distal conditions of tube i where the backward shooting reaches its tip: psi = phi_i,
     zero torque (tau = 0), sensitivities d psi / d phi = e_i."""
@@ -203,7 +248,7 @@ def _start_tube(i, phi, psi, tau, Sp, St):
     Sp[i, i] = 1.0
 
 
-@njit
+@njit_sig((f8_1, *_PROB, b1, b1, f8_2, f8_2, f8_1))
 def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
           det_out):
     """Integrate from the distal ends (angles phi) to s = 0.
@@ -313,7 +358,7 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
     return r, J, Sp, St
 
 
-@njit
+@njit_sig((f8_1, f8_2, f8_1, f8_2))
 def _reduced(r, J, g, Jg):
     """Residual and Jacobian in the n - 1 relative distal angles (common rotation removed)."""
     m = g.size
@@ -329,7 +374,7 @@ def _reduced(r, J, g, Jg):
     return norm, ok
 
 
-@njit
+@njit_sig((f8_1, *_PROB, f8, i8))
 def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
     """Newton's method with backtracking on the n - 1 relative distal angles.
 
@@ -357,6 +402,8 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
     Jg = np.empty((m, m))
     gt = np.empty(m)
     Jt = np.empty((m, m))
+    step = np.empty(m)
+    mg = np.empty(m)
     trial = np.zeros(n)
     for j in range(m):
         trial[j + 1] = d[j]
@@ -377,10 +424,11 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
             status = STATUS_MAXITER
             break
         # A singular Jacobian means a fold (Section 4.3) or a degenerate robot.
-        if abs(np.linalg.det(Jg)) < 1e-300:
+        for j in range(m):
+            mg[j] = -g[j]
+        if abs(lu_solve(Jg, mg, step)) < 1e-300:
             status = STATUS_SINGULAR
             break
-        step = np.linalg.solve(Jg, -g)
         smax = np.abs(step).max()
         if smax > 1.0:  # keep steps within about a radian: the residual is trigonometric in d
             step *= 1.0 / smax
@@ -414,7 +462,7 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
     return phi, status, norm, it, Jg
 
 
-@njit
+@njit_sig((f8_1, *_PROB, f8, i8))
 def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
     """:func:`newton_jac` without the Jacobian: returns (phi, status, residual, iterations)."""
     phi, status, norm, it, _ = newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset,
@@ -422,184 +470,7 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     return phi, status, norm, it
 
 
-@njit
-def stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
-    """One backward pass with sensitivities, storing psi, tau and the Jacobi determinants."""
-    n = phi.size
-    M = s.size - 1
-    psi = np.empty((n, M + 1))
-    tau = np.empty((n, M + 1))
-    det = np.empty(M + 1)
-    _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
-                         psi, tau, det)
-    return psi, tau, det, Sp, St
-
-
-@njit
-def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
-    """Jacobi conjugate-point test (see stability_from). Returns (stable, det at the base)."""
-    _, _, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-    return stability_from(Sp, St, det, beta, trans)
-
-
-@njit
-def stability_from(Sp, St, det, beta, trans):
-    """Conjugate-point test from the Jacobi matrices of a stored backward pass.
-
-    Along s (from the tips to 0) the determinant of d psi / d phi must stay positive; then the
-    transmissions are switched on by the homotopy beta -> t beta, t in (0, 1], along which
-    det(d psi / d phi + t beta d tau / d phi) must stay positive too.
-    """
-    n = Sp.shape[0]
-    dmin = np.inf
-    for k in range(det.size):
-        if not np.isfinite(det[k]):
-            return False, np.nan
-        dmin = min(dmin, det[k])
-    if dmin <= 0.0:
-        return False, dmin
-    M = np.empty((n, n))
-    last = 0.0
-    for q in range(1, 17):
-        t = q / 16.0
-        for i in range(n):
-            for j in range(n):
-                M[i, j] = Sp[i, j] + t * trans * beta[i] * St[i, j]
-        last = det_small(M, n)
-        if not last > 0.0:
-            return False, last
-    return True, last
-
-
-@njit
-def _offset_at(lam, alpha, offset):
-    out = np.empty(alpha.size)
-    for i in range(alpha.size):
-        out[i] = offset[i] - alpha[i] + alpha[0] + lam * (alpha[i] - alpha[0])
-    return out
-
-
-@njit
-def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
-    """Follow the equilibrium from the aligned configuration (all base angles = alpha_1) to alpha.
-
-    Straight path alpha(lam) = alpha_1 + lam (alpha - alpha_1), lam 0 -> 1, with step control.
-    Returns (phi, status, residual, iterations); status 2 if the path crosses a fold.
-    """
-    off = _offset_at(0.0, alpha, offset)
-    phi, st, res, its = newton(off, s, present, comp, ustar, EI, GJ, beta, off, trans, tol, maxiter)
-    if st != STATUS_SUCCESS:
-        return phi, st, res, its
-    lam = 0.0
-    dlam = 1.0
-    total = its
-    span = 0.0
-    for i in range(alpha.size):
-        span = max(span, abs(alpha[i] - alpha[0]))
-    if span > 0.0:
-        dlam = min(1.0, 0.6 / span)
-    while lam < 1.0:
-        nxt = min(1.0, lam + dlam)
-        off = _offset_at(nxt, alpha, offset)
-        # predictor: shift by the change of the common rotation (exact for a rigid rotation)
-        guess = phi.copy()
-        p2, st, res, its = newton(guess, s, present, comp, ustar, EI, GJ, beta, off, trans, tol,
-                                  maxiter)
-        total += its
-        jump = 0.0
-        for i in range(phi.size):
-            jump = max(jump, abs(p2[i] - phi[i]))
-        if st == STATUS_SUCCESS and jump < 1.0 + 2.0 * (nxt - lam) * span:
-            phi = p2
-            lam = nxt
-            dlam = min(1.0, dlam * 1.5)
-        else:
-            dlam *= 0.5
-            if dlam < 1e-4:
-                return phi, STATUS_SINGULAR, res, total
-    return phi, STATUS_SUCCESS, res, total
-
-
-@njit
-def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
-    """Lowest-energy stable solution from Newton started at a lattice of relative distal angles.
-
-    Seeds: the torsion-free angles shifted by multiples of pi/2 in every relative angle; the
-    energy (eq. 6 plus transmissions) decides between the stable solutions found.
-    """
-    n = offset.size
-    m = n - 1
-    best = offset.copy()
-    best_e = np.inf
-    found = False
-    nseed = 4**m
-    phi0 = np.empty(n)
-    for q in range(nseed):
-        code = q
-        phi0[0] = offset[0]
-        for j in range(m):
-            phi0[j + 1] = offset[j + 1] + (code % 4) * 0.5 * np.pi
-            code //= 4
-        phi, st, _, _ = newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
-                               maxiter)
-        if st != STATUS_SUCCESS:
-            continue
-        psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset,
-                                            trans)
-        stab, _ = stability_from(Sp, St, det, beta, trans)
-        if not stab:
-            continue
-        e = energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans)
-        if e < best_e:
-            best_e = e
-            best = phi.copy()
-            found = True
-    return best, found
-
-
-@njit
-def stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
-    """One stored pass: (stable, tip position (3,), tip frame (3, 3)) of a converged solution."""
-    M = s.size - 1
-    psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-    stab, _ = stability_from(Sp, St, det, beta, trans)
-    pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
-    return stab, pos[M].copy(), frames[M].copy()
-
-
-@njit
-def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
-    """Default strategy of `solve` (guess=None).
-
-    1. Newton from the torsion-free distal angles, kept if stable.
-    2. Otherwise continuation from the aligned configuration along the straight path.
-    3. If that path crosses a fold: the lowest-energy stable solution from a seed lattice.
-    Returns (phi, status, residual, iterations, strategy 1/2/3, stable, tip, tip frame).
-    """
-    phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
-                               tol, maxiter)
-    if st == STATUS_SUCCESS:
-        stab, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-        if stab:
-            return phi, st, res, its, 1, True, tip, R
-    p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
-                                       tol, 30)
-    if st2 == STATUS_SUCCESS:
-        stab2, tip2, R2 = stable_pose(p2, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-        return p2, st2, res2, its + its2, 2, stab2, tip2, R2
-    p3, ok = multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 30)
-    if ok:
-        _, tip3, R3 = stable_pose(p3, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-        return p3, STATUS_SUCCESS, 0.0, its + its2, 3, True, tip3, R3
-    nan3 = np.full(3, np.nan)
-    nan33 = np.full((3, 3), np.nan)
-    if st == STATUS_SUCCESS:  # only an unstable equilibrium was found: return it (stable=False)
-        _, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
-        return phi, st, res, its, 1, False, tip, R
-    return p2, st2, res2, its + its2, 2, False, nan3, nan33
-
-
-@njit
+@njit_sig((f8_1, f8_1, i8, i8, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1))
 def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
     """Energy density [J/m] at one point of step k (j = 0 start, 1 middle, 2 end); writes tau'."""
     n = ps.size
@@ -632,7 +503,7 @@ def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
     return e
 
 
-@njit
+@njit_sig((f8_1, f8_2, f8_2, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8))
 def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
     """Elastic energy [J] of a stored solution: eq. 6 for every tube plus the transmissions.
 
@@ -675,22 +546,20 @@ def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
     return total
 
 
-@njit
-def _hat(w, out):
-    out[0, 0] = 0.0
-    out[0, 1] = -w[2]
-    out[0, 2] = w[1]
-    out[1, 0] = w[2]
-    out[1, 1] = 0.0
-    out[1, 2] = -w[0]
-    out[2, 0] = -w[1]
-    out[2, 1] = w[0]
-    out[2, 2] = 0.0
+@njit_sig((f8_1, f8_1, f8_1))
+def _cross(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit
-def se3_exp(w, v):
-    """exp of the se(3) element (w, v): rotation (3, 3) and translation (3,)."""
+@njit_sig((f8_1, f8_1, f8_2, f8_1))
+def se3_exp(w, v, R, t):
+    """exp of the se(3) element (w, v): writes the rotation R (3, 3) and translation t (3,).
+
+    R = I + a W + b W^2 and t = (I + b W + c W^2) v with W = [w]^ (Rodrigues), the products with
+    W written as cross products.
+    """
     th2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
     th = math.sqrt(th2)
     if th < 1e-4:
@@ -701,15 +570,26 @@ def se3_exp(w, v):
         a = math.sin(th) / th
         b = (1.0 - math.cos(th)) / th2
         c = (th - math.sin(th)) / (th2 * th)
-    W = np.empty((3, 3))
-    _hat(w, W)
-    W2 = W @ W
-    R = np.eye(3) + a * W + b * W2
-    V = np.eye(3) + b * W + c * W2
-    return R, V @ v
+    # W^2 = w w^T - |w|^2 I
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = b * w[i] * w[j]
+        R[i, i] += 1.0 - b * th2
+    R[0, 1] -= a * w[2]
+    R[1, 0] += a * w[2]
+    R[0, 2] += a * w[1]
+    R[2, 0] -= a * w[1]
+    R[1, 2] -= a * w[0]
+    R[2, 1] += a * w[0]
+    wv = np.empty(3)
+    wwv = np.empty(3)
+    _cross(w, v, wv)
+    _cross(w, wv, wwv)
+    for i in range(3):
+        t[i] = v[i] + b * wv[i] + c * wwv[i]
 
 
-@njit
+@njit_sig((f8_1, i8, i8, f8_2, f8_4, f8_1, f8_1))
 def _bishop_curvature(psi_col, k, j, present, ustar, EI, out):
     n = psi_col.size
     eis = 0.0
@@ -729,7 +609,7 @@ def _bishop_curvature(psi_col, k, j, present, ustar, EI, out):
     out[2] = 0.0
 
 
-@njit
+@njit_sig((f8_1, f8_2, f8_2, f8_2, f8_2, f8_4, f8_1))
 def backbone(s, psi, tau, present, comp, ustar, EI):
     """Positions (M+1, 3), frames (M+1, 3, 3) and Bishop curvature (M+1, 3) along the grid."""
     n = psi.shape[0]
@@ -738,9 +618,14 @@ def backbone(s, psi, tau, present, comp, ustar, EI):
     frames = np.zeros((M + 1, 3, 3))
     curv = np.zeros((M + 1, 3))
     R = np.eye(3)
+    Rn = np.empty((3, 3))
+    Rk = np.empty((3, 3))
     p = np.zeros(3)
+    pk = np.empty(3)
+    w = np.empty(3)
+    v = np.empty(3)
+    cw = np.empty(3)
     frames[0] = R
-    ez = np.array([0.0, 0.0, 1.0])
     u0 = np.zeros(3)
     um = np.zeros(3)
     u1 = np.zeros(3)
@@ -765,25 +650,31 @@ def backbone(s, psi, tau, present, comp, ustar, EI):
         _bishop_curvature(pm, k, 1, present, ustar, EI, um)
         _bishop_curvature(pb, k, 2, present, ustar, EI, u1)
         # 4th-order Magnus for g' = g xi^ (xi = (u, e3)); Simpson average + commutator term
-        w = h / 6.0 * (u0 + 4.0 * um + u1)
-        v = h * ez
-        # [xi0, xi1] = (u0 x u1, u0 x e3 - u1 x e3)
-        cw = np.cross(u0, u1)
-        cv = np.cross(u0, ez) - np.cross(u1, ez)
-        w = w + h * h / 12.0 * cw
-        v = v + h * h / 12.0 * cv
-        Rk, pk = se3_exp(w, v)
-        p = p + R @ pk
-        R = R @ Rk
-        pos[k + 1] = p
-        frames[k + 1] = R
+        # [xi0, xi1] = (u0 x u1, u0 x e3 - u1 x e3), with (u x e3) = (u_y, -u_x, 0)
+        _cross(u0, u1, cw)
+        for c in range(3):
+            w[c] = h / 6.0 * (u0[c] + 4.0 * um[c] + u1[c]) + h * h / 12.0 * cw[c]
+        v[0] = h * h / 12.0 * (u0[1] - u1[1])
+        v[1] = -h * h / 12.0 * (u0[0] - u1[0])
+        v[2] = h
+        se3_exp(w, v, Rk, pk)
+        for r in range(3):
+            p[r] += R[r, 0] * pk[0] + R[r, 1] * pk[1] + R[r, 2] * pk[2]
+        for r in range(3):
+            for c in range(3):
+                Rn[r, c] = R[r, 0] * Rk[0, c] + R[r, 1] * Rk[1, c] + R[r, 2] * Rk[2, c]
+        for r in range(3):
+            pos[k + 1, r] = p[r]
+            for c in range(3):
+                R[r, c] = Rn[r, c]
+                frames[k + 1, r, c] = R[r, c]
         curv[k] = u0
         if k == M - 1:
             curv[M] = u1
     return pos, frames, curv
 
 
-@njit
+@njit_sig((f8_1, f8_1, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8_1, f8))
 def tip_pose(s, phi, present, comp, ustar, EI, GJ, beta, offset, trans):
     """Tip position (3,) and frame (3, 3) of a converged solution (no storage of the backbone)."""
     n = phi.size
@@ -794,6 +685,183 @@ def tip_pose(s, phi, present, comp, ustar, EI, GJ, beta, offset, trans):
     shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, True, psi, tau, det)
     pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
     return pos[M], frames[M]
+
+
+@njit_sig((f8_1, *_PROB))
+def stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """One backward pass with sensitivities, storing psi, tau and the Jacobi determinants."""
+    n = phi.size
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
+    _, _, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, True,
+                         psi, tau, det)
+    return psi, tau, det, Sp, St
+
+
+@njit_sig((f8_2, f8_2, f8_1, f8_1, f8))
+def stability_from(Sp, St, det, beta, trans):
+    """Conjugate-point test from the Jacobi matrices of a stored backward pass.
+
+    Along s (from the tips to 0) the determinant of d psi / d phi must stay positive; then the
+    transmissions are switched on by the homotopy beta -> t beta, t in (0, 1], along which
+    det(d psi / d phi + t beta d tau / d phi) must stay positive too.
+    """
+    n = Sp.shape[0]
+    dmin = np.inf
+    for k in range(det.size):
+        if not np.isfinite(det[k]):
+            return False, np.nan
+        dmin = min(dmin, det[k])
+    if dmin <= 0.0:
+        return False, dmin
+    M = np.empty((n, n))
+    last = 0.0
+    for q in range(1, 17):
+        t = q / 16.0
+        for i in range(n):
+            for j in range(n):
+                M[i, j] = Sp[i, j] + t * trans * beta[i] * St[i, j]
+        last = det_small(M, n)
+        if not last > 0.0:
+            return False, last
+    return True, last
+
+
+@njit_sig((f8_1, *_PROB))
+def stability(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """Jacobi conjugate-point test (see stability_from). Returns (stable, det at the base)."""
+    _, _, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+    return stability_from(Sp, St, det, beta, trans)
+
+
+@njit_sig((f8, f8_1, f8_1))
+def _offset_at(lam, alpha, offset):
+    out = np.empty(alpha.size)
+    for i in range(alpha.size):
+        out[i] = offset[i] - alpha[i] + alpha[0] + lam * (alpha[i] - alpha[0])
+    return out
+
+
+@njit_sig((f8_1, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8_1, f8_1, f8, f8, i8))
+def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
+    """Follow the equilibrium from the aligned configuration (all base angles = alpha_1) to alpha.
+
+    Straight path alpha(lam) = alpha_1 + lam (alpha - alpha_1), lam 0 -> 1, with step control.
+    Returns (phi, status, residual, iterations); status 2 if the path crosses a fold.
+    """
+    off = _offset_at(0.0, alpha, offset)
+    phi, st, res, its = newton(off, s, present, comp, ustar, EI, GJ, beta, off, trans, tol, maxiter)
+    if st != STATUS_SUCCESS:
+        return phi, st, res, its
+    lam = 0.0
+    dlam = 1.0
+    total = its
+    span = 0.0
+    for i in range(alpha.size):
+        span = max(span, abs(alpha[i] - alpha[0]))
+    if span > 0.0:
+        dlam = min(1.0, 0.6 / span)
+    while lam < 1.0:
+        nxt = min(1.0, lam + dlam)
+        off = _offset_at(nxt, alpha, offset)
+        # predictor: shift by the change of the common rotation (exact for a rigid rotation)
+        guess = phi.copy()
+        p2, st, res, its = newton(guess, s, present, comp, ustar, EI, GJ, beta, off, trans, tol,
+                                  maxiter)
+        total += its
+        jump = 0.0
+        for i in range(phi.size):
+            jump = max(jump, abs(p2[i] - phi[i]))
+        if st == STATUS_SUCCESS and jump < 1.0 + 2.0 * (nxt - lam) * span:
+            phi = p2
+            lam = nxt
+            dlam = min(1.0, dlam * 1.5)
+        else:
+            dlam *= 0.5
+            if dlam < 1e-4:
+                return phi, STATUS_SINGULAR, res, total
+    return phi, STATUS_SUCCESS, res, total
+
+
+@njit_sig((*_PROB, f8, i8))
+def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Lowest-energy stable solution from Newton started at a lattice of relative distal angles.
+
+    Seeds: the torsion-free angles shifted by multiples of pi/2 in every relative angle; the
+    energy (eq. 6 plus transmissions) decides between the stable solutions found.
+    """
+    n = offset.size
+    m = n - 1
+    best = offset.copy()
+    best_e = np.inf
+    found = False
+    nseed = 4**m
+    phi0 = np.empty(n)
+    for q in range(nseed):
+        code = q
+        phi0[0] = offset[0]
+        for j in range(m):
+            phi0[j + 1] = offset[j + 1] + (code % 4) * 0.5 * np.pi
+            code //= 4
+        phi, st, _, _ = newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
+                               maxiter)
+        if st != STATUS_SUCCESS:
+            continue
+        psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset,
+                                            trans)
+        stab, _ = stability_from(Sp, St, det, beta, trans)
+        if not stab:
+            continue
+        e = energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans)
+        if e < best_e:
+            best_e = e
+            best = phi.copy()
+            found = True
+    return best, found
+
+
+@njit_sig((f8_1, *_PROB))
+def stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """One stored pass: (stable, tip position (3,), tip frame (3, 3)) of a converged solution."""
+    M = s.size - 1
+    psi, tau, det, Sp, St = stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+    stab, _ = stability_from(Sp, St, det, beta, trans)
+    pos, frames, _ = backbone(s, psi, tau, present, comp, ustar, EI)
+    return stab, pos[M].copy(), frames[M].copy()
+
+
+@njit_sig((f8_1, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8_1, f8_1, f8, f8, i8))
+def solve_default(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter):
+    """Default strategy of `solve` (guess=None).
+
+    1. Newton from the torsion-free distal angles, kept if stable.
+    2. Otherwise continuation from the aligned configuration along the straight path.
+    3. If that path crosses a fold: the lowest-energy stable solution from a seed lattice.
+    Returns (phi, status, residual, iterations, strategy 1/2/3, stable, tip, tip frame).
+    """
+    phi, st, res, its = newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                               tol, maxiter)
+    if st == STATUS_SUCCESS:
+        stab, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        if stab:
+            return phi, st, res, its, 1, True, tip, R
+    p2, st2, res2, its2 = continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans,
+                                       tol, 30)
+    if st2 == STATUS_SUCCESS:
+        stab2, tip2, R2 = stable_pose(p2, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return p2, st2, res2, its + its2, 2, stab2, tip2, R2
+    p3, ok = multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 30)
+    if ok:
+        _, tip3, R3 = stable_pose(p3, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return p3, STATUS_SUCCESS, 0.0, its + its2, 3, True, tip3, R3
+    nan3 = np.full(3, np.nan)
+    nan33 = np.full((3, 3), np.nan)
+    if st == STATUS_SUCCESS:  # only an unstable equilibrium was found: return it (stable=False)
+        _, tip, R = stable_pose(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+        return phi, st, res, its, 1, False, tip, R
+    return p2, st2, res2, its + its2, 2, False, nan3, nan33
 
 
 @njit

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, model_code
 from .solve import solve
-from .tubes import ActuationError, Robot
+from .tubes import ActuationError, Robot, warn_if_degrees
 
 __all__ = ["BatchResult", "solve_batch", "validate_actuations"]
 
@@ -108,6 +108,7 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         max_step = auto_step(robot, cap=BATCH_STEP_CAP)
     _validate_numerics(max_step, min_steps)
     a, b = validate_actuations(robot, rotations, translations)
+    warn_if_degrees(a, "solve_batch")
     B, n = a.shape
     if model == "planar":
         from .problem import _check_planar

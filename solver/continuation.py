@@ -20,7 +20,7 @@ from . import _kernels as K
 from .equilibria import equilibria
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
 from .solve import SolveResult, solve_problem
-from .tubes import Robot
+from .tubes import Robot, warn_if_degrees
 
 __all__ = ["SnapEvent", "FollowResult", "follow", "track"]
 
@@ -222,6 +222,7 @@ def follow(robot: Robot, path, *, model: str = "torsion",
         if not np.isfinite(v) or v <= 0:
             raise ValueError(f"{name} must be > 0, got {v!r}")
     rot, tr = _normalise_path(robot, path)
+    warn_if_degrees(rot, "follow")
     first, unique = _start_state(robot, rot[0], tr[0], model, max_step, tol, start)
     if first is None or not first.success:
         return FollowResult((), (), False, "no stable equilibrium at the start of the path",

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
 from .solve import SolveResult, solve_problem
-from .tubes import Robot
+from .tubes import Robot, warn_if_degrees
 
 __all__ = ["equilibria", "reduced_residual"]
 
@@ -71,6 +71,7 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         the configurations the robot can rest in, unstable ones are saddles between them.
     """
     prob = build_problem(robot, rotations, translations, model, max_step)
+    warn_if_degrees(prob.rotations, "equilibria")
     n = robot.n
     if n == 1 or model in ("bending", "planar"):
         return (solve_problem(prob, prob.offset.copy(), tol=tol),)

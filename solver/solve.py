@@ -9,7 +9,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
-from .tubes import Robot
+from .tubes import Robot, warn_if_degrees
 
 __all__ = ["SolveResult", "solve", "solve_problem"]
 
@@ -204,6 +204,7 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         ``success`` False (with NaN shape) if Newton did not converge.
     """
     prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
+    warn_if_degrees(prob.rotations, "solve")
     if isinstance(guess, SolveResult):
         guess = guess.distal_angles
     return solve_problem(prob, guess, tol=tol, maxiter=maxiter)

@@ -17,6 +17,7 @@ Conventions (SI units throughout):
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,11 +27,36 @@ from numpy.typing import ArrayLike, NDArray
 
 Precurvature = float | Sequence[float] | Callable[[float], Sequence[float]]
 
-__all__ = ["Tube", "Robot", "validate_actuation", "ActuationError"]
+__all__ = ["Tube", "Robot", "validate_actuation", "ActuationError", "RotationUnitsWarning",
+           "warn_if_degrees"]
 
 
 class ActuationError(ValueError):
     """An actuation (rotations, translations) that the robot cannot take."""
+
+
+class RotationUnitsWarning(UserWarning):
+    """Base rotations so large that they were probably given in degrees."""
+
+
+#: Rotations beyond this magnitude [rad] (two full turns) are reported as likely degrees.
+DEGREES_THRESHOLD = 4.0 * math.pi
+
+
+def warn_if_degrees(rotations: ArrayLike, where: str, stacklevel: int = 3) -> None:
+    """Warn (:class:`RotationUnitsWarning`) when any ``|rotation| > 4 pi`` rad.
+
+    The solver's entry points take radians; a value such as 60 or -170 converges to a valid but
+    unintended equilibrium, so it is reported rather than rejected. Stepping APIs that follow an
+    actuation through many turns (:func:`solver.track`, the environments) do not call this.
+    """
+    a = np.asarray(rotations, dtype=float)
+    a = a[np.isfinite(a)]  # non-finite values are the validators' business
+    if a.size and np.any(np.abs(a) > DEGREES_THRESHOLD):
+        worst = float(a.flat[int(np.argmax(np.abs(a)))])
+        warnings.warn(f"{where}: rotations up to {worst:.6g} rad (|alpha| > 4 pi = 720 deg) look "
+                      "like degrees; rotations are in radians (use np.deg2rad)",
+                      RotationUnitsWarning, stacklevel=stacklevel)
 
 
 def _positive(name: str, value: float) -> float:

@@ -17,6 +17,7 @@ import warnings  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from _fuzz import examples  # noqa: E402
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
@@ -301,10 +302,7 @@ def test_rotation_limits():
     assert info["limit_hits"][:3].all() and not info["limit_hits"][3:].any()
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
-       st.lists(st.booleans(), min_size=3, max_size=3))
-def test_limit_projection_fuzz(seed, deltas, moving):
+def _check_limit_projection(seed, deltas, moving):
     robot = presets.get("three_tube").robot
     lim = ActuationLimits(robot, None, None)
     a, b = lim.sample(np.random.default_rng(seed))
@@ -314,11 +312,29 @@ def test_limit_projection_fuzz(seed, deltas, moving):
     validate_actuation(robot, a2, b2)
     still = ~np.asarray(moving)
     np.testing.assert_array_equal(b2[still], b[still])  # uncommanded tubes never move
-    limited = ~np.isclose(b2, b + db, rtol=0, atol=1e-15)
+    # a move below the round-off tolerance is no move: it is neither made nor reported
+    tiny = np.abs(db) <= lim.translation_tol
+    np.testing.assert_array_equal(b2[tiny], b[tiny])
+    limited = ~tiny & (b2 != b + db)
     np.testing.assert_array_equal(rep.hit[3:], limited)
     assert len(rep.messages) == int(limited.sum())
     # a stopped tube moved in the commanded direction (or not at all), never backwards
-    assert np.all((b2 - b) * np.sign(db) >= -1e-15)
+    assert np.all((b2 - b) * np.sign(db) >= 0.0)
+
+
+@settings(max_examples=examples(60))
+@given(st.integers(0, 2**31 - 1),
+       st.lists(st.floats(-0.05, 0.05) | st.sampled_from([2.2e-16, -2.2e-16, 1e-15, -1e-15]),
+                min_size=3, max_size=3),
+       st.lists(st.booleans(), min_size=3, max_size=3))
+def test_limit_projection_fuzz(seed, deltas, moving):
+    _check_limit_projection(seed, deltas, moving)
+
+
+def test_limit_projection_round_off_move_is_no_move():
+    # Found by fuzzing: tube 2 pushed onto tube 3's base, tube 3 "moved" by -1 ulp; that ulp
+    # was reported as a limit hit.
+    _check_limit_projection(0, [0.0, 0.046875, -2.220446049250313e-16], [False, True, True])
 
 
 def test_uniform_sampling_respects_boxes():

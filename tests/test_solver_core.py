@@ -268,3 +268,23 @@ def test_robot_file_round_trip_and_errors(tmp_path):
     bad = dict(data, tubes=[dict(data["tubes"][0], outer_diameter=-1.0), *data["tubes"][1:]])
     with pytest.raises(ValueError, match=r"tubes\[0\].*outer_diameter"):
         presets.from_dict(bad, source="bad.json")
+
+
+@pytest.mark.parametrize("call", ["solve", "equilibria", "solve_batch", "follow"])
+def test_rotations_in_degrees_warn(call):
+    import warnings
+
+    p = solver.presets.get("table1")
+    deg = np.array([-60.0, 0.0])  # meant as degrees
+    with pytest.warns(solver.RotationUnitsWarning, match="look like degrees"):
+        if call == "solve":
+            solver.solve(p.robot, deg, p.beta())
+        elif call == "equilibria":
+            solver.equilibria(p.robot, deg, p.beta(), resolution=36)
+        elif call == "solve_batch":
+            solver.solve_batch(p.robot, deg[None], p.beta()[None])
+        else:
+            solver.follow(p.robot, (np.array([[0.0, 0.0], deg]), None))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", solver.RotationUnitsWarning)
+        solver.solve(p.robot, np.deg2rad(deg), p.beta())  # radians: no warning

@@ -17,11 +17,11 @@ Invalid ``Tube`` / ``Robot`` parameters must raise ValueError naming the field.
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from _fuzz import examples
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from solver import ActuationError, Robot, Tube, solve, solve_batch
@@ -29,11 +29,11 @@ from solver import ActuationError, Robot, Tube, solve, solve_batch
 MM = 1e-3
 EPS = 1e-12  # the solver's tolerance on the actuation rules [m]
 MARGIN = 1e-9  # violations of a rule by less than this are not judged (the solver allows 1e-12)
-# Default: a fixed, derandomised sample (fast, reproducible in CI). CANNULA_FUZZ=<n> runs n random
-# examples per property instead (e.g. CANNULA_FUZZ=5000 for a bug hunt).
-_N = int(os.environ.get("CANNULA_FUZZ", "0") or 0)
-SETTINGS = settings(max_examples=_N or 300, deadline=None, derandomize=not _N,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+# The default run draws a fixed, derandomised sample (tests/conftest.py, profile "ci");
+# `make fuzz` draws random examples, many more of them.
+SETTINGS = settings(max_examples=examples(300))
+# the fuzzed rotations span +-50 rad on purpose; the degrees warning is tested in test_solver_core
+pytestmark = pytest.mark.filterwarnings("ignore::solver.tubes.RotationUnitsWarning")
 MODELS = ("torsion", "transmission", "bending", "planar")
 
 finite_kappa = st.floats(-40.0, 40.0, allow_nan=False)
@@ -248,7 +248,7 @@ def test_solve_valid_inputs(case):
     check_result(res, robot)
 
 
-@settings(SETTINGS, max_examples=min(SETTINGS.max_examples, 100))
+@settings(max_examples=examples(100))
 @given(valid_cases(), st.integers(1, 3))
 def test_batch_matches_single(case, size):
     """``solve_batch`` (compiled, parallel) gives the tips of ``solve`` (default guess) at the
@@ -289,7 +289,7 @@ BAD_FIELDS = {
 }
 
 
-@settings(max_examples=60, deadline=None, derandomize=True)
+@settings(max_examples=examples(60))
 @given(st.sampled_from(sorted(BAD_FIELDS)).flatmap(
     lambda f: st.tuples(st.just(f), st.sampled_from(BAD_FIELDS[f]))))
 def test_invalid_tube_names_field(field_value):
@@ -321,7 +321,7 @@ def test_zero_total_length():
         Tube(**dict(GOOD, straight_length=0.0, curved_length=0.0))
 
 
-@settings(max_examples=40, deadline=None, derandomize=True)
+@settings(max_examples=examples(40))
 @given(st.sampled_from([0.0]) | st.floats(0.0, 0.3 * MM), st.integers(0, 1))
 def test_non_nesting_robot_names_diameters(overlap, k):
     """Tube k+1's inner diameter must exceed tube k's outer diameter (strictly)."""
