@@ -31,18 +31,20 @@ report: install venv317
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) scripts/report.py --out report \
 		--cable-python $(VENV317)/bin/python
 
-# Default test run (slow tests deselected; the cable backend's tests under MuJoCo 3.17.0 in
+# the backend suite again under MuJoCo 3.17.0 (the cable cases; the flex ones skip there)
+CABLE_TESTS = tests/test_backends.py tests/test_backend_cable.py
+
+# Default test run (slow tests deselected; the cable backend's cases under MuJoCo 3.17.0 in
 # $(VENV317)), then lint.
 test: install venv317
 	$(PY) -m pytest -q
-	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q tests/test_models_cable.py
+	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q $(CABLE_TESTS)
 	$(PY) -m ruff check .
-	$(PY) -m mypy solver models
+	$(PY) -m mypy
 
 test-all: install venv317
 	$(PY) -m pytest -q -m "slow or not slow"
-	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q -m "slow or not slow" \
-		tests/test_models_cable.py
+	PYTHONPATH=$(CURDIR) $(VENV317)/bin/python -m pytest -q -m "slow or not slow" $(CABLE_TESTS)
 
 lint: install
 	$(PY) -m ruff check .

@@ -401,11 +401,8 @@ class MujocoDynamics(Dynamics):
         self._sync_shadow(robot, a, b)
 
     def _distal(self) -> NDArray[np.float64] | None:
-        """(n,) the rod's distal twists psi_i(L_i) [rad] (solver convention), or None."""
-        fn = getattr(self.rod, "psi_at_tips", None)
-        if fn is None:  # pragma: no cover - backends without the read-out
-            return None
-        return np.asarray(fn(), float)
+        """(n,) the rod's distal twists psi_i(L_i) [rad] (solver convention)."""
+        return np.asarray(self.rod.psi_at_tips(), float)
 
     def _sync_shadow(self, robot: Robot, a, b) -> bool:
         """Put the shadow on the equilibrium nearest the rod's state (Newton from its twists)."""
@@ -436,18 +433,9 @@ class MujocoDynamics(Dynamics):
         if self.settle_mode:
             res = rod.settle(self._settle)
             return bool(res.converged), int(res.steps), rod.tip_positions()[0]
-        speed_fn = getattr(rod, "tip_speed", None)
-        if speed_fn is not None:
-            rod.step(self.substeps)
-            speed = float(speed_fn())
-            tip = rod.tip_positions()[0]
-        else:  # pragma: no cover - backends without vertex velocities: finite difference
-            if self.substeps > 1:
-                rod.step(self.substeps - 1)
-            before = rod.tip_positions()[0]
-            rod.step(1)
-            tip = rod.tip_positions()[0]
-            speed = float(np.linalg.norm(tip - before)) / float(rod.model.opt.timestep)
+        rod.step(self.substeps)
+        speed = float(rod.tip_speed())
+        tip = rod.tip_positions()[0]
         return speed < self.tip_speed_tol, self.substeps, tip
 
     def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:

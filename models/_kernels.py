@@ -3,7 +3,8 @@
 The environment calls ``set_actuation`` and reads the tube twists every step; in numpy these
 short sequential loops (parallel transport along ~20 edges, the rest polygon) cost milliseconds
 because every call handles arrays of three numbers. The kernels below are the same formulas as
-:mod:`models.frames` and :func:`models.grid.rest_polygon` (tests/test_models.py compares them).
+:mod:`models.frames` and :func:`models.grid.rest_polygon` (tests/test_models_kernels.py compares
+them).
 """
 
 from __future__ import annotations

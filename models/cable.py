@@ -66,13 +66,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver import Robot
-from solver.tubes import ActuationError
+from solver.validation import check_number
 
 from . import cable_correction as cc
 from . import frames
-from .base import Backbone, RodModel
+from .base import TRANSMISSION_MIN, RodModel, TubeIndex
 from .grid import Grid, cell_fields, presence, rest_curvature, twist_offset
-from .options import ModelOptions, _check
+from .options import ModelOptions
 
 __all__ = ["CableRodModel", "CableOptions", "plugin_available", "MAX_MUJOCO"]
 
@@ -83,7 +83,6 @@ _SERIES_CELLS = True  # cut cells from grid.cell_fields (False: presence scaling
 _DEAD = 1e-6  # stiffness factor where a tube is absent (the plugin skips zero-stiffness bodies)
 _FLOOR = 0.2  # fraction of the full damping kept where a tube is absent (see _write_damping)
 _START_LAG = 0.01  # relative twist lag of the starting shape (see _initial_shape)
-_TRANSMISSION_MIN = 1e-9  # [m] shorter transmissions are treated as rigid (equality)
 # body frame of the clamp: local x -> world z (tangent), local y -> world x, local z -> world y
 _CLAMP_QUAT = np.array([0.5, -0.5, -0.5, -0.5])
 
@@ -142,10 +141,8 @@ class CableOptions(ModelOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _check("inertia_time", self.inertia_time, 0.0, 1.0, lo_open=True)
-        _check("eq_impedance", self.eq_impedance, 0.0, 1.0, lo_open=True)
-        if self.eq_impedance >= 1.0:
-            raise ValueError(f"eq_impedance must lie in (0, 1), got {self.eq_impedance!r}")
+        check_number("inertia_time", self.inertia_time, 0.0, 1.0, lo_open=True, unit=" [s]")
+        check_number("eq_impedance", self.eq_impedance, 0.0, 1.0, lo_open=True, hi_open=True)
         if not isinstance(self.torque_correction, bool):
             raise ValueError(f"torque_correction must be a bool, got {self.torque_correction!r}")
 
@@ -165,22 +162,15 @@ class CableOptions(ModelOptions):
 
 
 @dataclass
-class _Tube:
-    """Index bookkeeping of one tube's chain."""
+class _Tube(TubeIndex):
+    """Index bookkeeping of one tube's chain (``k_bend`` = EI/h, ``k_twist`` = GJ/h; ``tie_eq``:
+    the ties at joints 2..N, then the chain end)."""
 
     body: NDArray[np.int64]  # (N+1,) body ids seg000..segN
     geom: NDArray[np.int64]  # (N+1,)
     ball_qpos: NDArray[np.int64]  # (N,) qpos address of balls 1..N
     ball_dof: NDArray[np.int64]  # (N,)
-    hinge_qpos: int
-    hinge_dof: int
-    hinge_jnt: int
-    rot_eq: int
-    tie_eq: NDArray[np.int64]  # (N,) ties joints 2..N then the end (empty for tube 1)
-    tip_mocap: int
     radius: float  # OD/2 [m]
-    k_bend: float  # EI/h [N m]
-    k_twist: float  # GJ/h [N m]
 
 
 class CableRodModel(RodModel):
@@ -197,13 +187,15 @@ class CableRodModel(RodModel):
 
     backend = "cable"
     _STATE_SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
+    _RUNTIME_MODEL_FIELDS = ("body_quat", "geom_size", "eq_data", "eq_active0", "jnt_stiffness",
+                             "qpos_spring", "dof_damping")
+    _RUNTIME_ATTRS = ("_frac", "_stiff", "_restq", "_phi", "_built_translations", "_tie_live")
 
     def __init__(self, robot: Robot, grid: Grid, options: ModelOptions | None,
                  rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> None:
         opt = CableOptions.from_options(options)
-        super().__init__(robot, opt)
+        super().__init__(robot, grid, opt)
         self.options: CableOptions = opt
-        self.grid = grid
         n, nseg = robot.n, grid.segments
         self._frac = np.ones((n, nseg))  # presence fraction of each cell
         self._stiff = np.ones((n, nseg))  # stiffness factor of each cell (geom radius^4)
@@ -226,7 +218,6 @@ class CableRodModel(RodModel):
         self._corr.enabled = opt.torque_correction
         self._reinit_plugin(set_const=True)
         cc.register(self._model, self._corr)
-        self._rot_corr = np.zeros(n)
         self._built_translations = translations.copy()
         self._apply_actuation(rotations, translations)
         self._rotations, self._translations = rotations.copy(), translations.copy()
@@ -256,20 +247,13 @@ class CableRodModel(RodModel):
     def _make_spec(self) -> mujoco.MjSpec:
         opt, g, robot = self.options, self.grid, self.robot
         h = g.h
-        spec = mujoco.MjSpec()
-        spec.modelname = f"ctr_{robot.name or 'robot'}_cable{g.segments}"
-        spec.compiler.degree = False  # every angle below is in radians
-        spec.option.timestep = opt.timestep
+        spec = self._new_spec("cable")
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # implicit in the damping
-        spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
         spec.option.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
-        spec.option.gravity = [0.0, 0.0, 0.0]  # weight is applied as body forces (mass scaling)
-        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         spec.activate_plugin(PLUGIN)
         solref = [opt.eq_solref, 1.0]
         imp = opt.eq_impedance
         solimp = [imp, imp, 0.001, 0.5, 2.0]
-        eq_zero = [0.0] * mujoco.mjNEQDATA
         for i, tube in enumerate(robot.tubes, start=1):
             name = f"tube{i}"
             label = tube.name or name
@@ -310,26 +294,19 @@ class CableRodModel(RodModel):
                 geom.mass = 0.0
                 geom.rgba = [0.6, 0.6, 0.65 + 0.1 * (i % 2), 1.0]
                 parent = b
-            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name=f"{name}_rot",
-                                   name1=f"{name}_twist_0", data=eq_zero, solref=solref,
-                                   solimp=solimp)
-            eq.info = f"{label}: base rotation psi(0) = alpha when there is no transmission"
+            self._add_base_rotation(spec, i, solref, solimp)
             if i >= 2:
                 for k in range(2, g.segments + 2):  # joints 2..N, then the chain end
                     end = k == g.segments + 1
                     kk = g.segments if end else k
-                    ename = f"{name}_tieend" if end else f"{name}_tie{k:03d}"
-                    eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, name=ename,
-                                           name1=f"{name}_seg{kk:03d}",
-                                           name2=f"tube1_seg{kk:03d}",
-                                           objtype=mujoco.mjtObj.mjOBJ_BODY, data=eq_zero,
-                                           solref=solref, solimp=solimp)
                     where = g.s_max if end else (k - 0.5) * h
-                    eq.info = f"{label}: concentric with tube1 at s = {where:.6g} m"
-            mk = spec.worldbody.add_body(name=f"{name}_tipmark", mocap=True)
-            mk.info = f"{label}: tip marker (moved by step())"
-            mk.add_site(name=f"{name}_tip", size=[tube.outer_diameter] * 3,
-                        rgba=[0.9, 0.2, 0.2, 0.5])
+                    self._add_equality(
+                        spec, mujoco.mjtEq.mjEQ_CONNECT,
+                        f"{label}: concentric with tube1 at s = {where:.6g} m", solref, solimp,
+                        name=f"{name}_tieend" if end else f"{name}_tie{k:03d}",
+                        name1=f"{name}_seg{kk:03d}", name2=f"tube1_seg{kk:03d}",
+                        objtype=mujoco.mjtObj.mjOBJ_BODY)
+            self._add_tip_marker(spec, i)
         return spec
 
     def _index(self) -> None:
@@ -343,34 +320,22 @@ class CableRodModel(RodModel):
                 raise RuntimeError(f"{name}: chain body ids are not consecutive (plugin layout)")
             geom = np.array([m.geom(f"{name}_geom{k:03d}").id for k in range(g.segments + 1)])
             balls = [m.joint(f"{name}_ball{k:03d}") for k in range(1, g.segments + 1)]
-            hinge = m.joint(f"{name}_twist_0")
             ties = np.array([m.equality(f"{name}_tie{k:03d}").id for k in range(2, g.segments + 1)]
                             + [m.equality(f"{name}_tieend").id] if i >= 2 else [], dtype=int)
             self._tubes.append(_Tube(
+                **self._tube_ids(i), tie_eq=ties,
+                k_bend=tube.bending_stiffness / h, k_twist=tube.torsional_stiffness / h,
                 body=body, geom=geom,
                 ball_qpos=np.array([int(j.qposadr[0]) for j in balls]),
                 ball_dof=np.array([int(j.dofadr[0]) for j in balls]),
-                hinge_qpos=int(hinge.qposadr[0]), hinge_dof=int(hinge.dofadr[0]),
-                hinge_jnt=int(hinge.id), rot_eq=int(m.equality(f"{name}_rot").id), tie_eq=ties,
-                tip_mocap=int(m.body_mocapid[m.body(f"{name}_tipmark").id]),
-                radius=tube.outer_diameter / 2.0,
-                k_bend=tube.bending_stiffness / h, k_twist=tube.torsional_stiffness / h))
-        self._ties = np.concatenate([t.tie_eq for t in self._tubes])
+                radius=tube.outer_diameter / 2.0))
         # nominal anchors: body origins (joints), and the chain end for the last tie
-        nom = np.zeros((self._ties.size, 3))
         per = g.segments
+        nom = np.zeros(((self.robot.n - 1) * per, 3))
         for t in range(self.robot.n - 1):
             nom[t * per + per - 1] = (0.5 * h, 0.0, 0.0)
-        self._tie_nominal = nom
+        self._index_shared(nom)
         self._tie_live = np.ones(self._ties.size, dtype=bool)
-        self._tie_b1 = m.eq_obj1id[self._ties].copy()
-        self._tie_b2 = m.eq_obj2id[self._ties].copy()
-        if self._ties.size:
-            m.eq_data[self._ties, 0:3] = nom  # compiled anchors keep the starting offset
-            m.eq_data[self._ties, 3:6] = nom
-        self._rot_eqs = np.array([t.rot_eq for t in self._tubes])
-        self._hinge_qpos = np.array([t.hinge_qpos for t in self._tubes])
-        self._loads_applied = False
 
     # ---- plugin (re)initialisation ------------------------------------------------------
     def _update_tie_mask(self) -> None:
@@ -445,7 +410,7 @@ class CableRodModel(RodModel):
     def _hinge_stiffness(self, i: int, beta: float) -> float:
         """Stiffness of tube i's base hinge [N m/rad]: GJ/(-beta) of the transmission, or GJ/h
         (the scale of the chain's own twist) when an equality holds it (beta = 0)."""
-        if -beta <= _TRANSMISSION_MIN:
+        if -beta <= TRANSMISSION_MIN:
             return self._tubes[i].k_twist
         return float(self.robot.tubes[i].torsional_stiffness / -beta)
 
@@ -484,18 +449,8 @@ class CableRodModel(RodModel):
         self._corr.enabled = bool(value)
 
     # ---- actuation ----------------------------------------------------------------------
-    def _check_range(self, translations: NDArray[np.float64]) -> None:
-        tip = float(translations[0] + self.robot.tubes[0].length)
-        if tip > self.grid.s_max * (1 + 1e-9) + 1e-12:
-            raise ActuationError(
-                f"translations[0] = {translations[0]!r} m puts the innermost tip at s = {tip!r} m, "
-                f"beyond this model's grid end s_max = {self.grid.s_max!r} m; build the model "
-                "with a larger max_exposed_length"
-            )
-
     def _apply_actuation(self, rotations: NDArray[np.float64],
                          translations: NDArray[np.float64]) -> None:
-        m, d = self._model, self._data
         if not np.array_equal(translations, self._built_translations):
             self._fields(translations)
             self._update_tie_mask()
@@ -503,21 +458,7 @@ class CableRodModel(RodModel):
             self._write_damping(translations)
             self._reinit_plugin(set_const=False)
             self._built_translations = translations.copy()
-        for i, (tube, tb) in enumerate(zip(self.robot.tubes, self._tubes, strict=True)):
-            length = -float(translations[i])
-            if length <= _TRANSMISSION_MIN:
-                m.eq_active0[tb.rot_eq] = 1
-                d.eq_active[tb.rot_eq] = 1
-                m.eq_data[tb.rot_eq, 0] = rotations[i] + self._rot_corr[i]
-                m.jnt_stiffness[tb.hinge_jnt] = 0.0
-            else:
-                k = tube.torsional_stiffness / length
-                m.eq_active0[tb.rot_eq] = 0
-                d.eq_active[tb.rot_eq] = 0
-                self._rot_corr[i] = 0.0
-                m.jnt_stiffness[tb.hinge_jnt] = k
-                m.qpos_spring[tb.hinge_qpos] = rotations[i]
-        self._tip1 = float(translations[0] + self.robot.tubes[0].length)
+        self._write_transmissions(rotations, translations)
 
     def _initial_shape(self, rotations: NDArray[np.float64],
                        translations: NDArray[np.float64]) -> None:
@@ -553,17 +494,6 @@ class CableRodModel(RodModel):
         mujoco.mj_forward(m, d)
         self._update_markers()
 
-    def reset(self) -> None:
-        """Reset MjData and restart from the torsion-free shape at the current actuation."""
-        mujoco.mj_resetData(self._model, self._data)
-        self._data.eq_active[:] = self._model.eq_active0
-        if self._ties.size:
-            self._model.eq_data[self._ties, 0:3] = self._tie_nominal
-            self._model.eq_data[self._ties, 3:6] = self._tie_nominal
-        self._rot_corr[:] = 0.0
-        self._apply_actuation(self._rotations, self._translations)
-        self._initial_shape(self._rotations, self._translations)
-
     # ---- stepping hooks -----------------------------------------------------------------
     def step(self, nstep: int = 1) -> None:
         """Advance ``nstep`` mj_steps with the torque correction's callback installed (see
@@ -571,43 +501,20 @@ class CableRodModel(RodModel):
         with cc.installed():
             super().step(nstep)
 
-    def _before_step(self) -> None:
-        d = self._data
-        loaded = self.options.gravity or bool(np.any(self._tip_force)) or bool(
-            np.any(self._tip_moment))
-        if not (loaded or self._loads_applied):
-            return
-        d.xfrc_applied[:] = 0.0
-        d.qfrc_applied[:] = 0.0
-        self._loads_applied = loaded
-        if self.options.gravity:
-            self._apply_gravity()
-        if np.any(self._tip_force) or np.any(self._tip_moment):
-            k, p = self._locate(self._tip1)
-            mujoco.mj_applyFT(self._model, d, self._tip_force, self._tip_moment, p,
-                              int(self._tubes[0].body[k]), d.qfrc_applied)
+    def _apply_tip_wrench(self) -> None:
+        k, p = self._locate(self._tip1)
+        mujoco.mj_applyFT(self._model, self._data, self._tip_force, self._tip_moment, p,
+                          int(self._tubes[0].body[k]), self._data.qfrc_applied)
 
-    def _after_step(self) -> None:
+    def _correct_ties(self, gain: float) -> None:
         m, d = self._model, self._data
-        gain = self.options.tie_gain
-        if gain <= 0.0:
-            return
-        if self._ties.size:
-            p1 = self._anchor_world(self._tie_b1, self._tie_nominal)
-            p2 = self._anchor_world(self._tie_b2, self._tie_nominal)
-            r1 = d.xmat[self._tie_b1].reshape(-1, 3, 3)
-            # body-frame gap; ties where tube i is absent are left at their nominal anchors
-            local = np.einsum("kji,kj->ki", r1, p1 - p2)
-            local[~self._tie_live] = 0.0
-            m.eq_data[self._ties, 0:3] += gain * local
-        on = d.eq_active[self._rot_eqs] != 0
-        if np.any(on):
-            err = self._rotations - d.qpos[self._hinge_qpos]
-            self._rot_corr[on] += gain * err[on]
-            m.eq_data[self._rot_eqs[on], 0] = self._rotations[on] + self._rot_corr[on]
-
-    def _after_steps(self) -> None:
-        self._update_markers()
+        p1 = self._anchor_world(self._tie_b1, self._tie_nominal)
+        p2 = self._anchor_world(self._tie_b2, self._tie_nominal)
+        r1 = d.xmat[self._tie_b1].reshape(-1, 3, 3)
+        # body-frame gap; ties where tube i is absent are left at their nominal anchors
+        local = np.einsum("kji,kj->ki", r1, p1 - p2)
+        local[~self._tie_live] = 0.0
+        m.eq_data[self._ties, 0:3] += gain * local
 
     def _anchor_world(self, bodies: NDArray[np.int64], local: NDArray[np.float64]
                       ) -> NDArray[np.float64]:
@@ -671,12 +578,11 @@ class CableRodModel(RodModel):
         use = self._tie_live & np.tile(near, self.robot.n - 1)
         return float(np.max(gap[use])) if np.any(use) else 0.0
 
-    def tip_positions(self) -> NDArray[np.float64]:
-        """(n, 3) tube tip positions [m] (exact points on tube 1's polygon)."""
-        tips = self._translations + self.robot.lengths
-        return np.stack([self._locate(float(t))[1] for t in tips])
+    def _point(self, s: float) -> NDArray[np.float64]:
+        """Exact point on tube 1's polygon."""
+        return self._locate(s)[1]
 
-    def _centres(self) -> NDArray[np.float64]:
+    def _edge_points(self) -> NDArray[np.float64]:
         """(N+1, 3) backbone points at s = k h (segment centres; the chain end for k = N)."""
         d, g = self._data, self.grid
         b = self._tubes[0].body
@@ -702,34 +608,6 @@ class CableRodModel(RodModel):
             out[i] = psi + self._phi[i]
         return out
 
-    def backbone(self) -> Backbone:
-        g = self.grid
-        pts = self._centres()
-        psi = self._twist_rows()
-        tips = self._translations + self.robot.lengths
-        s_all = g.s_edge
-        keep = s_all <= tips[0] + 1e-12 * max(1.0, g.s_max)
-        s = s_all[keep]
-        pos = pts[keep]
-        tw = psi[:, keep]
-        if tips[0] - s[-1] > 1e-12 * max(1.0, g.s_max):
-            s = np.append(s, tips[0])
-            pos = np.vstack([pos, self._locate(float(tips[0]))[1]])
-            col = np.array([np.interp(tips[0], s_all, row) for row in psi])
-            tw = np.hstack([tw, col[:, None]])
-        tw = tw.copy()
-        for i in range(self.robot.n):
-            tw[i, s > tips[i] + 1e-12 * max(1.0, g.s_max)] = np.nan
-        return Backbone(s=s, positions=pos, twist=tw, tube_tips=self.tip_positions(),
-                        tip_s=tips.copy())
-
-    def psi_at_tips(self) -> NDArray[np.float64]:
-        """(n,) psi_i at each tube's own tip [rad] (the solver's distal angles)."""
-        psi = self._twist_rows()
-        tips = self._translations + self.robot.lengths
-        return np.array([np.interp(t, self.grid.s_edge, row)
-                         for t, row in zip(tips, psi, strict=True)])
-
     def energy(self) -> float:
         """Elastic energy of the chains as the plugin defines it [J] (transmissions excluded)."""
         qrel = self._corr.relative_quats(self._model, self._data)
@@ -750,28 +628,6 @@ class CableRodModel(RodModel):
         return str(self._spec.to_xml())
 
     # ---- runtime state ------------------------------------------------------------------
-    def _get_runtime(self) -> Any:
-        m = self._model
-        return {"body_quat": m.body_quat.copy(), "geom_size": m.geom_size.copy(),
-                "eq_data": m.eq_data.copy(), "eq_active0": m.eq_active0.copy(),
-                "jnt_stiffness": m.jnt_stiffness.copy(), "qpos_spring": m.qpos_spring.copy(),
-                "dof_damping": m.dof_damping.copy(),
-                "frac": self._frac.copy(), "stiff": self._stiff.copy(),
-                "restq": self._restq.copy(), "phi": self._phi.copy(),
-                "rot_corr": self._rot_corr.copy(), "tip1": self._tip1,
-                "built": self._built_translations.copy(), "tie_live": self._tie_live.copy()}
-
-    def _set_runtime(self, value: Any) -> None:
-        m = self._model
-        for key in ("body_quat", "geom_size", "eq_data", "eq_active0", "jnt_stiffness",
-                    "qpos_spring", "dof_damping"):
-            getattr(m, key)[...] = value[key]
-        self._frac = value["frac"].copy()
-        self._stiff = value["stiff"].copy()
-        self._restq = value["restq"].copy()
-        self._phi = value["phi"].copy()
-        self._rot_corr = value["rot_corr"].copy()
-        self._tip1 = float(value["tip1"])
-        self._built_translations = value["built"].copy()
-        self._tie_live = value["tie_live"].copy()
-        self._reinit_plugin(set_const=False)
+    def _set_runtime(self, value: dict[str, Any]) -> None:
+        super()._set_runtime(value)
+        self._reinit_plugin(set_const=False)  # the plugin reads rest shape and stiffness at init

@@ -50,17 +50,15 @@ per vertex) and the true rest shapes are written right after.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
 from solver import Robot
-from solver.tubes import ActuationError
 
 from ._kernels import tube_twist_kernel
-from .base import Backbone, RodModel
+from .base import RodModel, TubeIndex
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
 from .options import ModelOptions
 
@@ -71,27 +69,20 @@ _COMPILE_BEND = 1e-3  # rad per vertex in the compile-time shape (MuJoCo's thres
 _REC = 10  # values per 1D flex_bending record (MuJoCo 4)
 _TAIL = 1.0  # relative stiffness of the innermost rod beyond its tip (module docstring)
 _TAIL_MASS = 1e-3  # relative mass of the vertices beyond the innermost tip (module docstring)
-_TRANSMISSION_MIN = 1e-9  # [m] shorter transmissions are treated as rigid (equality)
 
 
 @dataclass
-class _Tube:
-    """Index bookkeeping of one tube's rod."""
+class _Tube(TubeIndex):
+    """Index bookkeeping of one tube's rod (``k_bend`` = EI / (2 h), ``k_twist`` = GJ / (2 h),
+    MuJoCo's per-vertex record scale; ``tie_eq``: connect ids for vertices 2..N+1)."""
 
     vbody: NDArray[np.int64]  # (N+2,) vertex body ids
     vqpos: NDArray[np.int64]  # (N, 3) qpos addresses of the slides of vertices 2..N+1
     vdof: NDArray[np.int64]  # (N, 3)
     twist_qpos: NDArray[np.int64]  # (N+1,)
     twist_dof: NDArray[np.int64]  # (N+1,)
-    twist_dof0: int
-    twist_jnt0: int
     flex: int
     records: slice  # slice of flex_bending holding the N records
-    k_bend: float  # EI / (2 h) [N m]
-    k_twist: float  # GJ / (2 h) [N m]
-    rot_eq: int
-    tie_eq: NDArray[np.int64]  # (N,) connect ids for vertices 2..N+1 (empty for tube 1)
-    tip_mocap: int
 
 
 class FlexRodModel(RodModel):
@@ -107,11 +98,13 @@ class FlexRodModel(RodModel):
     """
 
     backend = "flex"
+    _RUNTIME_MODEL_FIELDS = ("body_pos", "body_mass", "flex_bending", "eq_data", "eq_active0",
+                             "jnt_stiffness", "qpos_spring", "dof_damping")
+    _RUNTIME_ATTRS = ("_rest", "_frac", "_phi", "_coupled_edge")
 
     def __init__(self, robot: Robot, grid: Grid, options: ModelOptions,
                  rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> None:
-        super().__init__(robot, options)
-        self.grid = grid
+        super().__init__(robot, grid, options)
         self._spec = self._make_spec()
         self._model = self._spec.compile()
         self._data = mujoco.MjData(self._model)
@@ -120,7 +113,6 @@ class FlexRodModel(RodModel):
         self._rest[:] = self._model.body_pos[self._tubes[0].vbody][None]
         self._frac = np.zeros((robot.n, grid.segments))
         self._phi = np.zeros((robot.n, grid.segments + 1))
-        self._rot_corr = np.zeros(robot.n)
         self._coupled_edge: dict[int, int] = {}  # last twist-coupled edge of each outer tube
         self._apply_actuation(rotations, translations)
         self._rotations, self._translations = rotations.copy(), translations.copy()
@@ -129,14 +121,8 @@ class FlexRodModel(RodModel):
     # ---- construction -------------------------------------------------------------------
     def _make_spec(self) -> mujoco.MjSpec:
         opt, g, robot = self.options, self.grid, self.robot
-        spec = mujoco.MjSpec()
-        spec.modelname = f"ctr_{robot.name or 'robot'}_flex{g.segments}"
-        spec.compiler.degree = False  # every angle below is in radians
-        spec.option.timestep = opt.timestep
+        spec = self._new_spec("flex")
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
-        spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
-        spec.option.gravity = [0.0, 0.0, 0.0]  # weight is applied as vertex forces (mass scaling)
-        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         bent = rest_polygon(g, np.tile([_COMPILE_BEND / g.h, 0.0], (g.segments, 1)))
         solref = [opt.eq_solref, 1.0]
         slide = mujoco.mjtJoint.mjJNT_SLIDE
@@ -180,21 +166,15 @@ class FlexRodModel(RodModel):
             eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_FLEX, name=f"{name}_inext", name1=name,
                                    solref=solref)
             eq.info = f"{label}: inextensible edges"
-            eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name=f"{name}_rot",
-                                   name1=f"{name}_twist_0", data=[0.0] * 12, solref=solref)
-            eq.info = f"{label}: base rotation psi(0) = alpha when there is no transmission"
+            self._add_base_rotation(spec, i, solref)
             if i >= 2:
                 for j in range(2, g.segments + 2):
-                    eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT,
-                                           name=f"{name}_tie{j:03d}", name1=f"{name}_v{j:03d}",
-                                           name2=f"tube1_v{j:03d}",
-                                           objtype=mujoco.mjtObj.mjOBJ_BODY, data=[0.0] * 12,
-                                           solref=solref)
-                    eq.info = f"{label}: concentric with tube1 at s = {g.s_vertex[j]:.6g} m"
-            mk = spec.worldbody.add_body(name=f"{name}_tipmark", mocap=True)
-            mk.info = f"{label}: tip marker (moved by step())"
-            mk.add_site(name=f"{name}_tip", size=[tube.outer_diameter] * 3,
-                        rgba=[0.9, 0.2, 0.2, 0.5])
+                    self._add_equality(
+                        spec, mujoco.mjtEq.mjEQ_CONNECT,
+                        f"{label}: concentric with tube1 at s = {g.s_vertex[j]:.6g} m", solref,
+                        name=f"{name}_tie{j:03d}", name1=f"{name}_v{j:03d}",
+                        name2=f"tube1_v{j:03d}", objtype=mujoco.mjtObj.mjOBJ_BODY)
+            self._add_tip_marker(spec, i)
         return spec
 
     def _index(self) -> None:
@@ -210,7 +190,6 @@ class FlexRodModel(RodModel):
                   for e in range(g.segments + 1)]
             tq = np.array([j.qposadr[0] for j in tj])
             td = np.array([j.dofadr[0] for j in tj])
-            j0 = m.joint(f"{name}_twist_0")
             fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, name)
             adr = int(m.flex_bendingadr[fid])
             if int(m.flex_bending[adr]) != g.segments:
@@ -219,28 +198,19 @@ class FlexRodModel(RodModel):
             recs = slice(adr + 1, adr + 1 + _REC * g.segments)
             ties = np.array([m.equality(f"{name}_tie{j:03d}").id
                              for j in range(2, g.segments + 2)] if i >= 2 else [], dtype=int)
-            if ties.size:
-                m.eq_data[ties, :6] = 0.0  # compiled anchors keep the starting offset: zero them
             self._tubes.append(_Tube(
-                vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof=td,
-                twist_dof0=int(j0.dofadr[0]),
-                twist_jnt0=int(j0.id), flex=fid, records=recs,
+                **self._tube_ids(i), tie_eq=ties,
                 k_bend=tube.bending_stiffness / (2.0 * g.h),
                 k_twist=tube.torsional_stiffness / (2.0 * g.h),
-                rot_eq=int(m.equality(f"{name}_rot").id), tie_eq=ties,
-                tip_mocap=int(m.body_mocapid[m.body(f"{name}_tipmark").id])))
+                vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof=td, flex=fid,
+                records=recs))
         rec = m.flex_bending[self._tubes[0].records].reshape(-1, _REC)
         if not np.allclose(rec[:, 4], self._tubes[0].k_bend, rtol=1e-6):
             raise RuntimeError("flex_bending k1 differs from EI/(l0+l1): MuJoCo's rod layout "
                                "changed; the stiffness mapping must be re-verified")
         self._set_constraint_weights()
-        self._ties = np.concatenate([t.tie_eq for t in self._tubes])
-        self._tie_b1 = m.eq_obj1id[self._ties].copy()
-        self._tie_b2 = m.eq_obj2id[self._ties].copy()
-        self._all_vbody = np.concatenate([t.vbody for t in self._tubes])
-        self._rot_eqs = np.array([t.rot_eq for t in self._tubes])
-        self._twist0_qpos = np.array([t.twist_qpos[0] for t in self._tubes])
-        self._loads_applied = False
+        # the ties hold vertex centres on each other: zero anchors
+        self._index_shared(np.zeros((sum(t.tie_eq.size for t in self._tubes), 3)))
 
     def _set_constraint_weights(self) -> None:
         """Give the tube-to-tube ties the stiffness they are specified with.
@@ -266,19 +236,9 @@ class FlexRodModel(RodModel):
             m.body_invweight0[tb.vbody[2:], 0] = 1.0 / (opt.vertex_mass + dt ** 2 * k_vertex)
 
     # ---- actuation ----------------------------------------------------------------------
-    def _check_range(self, translations: NDArray[np.float64]) -> None:
-        tip = float(translations[0] + self.robot.tubes[0].length)
-        if tip > self.grid.s_max * (1 + 1e-9) + 1e-12:
-            raise ActuationError(
-                f"translations[0] = {translations[0]!r} m puts the innermost tip at s = {tip!r} m, "
-                f"beyond this model's grid end s_max = {self.grid.s_max!r} m; build the model "
-                "with a larger max_exposed_length"
-            )
-
     def _apply_actuation(self, rotations: NDArray[np.float64],
                          translations: NDArray[np.float64]) -> None:
         m, d, g, opt = self._model, self._data, self.grid, self.options
-        tip1 = float(translations[0] + self.robot.tubes[0].length)
         cf = cell_fields(g, self.robot, translations)
         for i, (tube, tb) in enumerate(zip(self.robot.tubes, self._tubes, strict=True)):
             beta = float(translations[i])
@@ -303,23 +263,9 @@ class FlexRodModel(RodModel):
             self._rest[i] = new_rest
             self._frac[i] = cf.fraction[i]
             self._phi[i] = twist_offset(tube, beta, g.s_edge)
-            # base rotation / straight transmission (eq. 46): spring GJ/(-beta) or rigid
-            length = -beta
-            if length <= _TRANSMISSION_MIN:
-                m.eq_active0[tb.rot_eq] = 1
-                d.eq_active[tb.rot_eq] = 1
-                m.eq_data[tb.rot_eq, 0] = rotations[i] + self._rot_corr[i]
-                m.jnt_stiffness[tb.twist_jnt0] = 0.0
-                m.dof_damping[tb.twist_dof0] = 0.0
-            else:
-                k = tube.torsional_stiffness / length
-                m.eq_active0[tb.rot_eq] = 0
-                d.eq_active[tb.rot_eq] = 0
-                self._rot_corr[i] = 0.0
-                m.jnt_stiffness[tb.twist_jnt0] = k
-                m.qpos_spring[tb.twist_qpos[0]] = rotations[i]
-                m.dof_damping[tb.twist_dof0] = opt.damping * k
-        self._tip1 = tip1
+        self._write_transmissions(rotations, translations)
+        for tb in self._tubes:  # Rayleigh damping of the transmission springs
+            m.dof_damping[tb.hinge_dof] = opt.damping * m.jnt_stiffness[tb.hinge_jnt]
         # the tail beyond the innermost tip (every tube's vertices there) is nearly massless, so
         # that it follows the tip quasi-statically instead of swinging on it (module docstring)
         live = self._live()
@@ -368,47 +314,11 @@ class FlexRodModel(RodModel):
         mujoco.mj_forward(m, d)
         self._update_markers()
 
-    def reset(self) -> None:
-        """Reset MjData and restart from the torsion-free shape at the current actuation."""
-        mujoco.mj_resetData(self._model, self._data)
-        self._data.eq_active[:] = self._model.eq_active0
-        if self._ties.size:
-            self._model.eq_data[self._ties, :6] = 0.0
-        self._rot_corr[:] = 0.0
-        self._apply_actuation(self._rotations, self._translations)
-        self._initial_shape(self._rotations, self._translations)
-
     # ---- stepping hooks -----------------------------------------------------------------
-    def _before_step(self) -> None:
-        if not (self.options.gravity or self._loads_applied or self._tip_force.any()
-                or self._tip_moment.any()):
-            return  # the common case, checked cheaply: this runs before every mj_step
-        d = self._data
-        loaded = self.options.gravity or bool(np.any(self._tip_force)) or bool(
-            np.any(self._tip_moment))
-        d.xfrc_applied[:] = 0.0
-        d.qfrc_applied[:] = 0.0
-        self._loads_applied = loaded
-        if self.options.gravity:
-            self._apply_gravity()
-        if np.any(self._tip_force) or np.any(self._tip_moment):
-            self._apply_tip_wrench()
-
-    def _after_step(self) -> None:
+    def _correct_ties(self, gain: float) -> None:
+        # integral correction of the soft constraints' steady-state gap (models/README.md)
         m, d = self._model, self._data
-        gain = self.options.tie_gain
-        if gain > 0.0:
-            if self._ties.size:
-                # integral correction of the soft-constraint steady-state gap (README)
-                m.eq_data[self._ties, 0:3] += gain * (d.xpos[self._tie_b1] - d.xpos[self._tie_b2])
-            on = d.eq_active[self._rot_eqs] != 0
-            if np.any(on):
-                err = self._rotations - d.qpos[self._twist0_qpos]
-                self._rot_corr[on] += gain * err[on]
-                m.eq_data[self._rot_eqs[on], 0] = self._rotations[on] + self._rot_corr[on]
-
-    def _after_steps(self) -> None:
-        self._update_markers()
+        m.eq_data[self._ties, 0:3] += gain * (d.xpos[self._tie_b1] - d.xpos[self._tie_b2])
 
     def _apply_gravity(self) -> None:
         d, g = self._data, self.grid
@@ -470,18 +380,9 @@ class FlexRodModel(RodModel):
         return float(max(np.max(gap[t * per:t * per + live]) for t in range(self.robot.n - 1)))
 
     def _point(self, s: float) -> NDArray[np.float64]:
+        """Linear along tube 1's polygon (second order at edge centres)."""
         x = self._data.xpos[self._tubes[0].vbody]
         k, w = self._tip_bracket(s)
-        return np.asarray((1.0 - w) * x[k] + w * x[k + 1], dtype=float)
-
-    def tip_positions(self) -> NDArray[np.float64]:
-        """(n, 3) tube tip positions [m] (linear along tube 1's polygon; second order at edge
-        centres)."""
-        g = self.grid
-        s = self._translations + self.robot.lengths
-        k = np.clip(np.floor(s / g.h + 0.5), 0, g.segments).astype(int)  # as _tip_bracket
-        w = ((s - g.s_vertex[k]) / g.h)[:, None]
-        x = self._data.xpos[self._tubes[0].vbody]
         return np.asarray((1.0 - w) * x[k] + w * x[k + 1], dtype=float)
 
     def tip_speed(self) -> float:
@@ -507,34 +408,9 @@ class FlexRodModel(RodModel):
             out[i] = psi + self._phi[i]
         return out
 
-    def backbone(self) -> Backbone:
-        g = self.grid
+    def _edge_points(self) -> NDArray[np.float64]:
         x = np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float)
-        mids = 0.5 * (x[:-1] + x[1:])  # edge centres, s = e h
-        psi = self._twist_rows()
-        tips = self._translations + self.robot.lengths
-        s_all = g.s_edge
-        keep = s_all <= tips[0] + 1e-12 * max(1.0, g.s_max)
-        s = s_all[keep]
-        pos = mids[keep]
-        tw = psi[:, keep]
-        if tips[0] - s[-1] > 1e-12 * max(1.0, g.s_max):
-            s = np.append(s, tips[0])
-            pos = np.vstack([pos, self._point(float(tips[0]))])
-            col = np.array([np.interp(tips[0], s_all, row) for row in psi])
-            tw = np.hstack([tw, col[:, None]])
-        tw = tw.copy()
-        for i in range(self.robot.n):
-            tw[i, s > tips[i] + 1e-12 * max(1.0, g.s_max)] = np.nan
-        return Backbone(s=s, positions=pos, twist=tw, tube_tips=self.tip_positions(),
-                        tip_s=tips.copy())
-
-    def psi_at_tips(self) -> NDArray[np.float64]:
-        """(n,) psi_i at each tube's own tip [rad] (the solver's distal angles)."""
-        psi = self._twist_rows()
-        tips = self._translations + self.robot.lengths
-        return np.array([np.interp(t, self.grid.s_edge, row) for t, row in zip(tips, psi,
-                                                                               strict=True)])
+        return 0.5 * (x[:-1] + x[1:])  # edge centres, s = e h
 
     def to_xml(self) -> str:
         """MJCF of the model, with the current rest shapes as vertex body positions.
@@ -547,27 +423,3 @@ class FlexRodModel(RodModel):
                 body = self._spec.body(f"tube{i + 1}_v{j:03d}")
                 body.pos = self._rest[i, j].tolist()
         return str(self._spec.to_xml())
-
-    # ---- runtime state ------------------------------------------------------------------
-    def _get_runtime(self) -> Any:
-        m = self._model
-        return {"body_pos": m.body_pos.copy(), "body_mass": m.body_mass.copy(),
-                "flex_bending": m.flex_bending.copy(),
-                "eq_data": m.eq_data.copy(), "eq_active0": m.eq_active0.copy(),
-                "jnt_stiffness": m.jnt_stiffness.copy(), "qpos_spring": m.qpos_spring.copy(),
-                "dof_damping": m.dof_damping.copy(), "rest": self._rest.copy(),
-                "frac": self._frac.copy(), "phi": self._phi.copy(),
-                "rot_corr": self._rot_corr.copy(), "tip1": self._tip1,
-                "coupled_edge": dict(self._coupled_edge)}
-
-    def _set_runtime(self, value: Any) -> None:
-        m = self._model
-        for key in ("body_pos", "body_mass", "flex_bending", "eq_data", "eq_active0",
-                    "jnt_stiffness", "qpos_spring", "dof_damping"):
-            getattr(m, key)[...] = value[key]
-        self._rest = value["rest"].copy()
-        self._frac = value["frac"].copy()
-        self._phi = value["phi"].copy()
-        self._rot_corr = value["rot_corr"].copy()
-        self._tip1 = float(value["tip1"])
-        self._coupled_edge = dict(value["coupled_edge"])

@@ -115,6 +115,15 @@ class SolveResult:
         """(n, m) theta_i(s) = psi_i - psi_1 [rad] (the paper's theta, eq. 7)."""
         return self.twist - self.twist[0]
 
+    @property
+    def theta_tip(self) -> float:
+        """theta(L) = psi_2 - psi_1 at the second tube's tip [rad]: the outer tube's tip angle
+        of a pair (paper Fig. 3-6, eq. 43); NaN for a single tube."""
+        if self.twist.shape[0] < 2:
+            return float("nan")
+        i = int(self.tip_index[1])
+        return float(self.twist[1, i] - self.twist[0, i])
+
 
 def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float = 1e-10,
                   maxiter: int = 50) -> SolveResult:

@@ -1,22 +1,18 @@
-"""Cable-plugin backend (models/, backend="cable", MuJoCo 3.x) against the solver (issue #5).
+"""The cable backend's own parts (models/cable.py, models/cable_correction.py; MuJoCo 3.x with
+the cable plugin, e.g. ``mujoco==3.17.0``): the plugin layout read back through MuJoCo, the
+exact-gradient torque correction and its process-wide callback, telescoping by re-initialising
+the plugin, and the environments on this backend. The cases both backends share are in
+tests/test_backends.py.
 
-Skipped on a MuJoCo without the cable plugin (4.0 removed it); CI runs this file in a second
-environment with ``mujoco==3.17.0``.
+Skipped on a MuJoCo without the cable plugin (4.0 removed it); ``make test`` runs this file in a
+second environment with ``mujoco==3.17.0``.
 
 Tolerances, from the discretisation (measured numbers in ``models/README.md``, "Cable backend"):
-
-* Table 1 pair at N = 20 (h = 10 mm), with the torque correction: the midpoint layout is second
-  order (measured order 2.00 for the tip and theta(L) over N = 10..80, tip 0.72 / 0.18 / 0.045 /
-  0.011 mm); at N = 20 the tip is 0.11-0.18 mm and theta(L) 0.04-0.12 deg off over theta0 = 60,
-  120, 170 deg, so the issue's 0.3 mm / 0.3 deg leave a factor >= 1.7. The plugin as shipped is
-  off by 2.1-3.8 deg and 0.8-4.3 mm (first order in h).
-* Transmissions (Table 2, N = 40): full overlap 0.005 mm, partial overlap 0.014 / 0.017 mm at
-  theta = 90 / 180 deg (the flex backend: 0.005, 0.015-0.018); tolerance 0.05 mm as for flex.
-* Telescoping (tips anywhere inside cells; cut cells as series springs, models.grid.cell_fields):
-  second order, measured tip error 0.43 / 0.074 / 0.020 / 0.0064 mm at N = 10 / 20 / 40 / 80
-  (fitted order 2.0, err <= 1.1 h^2 [m]); tolerance 2.5 h^2 and order >= 1.5. With plain
-  presence scaling it was first order (0.74 / 0.49 / 0.39 / 0.071 mm, order 1.05).
-* Three tubes (N = 40): 0.0006-0.0026 mm (<= 0.004 % of the exposed length); tolerance 0.02 %.
+telescoping (tips anywhere inside cells; cut cells as series springs, models.grid.cell_fields) is
+second order, measured tip error 0.43 / 0.074 / 0.020 / 0.0064 mm at N = 10 / 20 / 40 / 80
+(fitted order 2.0, err <= 1.1 h^2 [m]); tolerance 2.5 h^2 and order >= 1.5 (plain presence
+scaling is first order: 0.74 / 0.49 / 0.39 / 0.071 mm, order 1.05). Three tubes (N = 40):
+0.0006-0.0026 mm (<= 0.004 % of the exposed length); tolerance 0.02 %.
 """
 
 from __future__ import annotations
@@ -38,9 +34,7 @@ if not cable.plugin_available():
                 f"{mujoco.__version__})", allow_module_level=True)
 
 from solver import presets, solve  # noqa: E402
-from solver.tubes import ActuationError, Robot, Tube  # noqa: E402
-
-DEG = math.pi / 180.0
+from solver.units import DEG  # noqa: E402
 
 
 def build(robot, n, rotations=None, translations=None, **options):
@@ -51,21 +45,6 @@ def build(robot, n, rotations=None, translations=None, **options):
 @pytest.fixture(scope="module")
 def table1():
     return presets.get("table1")
-
-
-def _no_warnings(model):
-    assert all(w.number == 0 for w in model.data.warning)
-
-
-# ---- availability and physics read back through MuJoCo ----------------------------------------
-def test_backend_available_and_flex_refused(table1):
-    assert "cable" in models.available_backends()
-    assert "flex" not in models.available_backends()
-    with pytest.raises(models.BackendUnavailableError, match="flex"):
-        models.build(table1.robot, segments_per_tube=10, backend="flex")
-    # no backend named: the installed MuJoCo's (3.x: the cable plugin)
-    assert models.default_backend() == "cable"
-    assert models.build(table1.robot, segments_per_tube=10).backend == "cable"
 
 
 def test_stiffness_layout_and_names_read_back(table1):
@@ -105,38 +84,6 @@ def test_stiffness_layout_and_names_read_back(table1):
     assert "tube2_tie007" in xml and 'angle="radian"' in xml and cable.PLUGIN in xml
 
 
-def test_single_tube_exact_arc_and_rotation():
-    """An unloaded precurved tube is at rest on its arc; rotating the base rotates it rigidly and
-    psi(s) = alpha everywhere."""
-    kappa, length = 10.0, 0.1
-    tube = Tube(outer_diameter=1e-3, inner_diameter=0.0, youngs_modulus=50e9,
-                shear_modulus=20e9, straight_length=0.0, curved_length=length,
-                precurvature=kappa)
-    robot = Robot((tube,))
-    for alpha in (0.0, 0.7):
-        m = build(robot, 10, rotations=[alpha])
-        assert np.max(np.abs(m.data.qfrc_passive)) < 1e-12  # stress-free as built
-        res = m.settle()
-        assert res.converged
-        bb = m.backbone()
-        rz = np.array([[np.cos(alpha), -np.sin(alpha), 0], [np.sin(alpha), np.cos(alpha), 0],
-                       [0, 0, 1]])
-        # the chain's own rest polygon (joints at (k-1/2) h, turns kappa h), rotated by alpha
-        t, x = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5 * m.grid.h])
-        for k in range(10):
-            ang = kappa * m.grid.h
-            t = np.array([0.0, -np.sin(ang * (k + 1)), np.cos(ang * (k + 1))])
-            x = x + (m.grid.h if k < 9 else 0.5 * m.grid.h) * t
-        assert np.linalg.norm(bb.tip_position - rz @ x) < 1e-9
-        # ... and on the exact arc up to the polygon's O((kappa h)^2) chord error
-        exact = rz @ np.array([0.0, -(1 - np.cos(kappa * length)) / kappa,
-                               np.sin(kappa * length) / kappa])
-        assert np.linalg.norm(bb.tip_position - exact) < length * (kappa * m.grid.h) ** 2 / 8
-        np.testing.assert_allclose(bb.twist[0], alpha, atol=1e-9)
-        _no_warnings(m)
-
-
-# ---- the torque correction ----------------------------------------------------------------------
 def test_correction_makes_the_force_the_energy_gradient(table1):
     """Finite differences of the plugin's energy: with the correction the passive force at every
     ball dof is -dE/dq to 1e-9 relative; the plugin as shipped is off by > 1 %."""
@@ -175,37 +122,15 @@ def test_correction_makes_the_force_the_energy_gradient(table1):
 
 
 @pytest.mark.parametrize("theta0_deg", [60.0, 120.0, 170.0])
-def test_table1_accuracy_20(table1, theta0_deg):
-    """Issue target at N = 20: tip <= 0.3 mm, theta(L) <= 0.3 deg with the correction (measured
-    <= 0.18 mm, <= 0.12 deg); the plugin as shipped misses theta(L) by > 1 deg."""
+def test_plugin_as_shipped_misses_theta(table1, theta0_deg):
+    """Without the torque correction the plugin's first-order twist error shows: theta(L) more
+    than 1 deg off at N = 20 (measured 2.1-3.8 deg; corrected <= 0.12 deg,
+    tests/test_backends.py)."""
     rot = [-theta0_deg * DEG, 0.0]
-    ref = solve(table1.robot, rot)
-    m = build(table1.robot, 20, rotations=rot)
-    assert m.settle().converged
-    c = models.compare(m.backbone(), ref)
-    assert c.tip_error <= 0.3e-3, c
-    assert c.theta_tip_error <= 0.3 * DEG, c
-    _no_warnings(m)
     shipped = build(table1.robot, 20, rotations=rot, torque_correction=False)
     assert shipped.settle().converged
-    cs = models.compare(shipped.backbone(), ref)
+    cs = models.compare(shipped.backbone(), solve(table1.robot, rot))
     assert cs.theta_tip_error > 1.0 * DEG, cs
-
-
-def test_table1_convergence_order(table1):
-    """Tip and theta(L) errors over N = 10, 20, 40 fall at order >= 1.8 (measured 2.00)."""
-    rot = [-60 * DEG, 0.0]
-    ref = solve(table1.robot, rot)
-    tips, thetas = [], []
-    for n in (10, 20, 40):
-        m = build(table1.robot, n, rotations=rot)
-        assert m.settle(models.SettleOptions(tip_speed_tol=1e-6)).converged
-        c = models.compare(m.backbone(), ref)
-        tips.append(c.tip_error)
-        thetas.append(c.theta_tip_error)
-    for errs in (tips, thetas):
-        order = -np.polyfit(np.log([10, 20, 40]), np.log(errs), 1)[0]
-        assert order >= 1.8, (errs, order)
 
 
 def test_models_coexist_and_the_callback_is_scoped(table1):
@@ -251,23 +176,6 @@ def test_models_coexist_and_the_callback_is_scoped(table1):
         assert mujoco.get_mjcb_passive() is not cable_correction._dispatch
     finally:
         mujoco.set_mjcb_passive(None)
-
-
-# ---- transmissions, telescoping, three tubes ----------------------------------------------------
-@pytest.mark.parametrize("which", ["full", "partial"])
-def test_table2_transmissions(which):
-    """Straight transmissions (torsion spring GJ/(-beta) on psi(0)), N = 40: tip <= 0.05 mm
-    (measured full 0.005 mm, partial 0.014 / 0.017 mm)."""
-    p = presets.get("table2")
-    beta = p.beta(which)
-    angles = (0.0, 90.0) if which == "full" else (90.0, 180.0)
-    for th in angles:
-        rot = [th * DEG, 0.0]
-        m = build(p.robot, 40, rotations=rot, translations=beta)
-        assert m.settle().converged
-        c = models.compare(m.backbone(), solve(p.robot, rot, beta))
-        assert c.tip_error <= 0.05e-3, (which, th, c)
-        _no_warnings(m)
 
 
 def test_telescoping_second_order_and_equal_to_a_fresh_build(table1):
@@ -316,37 +224,6 @@ def test_three_tube_static():
 
 
 @pytest.mark.slow
-def test_three_tube_translation_sweep_continuous():
-    """A translation sweep done continuously in one simulation (retracted -> default), N = 40:
-    tip <= 0.02 % of the exposed length at every quarter."""
-    p = presets.get("three_tube")
-    robot = p.robot
-    b0, b1 = p.beta("retracted"), p.beta("default")
-    rot = np.array([0.6, -0.4, 0.2])
-    m = build(robot, 40, rotations=rot, translations=b0,
-              max_exposed_length=b1[0] + robot.lengths[0])
-    assert m.settle().converged
-    for t in np.linspace(0.0, 1.0, 201)[1:]:
-        m.set_actuation(rot, b0 + t * (b1 - b0))
-        m.step(5)
-        if abs(t * 4 - round(t * 4)) < 1e-9:
-            beta = b0 + t * (b1 - b0)
-            assert m.settle().converged
-            c = models.compare(m.backbone(), solve(robot, rot, beta))
-            assert c.tip_error <= 0.0002 * (beta[0] + robot.lengths[0]), (t, c)
-
-
-@pytest.mark.parametrize("theta0_deg", [0.0, 60.0, 120.0, 170.0])
-def test_table1_accuracy_40(table1, theta0_deg):
-    """N = 40: tip <= 0.1 mm and theta(L) <= 0.1 deg (measured <= 0.05 mm, <= 0.03 deg)."""
-    rot = [-theta0_deg * DEG, 0.0]
-    m = build(table1.robot, 40, rotations=rot)
-    assert m.settle().converged
-    c = models.compare(m.backbone(), solve(table1.robot, rot))
-    assert c.tip_error <= 0.1e-3 and c.theta_tip_error <= 0.1 * DEG, c
-
-
-@pytest.mark.slow
 def test_table1_snap_near_fold(table1):
     """Rotating the wire slowly past 180 deg the model snaps within 1.5 deg of the solver's fold
     (192.29 deg)."""
@@ -354,8 +231,7 @@ def test_table1_snap_near_fold(table1):
     assert m.settle().converged
 
     def theta():
-        bb = m.backbone()
-        return math.degrees(bb.twist_at(bb.tip_s[1])[1] - bb.twist_at(bb.tip_s[1])[0])
+        return math.degrees(m.backbone().theta_tip)
 
     prev, snap = theta(), None
     for x in np.arange(170.0, 200.0, 0.05):
@@ -369,64 +245,7 @@ def test_table1_snap_near_fold(table1):
     assert snap is not None and abs(snap - 192.29) <= 1.5, snap
 
 
-# ---- loads, state, options, bad input -----------------------------------------------------------
-def test_tip_force_small_deflection():
-    """A straight cantilever under a small tip force deflects by F L^3 / (3 EI) (the midpoint
-    layout's ratio is 1 - 1/(4 N^2))."""
-    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
-                shear_modulus=22e9, straight_length=0.1, curved_length=0.0, precurvature=0.0)
-    m = build(Robot((tube,)), 20)
-    force = 1e-3
-    m.set_tip_wrench(force=[force, 0.0, 0.0])
-    assert m.settle().converged
-    expect = force * 0.1 ** 3 / (3 * tube.bending_stiffness) * (1 - 1 / (4 * 20 ** 2))
-    assert m.backbone().tip_position[0] == pytest.approx(expect, rel=2e-3)
-
-
-def test_gravity_cantilever():
-    """A straight cantilever under its weight (gravity across the exit axis) deflects by
-    w L^4 / (8 EI) (measured -0.13 % at N = 20, second order)."""
-    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
-                shear_modulus=22e9, straight_length=0.1, curved_length=0.0, precurvature=0.0)
-    m = build(Robot((tube,)), 20, gravity=True, gravity_vector=(9.81, 0.0, 0.0), density=6450.0)
-    assert m.settle().converged
-    w = 6450.0 * math.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4 * 9.81
-    expect = w * 0.1 ** 4 / (8 * tube.bending_stiffness)
-    assert m.backbone().tip_position[0] == pytest.approx(expect, rel=5e-3)
-
-
-def test_state_roundtrip_across_a_translation(table1):
-    m = build(table1.robot, 10, rotations=[1.0, 0.0], max_exposed_length=0.2)
-    m.step(30)
-    st = m.get_state()
-    assert st["mj"].size == mujoco.mj_stateSize(
-        m.model, int(mujoco.mjtState.mjSTATE_INTEGRATION))
-    m.step(20)
-    ref = m.data.qpos.copy()
-    m.set_actuation([1.0, 0.0], [-0.02, -0.01])  # re-initialises the plugin
-    m.step(20)
-    m.set_state(st)
-    m.step(20)
-    np.testing.assert_array_equal(m.data.qpos, ref)
-
-
-def test_reset_restarts(table1):
-    m = build(table1.robot, 10, rotations=[1.0, 0.0])
-    m.settle()
-    tip = m.backbone().tip_position
-    m.reset()
-    m.settle()
-    np.testing.assert_allclose(m.backbone().tip_position, tip, atol=1e-7)
-
-
-def test_instability_is_reported(table1):
-    m = build(table1.robot, 10)
-    m.data.qpos[m.model.joint("tube1_ball003").qposadr[0]] = np.nan
-    with pytest.raises(models.ModelInstabilityError):
-        m.step(1)
-
-
-def test_options_and_bad_input(table1):
+def test_cable_options(table1):
     robot = table1.robot
     with pytest.raises(ValueError, match="inertia_time"):
         cable.CableOptions(inertia_time=0.0)
@@ -439,9 +258,6 @@ def test_options_and_bad_input(table1):
                      options=models.ModelOptions(timestep=5e-4))
     assert m.model.opt.timestep == 5e-4 and m.options.torque_correction
     assert m.options.tie_gain == cable.CableOptions().tie_gain
-    m = build(robot, 16, translations=[-0.05, 0.0])
-    with pytest.raises(ActuationError, match="grid end"):
-        m.set_actuation([0, 0], [0.0, 0.0])
 
 
 def test_environment_runs_on_the_cable_backend():
@@ -452,7 +268,6 @@ def test_environment_runs_on_the_cable_backend():
     tubes, as the accuracy tests above)."""
     gym = pytest.importorskip("gymnasium")
     import cannula_env
-    from solver import solve
 
     env = gym.make(cannula_env.ENV_IDS[1], dynamics="mujoco", max_episode_steps=200)
     env.reset(seed=0)
