@@ -11,8 +11,8 @@ Make a synthetic measurement file (solver or MuJoCo physics, paper noise level):
         --gravity 0 -9.81 0
 
 The measurement file format (JSON or CSV, units required) is documented in
-``solver/measurements.py``. Outputs in ``--out``: ``report.md``, ``report.html``, ``shapes.png``,
-``tip_errors.png``, ``results.json``.
+``calibration/measurements.py``. Outputs in ``--out``: ``report.md``, ``report.html``,
+``shapes.png``, ``tip_errors.png``, ``results.json``.
 """
 
 from __future__ import annotations
@@ -25,15 +25,14 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from solver import ActuationError, presets  # noqa: E402
-from solver.calibration import (  # noqa: E402
+from calibration import (
     MODELS,
     CalibrationError,
     CalibrationResult,
+    PointsSource,
+    SolverSource,
     calibrate,
     expected_bounds,
     paper_bounds,
@@ -42,14 +41,15 @@ from solver.calibration import (  # noqa: E402
     synthetic_experiment,
     truth_from_metadata,
 )
-from solver.measurements import (  # noqa: E402
+from calibration.measurements import (
     MeasurementError,
     MeasurementSet,
     load_measurements,
     save_measurements,
 )
+from solver import ActuationError, presets
+from solver.units import DEG
 
-DEG = np.pi / 180.0
 _T0 = time.perf_counter()
 
 
@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
         "six base-frame nuisance parameters of the bending-only, transmissional-torsion and/or "
         "full-torsion model to measured 3D points (paper Section 5), and write a report; or "
         "make a synthetic measurement file (--synthesize).",
-        epilog="File format: see the docstring of solver/measurements.py (JSON or CSV; every "
+        epilog="File format: see the docstring of calibration/measurements.py (JSON or CSV; every "
         "length/angle needs a unit). Rows of one configuration are followed from alpha = 0 in "
         "increasing rotation (--order file: in file order) so the physical equilibrium branch is "
         "used. Exit status: 0 success, 2 bad input (file, units, actuations, too few points).",
@@ -122,10 +122,14 @@ def _bounds(args, robot):
     return expected_bounds(robot)
 
 
-def _mujoco_rows():
-    from models.experiments import mujoco_rows
+def _source(args) -> PointsSource:
+    """The physics of the synthetic truth."""
+    if args.source == "mujoco":
+        from calibration.mujoco_source import MujocoSource
 
-    return mujoco_rows
+        return MujocoSource(segment_length=args.segment_mm * 1e-3,
+                            gravity=None if args.gravity is None else tuple(args.gravity))
+    return SolverSource()
 
 
 def synthesize(args) -> int:
@@ -138,8 +142,7 @@ def synthesize(args) -> int:
     exp = synthetic_experiment(
         p.robot, bounds=_bounds(args, p.robot), seed=args.seed,
         worst_case_noise=args.noise_mm * 1e-3, noise_sigma=0.0 if args.noise_mm == 0 else None,
-        source=args.source, gravity=args.gravity, mujoco_segment_length=args.segment_mm * 1e-3,
-        progress=say, points_source=_mujoco_rows() if args.source == "mujoco" else None)
+        source=_source(args), progress=say)
     save_measurements(exp.measurements, args.synthesize)
     say(f"wrote {args.synthesize}: {len(exp.measurements.rows)} rows, "
         f"{exp.measurements.n_points} points, sigma {exp.noise_sigma * 1e3:.3f} mm; true "

@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from solver import ActuationError, Robot, equilibria, follow, presets, rotation_sweep, solve
-from solver.calibration import (
+from calibration import (
     CalibrationError,
     ParameterBounds,
     StiffnessParameters,
@@ -34,7 +33,7 @@ from solver.calibration import (
     synthetic_experiment,
     truth_from_metadata,
 )
-from solver.measurements import (
+from calibration.measurements import (
     MeasurementError,
     PointSpec,
     check_measurements,
@@ -44,17 +43,18 @@ from solver.measurements import (
     parse_point,
     save_measurements,
 )
-from solver.registration import (
+from calibration.registration import (
     RegistrationError,
     RigidTransform,
     euler_xyz,
     register_points,
     rotation_matrix,
 )
+from solver import ActuationError, Robot, equilibria, follow, presets, rotation_sweep, solve
+from solver.units import DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-DEG = math.pi / 180.0
 
 
 @pytest.fixture(scope="module")
@@ -576,9 +576,9 @@ def test_mujoco_live_experiment(table2):
     models: recovery within the tolerance of test_mujoco_example_file and the Table 5
     ranking."""
     pytest.importorskip("mujoco")
-    from models.experiments import mujoco_synthetic_experiment
+    from calibration.mujoco_source import MujocoSource
 
-    exp = mujoco_synthetic_experiment(table2.robot, bounds=paper_bounds(), seed=5)
+    exp = synthetic_experiment(table2.robot, bounds=paper_bounds(), seed=5, source=MujocoSource())
     r = calibrate_models(exp.measurements, table2.robot, bounds=paper_bounds())
     t = r["torsion"]
     err = t.fitted.vector() - exp.parameters.vector()

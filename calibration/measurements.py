@@ -86,7 +86,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .tubes import ActuationError, Robot, validate_actuation
+from solver import ActuationError, Robot, validate_actuation
 
 __all__ = ["LENGTH_UNITS", "ANGLE_UNITS", "FORMAT", "MeasurementError", "PointSpec",
            "MeasuredPoint", "Measurement", "RegistrationPoints", "MeasurementSet",

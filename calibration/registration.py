@@ -1,6 +1,6 @@
 """Rigid point-set registration (Arun, Huang and Blostein 1987) and rotation helpers.
 
-Used by :mod:`solver.calibration` for the initial estimate of the camera <- robot base frame (paper
+Used by :mod:`calibration.fit` for the initial estimate of the camera <- robot base frame (paper
 Section 5.3: a checkerboard with corners at known positions in the robot frame, triangulated by
 the stereo cameras), and for the six nuisance parameters of that frame.
 
