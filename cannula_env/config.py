@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from solver.validation import check_number as _finite
+
 __all__ = ["EnvConfig", "Curriculum", "DR_KEYS", "DYNAMICS", "REWARD_TYPES", "INITIAL_STATES",
            "GOAL_SAMPLING", "STABILITY_TESTS"]
 
@@ -28,24 +30,6 @@ CURRICULUM_SCHEDULES = ("linear", "exponential")
 #: lighter vertices and less damping settle a 0.1 rad / 2 mm step in ~20 mj_steps instead of
 #: several hundred (the statics do not depend on them; tests/test_env_mujoco.py checks the tip).
 MUJOCO_DEFAULTS = {"vertex_mass": 1e-8, "damping": 1e-3}
-
-
-def _finite(name: str, v: Any, lo: float | None = None, hi: float | None = None,
-            lo_open: bool = False, unit: str = "") -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number{unit}, got {v!r}") from None
-    bad = not math.isfinite(x)
-    if lo is not None:
-        bad = bad or (x <= lo if lo_open else x < lo)
-    if hi is not None:
-        bad = bad or x > hi
-    if bad:
-        left = "(" if lo_open else "["
-        rng = f"{left}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
-        raise ValueError(f"{name} must be a finite number in {rng}{unit}, got {v!r}")
-    return x
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -5,16 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from solver.validation import check_integer, check_number
+
 __all__ = ["ModelOptions", "SettleOptions"]
-
-
-def _check(name: str, value: float, lo: float, hi: float = math.inf, *,
-           lo_open: bool = False) -> None:
-    v = float(value)
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
-    if not ok:
-        lo_s = f"({lo!r}" if lo_open else f"[{lo!r}"
-        raise ValueError(f"{name} must lie in {lo_s}, {hi!r}], got {value!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -71,20 +64,22 @@ class ModelOptions:
     max_exposed_length: float | None = None
 
     def __post_init__(self) -> None:
-        _check("timestep", self.timestep, 0.0, 0.1, lo_open=True)
-        _check("vertex_mass", self.vertex_mass, 0.0, 1.0, lo_open=True)
-        _check("twist_inertia", self.twist_inertia, 0.0, 1.0, lo_open=True)
-        _check("damping", self.damping, 0.0, 1.0)
-        _check("tie_gain", self.tie_gain, 0.0, 1.0)
-        _check("density", self.density, 0.0, 1e5, lo_open=True)
-        _check("eq_solref", self.eq_solref, 0.0, 1.0, lo_open=True)
+        check_number("timestep", self.timestep, 0.0, 0.1, lo_open=True, unit=" [s]")
+        check_number("vertex_mass", self.vertex_mass, 0.0, 1.0, lo_open=True, unit=" [kg]")
+        check_number("twist_inertia", self.twist_inertia, 0.0, 1.0, lo_open=True,
+                     unit=" [kg m^2]")
+        check_number("damping", self.damping, 0.0, 1.0, unit=" [s]")
+        check_number("tie_gain", self.tie_gain, 0.0, 1.0)
+        check_number("density", self.density, 0.0, 1e5, lo_open=True, unit=" [kg/m^3]")
+        check_number("eq_solref", self.eq_solref, 0.0, 1.0, lo_open=True, unit=" [s]")
         g = tuple(float(x) for x in self.gravity_vector)
         if len(g) != 3 or not all(math.isfinite(x) for x in g):
             raise ValueError(f"gravity_vector must be 3 finite numbers [m/s^2], got "
                              f"{self.gravity_vector!r}")
         object.__setattr__(self, "gravity_vector", g)
         if self.max_exposed_length is not None:
-            _check("max_exposed_length", self.max_exposed_length, 0.0, 100.0, lo_open=True)
+            check_number("max_exposed_length", self.max_exposed_length, 0.0, 100.0, lo_open=True,
+                         unit=" [m]")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,9 +108,7 @@ class SettleOptions:
     max_steps: int = 20000
 
     def __post_init__(self) -> None:
-        _check("tip_speed_tol", self.tip_speed_tol, 0.0, lo_open=True)
-        _check("residual_tol", self.residual_tol, 0.0, lo_open=True)
-        if int(self.patience) < 1 or int(self.patience) != self.patience:
-            raise ValueError(f"patience must be an integer >= 1, got {self.patience!r}")
-        if int(self.max_steps) < 1 or int(self.max_steps) != self.max_steps:
-            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+        check_number("tip_speed_tol", self.tip_speed_tol, 0.0, lo_open=True, unit=" [m/s]")
+        check_number("residual_tol", self.residual_tol, 0.0, lo_open=True, unit=" [m]")
+        check_integer("patience", self.patience, 1)
+        check_integer("max_steps", self.max_steps, 1)

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import platform
 import subprocess
@@ -42,8 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import models  # noqa: E402
 from solver import ActuationError, presets, solve, validate_actuation  # noqa: E402
+from solver.units import DEG  # noqa: E402
 
-DEG = math.pi / 180.0
 FINE = 2.5e-4  # solver step [m] for reference shapes compared along the arc
 SEED = 5  # random three_tube actuations
 N_RANDOM = 3

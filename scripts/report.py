@@ -33,8 +33,8 @@ import numpy as np  # noqa: E402
 import report_paper  # noqa: E402
 
 from solver import equilibria, follow, presets, rotation_sweep  # noqa: E402
+from solver.units import DEG  # noqa: E402
 
-DEG = np.pi / 180.0
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -14,26 +14,14 @@ import numpy as np
 
 import models
 from solver import follow, presets, solve
+from solver.units import DEG
 
-DEG = np.pi / 180.0
 FINE = model_rows.FINE  # solver step [m] for reference shapes compared along the arc
 BACKEND = "flex"  # set by report.py --backend
 
 
 def _build(robot, **kw):
     return models.build(robot, backend=BACKEND, **kw)
-
-
-def _theta_model(m, bb=None) -> float:
-    bb = bb or m.backbone()
-    s2 = float(bb.tip_s[1])
-    return float(models.base.relative_twist_at_tip(bb.s[np.isfinite(bb.twist[1])],
-                                                   bb.twist[:, np.isfinite(bb.twist[1])], s2))
-
-
-def _theta_solver(r) -> float:
-    i = r.tip_index[1]
-    return float(r.twist[1, i] - r.twist[0, i])
 
 
 _settle = model_rows.settle
@@ -74,7 +62,7 @@ def shapes_section(out: Path, preset_name: str, segments: int, quick: bool) -> d
         ref = solve(robot, rot[k], beta, guess=st.distal_angles, max_step=FINE)
         err = np.linalg.norm(bb.positions - ref.positions_at(bb.s), axis=1)
         tip = float(np.linalg.norm(bb.tip_position - ref.tip_position))
-        th = abs(_theta_model(m, bb) - _theta_solver(ref)) / DEG if robot.n >= 2 else 0.0
+        th = abs(bb.theta_tip - ref.theta_tip) / DEG if robot.n >= 2 else 0.0
         c = f"C{k}"
         P, Q = ref.positions * 1e3, bb.positions * 1e3
         ax3.plot(P[:, 0], P[:, 1], P[:, 2], "-", color=c, lw=1.2)
@@ -367,7 +355,7 @@ def snap_trace(robot, segments: int, quick: bool, renderer=None, frames: list | 
     for x in path:
         m.set_actuation([-x * DEG, 0.0])
         m.step(steps)
-        t = _theta_model(m) / DEG
+        t = m.backbone().theta_tip / DEG
         if prev is not None:  # unwrap across the twist measurement's branch cut
             while t + offset - prev > 180.0:
                 offset -= 360.0

@@ -14,14 +14,12 @@ import numpy as np
 from solver import Robot, follow, presets, rotation_sweep, solve
 from solver import closed_form as cf
 from solver.equilibria import equilibria
-
-DEG = np.pi / 180.0
+from solver.units import DEG
 
 
 def theta_tip(r) -> float:
     """Relative twist theta = psi_2 - psi_1 at the outer tube's tip [deg]."""
-    i = r.tip_index[1]
-    return float((r.twist[1, i] - r.twist[0, i]) / DEG)
+    return float(r.theta_tip / DEG)
 
 
 def _set_equal_3d(ax, pts):

@@ -29,10 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .tubes import Robot, Tube
+from .units import MM
 
 __all__ = ["Preset", "get", "NAMES", "DEFAULT", "load_file", "from_dict", "TUBE_KEYS"]
 
-MM = 1e-3
 GPA = 1e9
 
 

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .validation import check_number, check_positive
+
 Precurvature = float | Sequence[float] | Callable[[float], Sequence[float]]
 
 __all__ = ["Tube", "Robot", "validate_actuation", "ActuationError"]
@@ -31,13 +33,6 @@ __all__ = ["Tube", "Robot", "validate_actuation", "ActuationError"]
 
 class ActuationError(ValueError):
     """An actuation (rotations, translations) that the robot cannot take."""
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -83,28 +78,23 @@ class Tube:
     )
 
     def __post_init__(self) -> None:
-        od = _positive("outer_diameter", self.outer_diameter)
-        if od > 1.0:
-            raise ValueError(f"outer_diameter must lie in (0, 1] m, got {od!r}")
+        od = check_number("outer_diameter", self.outer_diameter, 0.0, 1.0, lo_open=True,
+                          unit=" [m]")
         idia = float(self.inner_diameter)
         if not math.isfinite(idia) or idia < 0.0 or idia >= od:
             raise ValueError(
                 f"inner_diameter must satisfy 0 <= inner_diameter < outer_diameter ({od!r} m), "
                 f"got {self.inner_diameter!r}"
             )
-        _positive("youngs_modulus", self.youngs_modulus)
+        check_positive("youngs_modulus", self.youngs_modulus, unit=" [Pa]")
         if (self.shear_modulus is None) == (self.poisson_ratio is None):
             raise ValueError("give exactly one of shear_modulus [Pa] and poisson_ratio")
         if self.shear_modulus is not None:
-            _positive("shear_modulus", self.shear_modulus)
+            check_positive("shear_modulus", self.shear_modulus, unit=" [Pa]")
         else:
-            nu = float(self.poisson_ratio)  # type: ignore[arg-type]
-            if not math.isfinite(nu) or not (-1.0 < nu <= 0.5):
-                raise ValueError(f"poisson_ratio must lie in (-1, 0.5], got {self.poisson_ratio!r}")
+            check_number("poisson_ratio", self.poisson_ratio, -1.0, 0.5, lo_open=True)
         for fname in ("straight_length", "curved_length"):
-            v = float(getattr(self, fname))
-            if not math.isfinite(v) or v < 0.0:
-                raise ValueError(f"{fname} must be a finite length >= 0 [m], got {v!r}")
+            check_number(fname, getattr(self, fname), 0.0, unit=" [m]")
         if self.straight_length + self.curved_length <= 0.0:
             raise ValueError("straight_length + curved_length must be > 0 [m]")
         object.__setattr__(self, "_const_u", self._constant_precurvature())

@@ -23,8 +23,8 @@ from solver.closed_form import (
     two_tube_closed_form,
 )
 from solver.tubes import Robot
+from solver.units import DEG
 
-DEG = math.pi / 180.0
 L2 = 0.14  # Table 1: curved overlap = outer tube's curved length [m]
 
 # Closed form vs numeric solver [rad]. The closed form is exact to ~1e-13 rad (brentq to machine
@@ -277,12 +277,10 @@ def test_table2_transmissions_against_numeric_solver(table2, which, theta_in_deg
         guess = cf.twists(L, i, rot)[:, 0]  # distal angles (the wire beyond is torque-free)
         num = solve(robot, rot, beta, guess=guess)
         assert num.success, num.message
-        tip = num.tip_index[1]
-        s_c = num.s[tip] - L  # start of the both-curved link in solver coordinates
+        s_c = num.s[num.tip_index[1]] - L  # start of the both-curved link in solver coordinates
         assert s_c == pytest.approx(D[0] + beta[0], abs=1e-12)
-        th_tip = num.twist[1, tip] - num.twist[0, tip]
-        assert abs(th_tip - cf.theta(L, i)) <= SOLVER_TOL
-        nodes = (num.s >= s_c - 1e-12) & (num.s <= num.s[tip] + 1e-12)
+        assert abs(num.theta_tip - cf.theta(L, i)) <= SOLVER_TOL
+        nodes = (num.s >= s_c - 1e-12) & (num.s <= num.s[num.tip_index[1]] + 1e-12)
         th_num = num.twist[1, nodes] - num.twist[0, nodes]
         assert np.max(np.abs(th_num - cf.theta(num.s[nodes] - s_c, i))) <= SOLVER_TOL
         assert num.stable == bool(cf.stable[i])
@@ -298,8 +296,7 @@ def test_eq46_printed_sign_disagrees_with_solver(table2):
     printed = two_tube_closed_form(robot, -t0, overlap_length=L, transmission_lengths=D)
     good = two_tube_closed_form(robot, t0, overlap_length=L, transmission_lengths=D)
     num = solve(robot, [-t0, 0.0], beta, guess=good.twists(L, 0, [-t0, 0.0])[:, 0])
-    tip = num.tip_index[1]
-    th_tip = num.twist[1, tip] - num.twist[0, tip]
+    th_tip = num.theta_tip
     assert abs(th_tip - good.theta(L, 0)) <= SOLVER_TOL
     assert np.min(np.abs(printed.theta_lifted - th_tip)) > 0.1
 

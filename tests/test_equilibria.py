@@ -8,13 +8,11 @@ import pytest
 from solver import presets
 from solver.continuation import follow, rotation_sweep, track
 from solver.equilibria import equilibria
-
-DEG = np.pi / 180.0
+from solver.units import DEG
 
 
 def theta_L(r):
-    i = r.tip_index[1]
-    return (r.twist[1, i] - r.twist[0, i]) / DEG
+    return r.theta_tip / DEG
 
 
 @pytest.fixture(scope="module")

@@ -39,8 +39,8 @@ from _scipy_reference import (
 )
 
 from solver import presets, solve
+from solver.units import DEG
 
-DEG = np.pi / 180.0
 TIP_TOL = 1e-6  # [m], see the module docstring
 REF_REF_TOL = 1e-8  # [m] between the two scipy methods
 METHODS = ("bvp", "shoot")

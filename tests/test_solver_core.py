@@ -5,15 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import solver
 from solver import Robot, Tube, presets, solve
-
-DEG = np.pi / 180.0
-
-
-def theta_at_outer_tip(res: solver.SolveResult) -> float:
-    i = res.tip_index[1]
-    return float(res.twist[1, i] - res.twist[0, i])
+from solver.units import DEG
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +24,7 @@ def test_table1_theta_L(table1, theta0, expected):
     res = solve(table1, [-theta0 * DEG, 0.0], guess=[0.0, 0.5 * theta0 * DEG])
     assert res.success, res.message
     assert res.stable
-    assert abs(theta_at_outer_tip(res) / DEG - expected) < 0.01
+    assert abs(res.theta_tip / DEG - expected) < 0.01
 
 
 def test_table1_three_roots_at_180(table1):
@@ -39,7 +32,7 @@ def test_table1_three_roots_at_180(table1):
     for guess in (1.4, np.pi, 4.8):
         res = solve(table1, [-np.pi, 0.0], guess=[0.0, guess])
         assert res.success
-        found[round(theta_at_outer_tip(res) / DEG, 2)] = res
+        found[round(res.theta_tip / DEG, 2)] = res
     assert sorted(found) == pytest.approx([84.07, 180.0, 275.93], abs=0.01)
     assert found[84.07].stable and found[275.93].stable and not found[180.0].stable
     # the two twisted solutions are mirror images: same energy, below the untwisted saddle
@@ -157,8 +150,7 @@ def test_transmission_model_matches_lumped_energy():
     res = solve(robot, alpha, beta, model="transmission", guess=ref.x)
     assert res.success
     # rigid curved parts: twist is constant beyond the straight parts
-    i_tip = res.tip_index[1]
-    theta_model = res.twist[1, i_tip] - res.twist[0, i_tip]
+    theta_model = res.theta_tip
     theta_ref = ref.x[1] - ref.x[0]
     # BFGS converges to ~1e-8 rad on this smooth 2-variable problem
     assert abs(theta_model - theta_ref) < 1e-6

@@ -25,8 +25,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from solver import ActuationError, Robot, Tube, solve, solve_batch
+from solver.units import MM
 
-MM = 1e-3
 EPS = 1e-12  # the solver's tolerance on the actuation rules [m]
 MARGIN = 1e-9  # violations of a rule by less than this are not judged (the solver allows 1e-12)
 # Default: a fixed, derandomised sample (fast, reproducible in CI). CANNULA_FUZZ=<n> runs n random
