@@ -1,11 +1,16 @@
-"""MuJoCo rod models of concentric-tube robots (issue #3).
+"""MuJoCo rod models of concentric-tube robots.
 
 ``models.build(robot, ...)`` generates and compiles a discretised MuJoCo model of any robot the
-solver accepts and returns a :class:`RodModel` that owns the MjModel/MjData. Backends:
+solver accepts and returns a :class:`RodModel` that owns the MjModel/MjData. Backends (one
+template, :class:`RodModel` in :mod:`models.base`):
 
 * ``"flex"`` (MuJoCo >= 4.0): one 1D flex discrete elastic rod per tube (:mod:`models.flex`).
-* ``"cable"`` (MuJoCo 3.x cable plugin): planned; :func:`build` raises
-  :class:`BackendUnavailableError` until it exists or when the installed MuJoCo lacks it.
+* ``"cable"`` (MuJoCo 3.x, the cable plugin; ``mujoco==3.17.0`` is the last release with it):
+  each tube a chain of bodies, with an exact correction of the plugin's torque frame
+  (:mod:`models.cable`, :mod:`models.cable_correction`).
+
+:func:`build` picks the backend the installed MuJoCo has and raises
+:class:`BackendUnavailableError` for the other.
 
 Layers: ``solver`` (numpy/scipy) <- ``models`` (MuJoCo) <- ``cannula_env``.
 """

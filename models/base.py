@@ -67,12 +67,18 @@ class Backbone:
 
     @property
     def theta_tip(self) -> float:
-        """theta(L) = psi_2 - psi_1 at the second tube's tip [rad] (linear along s; the outer
-        tube's tip angle of a pair, paper Fig. 3-6); NaN for a single tube."""
+        """theta(L) = psi_2 - psi_1 at the second tube's tip [rad] (the outer tube's tip angle
+        of a pair, paper Fig. 3-6): linear along s over the nodes where the second tube is
+        present, held at the last one when its tip lies inside a cell; NaN for a single tube."""
         if self.twist.shape[0] < 2:
             return float("nan")
-        psi = self.twist_at(float(self.tip_s[1]))
-        return float(psi[1] - psi[0])
+        return self.theta_at(float(self.tip_s[1]))
+
+    def theta_at(self, s: float) -> float:
+        """psi_2 - psi_1 at arc length s [m] (as :attr:`theta_tip`)."""
+        ok = np.isfinite(self.twist[1])
+        return float(np.interp(s, self.s[ok], self.twist[1, ok])
+                     - np.interp(s, self.s[ok], self.twist[0, ok]))
 
     def twist_at(self, s: float) -> NDArray[np.float64]:
         """(n,) psi_i at arc length s [m] (linear interpolation; NaN where a tube is absent)."""
@@ -139,7 +145,9 @@ def compare(backbone: Backbone, result: Any) -> Comparison:
     tube_err = np.linalg.norm(backbone.tube_tips - result.tube_tips, axis=1)
     ref_at = np.stack([np.interp(backbone.s, s_ref, pos_ref[:, k]) for k in range(3)], axis=1)
     max_pos = float(np.max(np.linalg.norm(backbone.positions - ref_at, axis=1)))
-    theta_err = abs(backbone.theta_tip - result.theta_tip) if backbone.twist.shape[0] > 1 else 0.0
+    theta_err = 0.0
+    if backbone.twist.shape[0] > 1:  # at the solver's tip node
+        theta_err = abs(backbone.theta_at(float(s_ref[result.tip_index[1]])) - result.theta_tip)
     return Comparison(tip_error=tip_err, tube_tip_errors=tube_err, max_position_error=max_pos,
                       theta_tip_error=float(theta_err))
 
@@ -215,6 +223,8 @@ class RodModel(abc.ABC):
         self._tip1 = float(robot.lengths[0])  # innermost tip arc length [m] (set_actuation)
         self._loads_applied = False
         self._tip_before: NDArray[np.float64] | None = None  # innermost tip before the last step
+        # the tip speed is a finite difference over the last step unless the backend reads it
+        self._fd_tip_speed = type(self).tip_speed is RodModel.tip_speed
 
     # ---- owned MuJoCo objects (the backends set _spec, _model, _data, _tubes) ------------
     _spec: mujoco.MjSpec
@@ -402,7 +412,7 @@ class RodModel(abc.ABC):
         n = int(nstep)
         for k in range(n):
             self._before_step()
-            if k == n - 1:
+            if k == n - 1 and self._fd_tip_speed:
                 self._tip_before = self._point(self._tip1)
             mujoco.mj_step(self.model, self.data)
             self._after_step()
@@ -467,6 +477,7 @@ class RodModel(abc.ABC):
         self._rot_corr[:] = 0.0
         self._apply_actuation(self._rotations, self._translations)
         self._initial_shape(self._rotations, self._translations)
+        self._tip_before = None
 
     # ---- per-step work ------------------------------------------------------------------
     def _before_step(self) -> None:
@@ -579,6 +590,7 @@ class RodModel(abc.ABC):
         self._tip_force, self._tip_moment = (np.array(v) for v in state["tip"])
         mujoco.mj_setState(self.model, self.data, state["mj"], int(self._STATE_SPEC))
         mujoco.mj_forward(self.model, self.data)
+        self._tip_before = None
 
     def _get_runtime(self) -> dict[str, Any]:
         """Copies of the runtime-edited model fields and backend attributes."""

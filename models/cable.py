@@ -6,11 +6,12 @@ Topology (per tube ``i``, 1-based names; N segments of length h on the grid of
 * bodies ``tube{i}_seg{k:03d}`` (k = 0..N), nested (each the child of the previous, consecutive
   ids as the plugin requires), all carrying the plugin instance ``tube{i}_cable``. The body frame's
   local x is the tangent (the plugin's twist axis), local y the solver's material x, local z its
-  material y. Midpoint layout (``../shared/README.md``): ``seg000`` is the clamp, its frame at
-  s = -h/2, centred on the exit; body k >= 1 has its frame and ball joint ``tube{i}_ball{k:03d}``
-  at s = (k - 1/2) h, spans one segment, and the last one only half a segment, ending on the grid
-  end s_max = N h. Body k's orientation is the material frame at s = k h (the tip for k = N).
-  Ball joint k carries the energy of the vertex cell [(k-1) h, k h] (stiffness (GJ, EI, EI)/h).
+  material y. Midpoint layout (models/README.md, "Cable backend"): ``seg000`` is the clamp, its
+  frame at s = -h/2, centred on the exit; body k >= 1 has its frame and ball joint
+  ``tube{i}_ball{k:03d}`` at s = (k - 1/2) h, spans one segment, and the last one only half a
+  segment, ending on the grid end s_max = N h. Body k's orientation is the material frame at
+  s = k h (the tip for k = N). Ball joint k carries the energy of the vertex cell
+  [(k-1) h, k h] (stiffness (GJ, EI, EI)/h).
 * ``seg000`` rotates about the exit axis on the hinge ``tube{i}_twist_0`` (= psi_i(0)): with
   beta_i < 0 a torsion spring GJ/(-beta_i) about alpha_i (the straight transmission, eq. 46); with
   beta_i = 0 the joint equality ``tube{i}_rot`` holds it at alpha_i.

@@ -10,7 +10,8 @@ body frames), but applies the moment tau = -K (w - w0) / l as if it were express
 body's frame: the generalised force at the ball joint is R^T tau. The exact gradient is
 J_r^{-T}(w) tau (J_r the right Jacobian of SO(3); the ball joint's velocity is the child's angular
 velocity in its own frame). The two differ at first order in |w| ~ kappa l, which for mutually
-stressed precurved tubes is a first-order twist error (``../shared/README.md``).
+stressed precurved tubes is a first-order twist error (measured: models/README.md, "Accuracy
+against the solver").
 :class:`TorqueCorrection` adds ``(J_r^{-T}(w) - R^T) tau`` to ``qfrc_passive``; then the passive
 force is the exact gradient of the plugin's own energy (checked by finite differences in the tests).
 

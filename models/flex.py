@@ -28,14 +28,12 @@ Topology (per tube ``i``, 1-based names; N segments, see :mod:`models.grid`):
   does, so it does not change the statics; stiff and nearly massless it follows the tip
   quasi-statically (Newton regime, h^2 K >> m).
 
-  Why (the "persistent oscillation" of retracted three-tube settings): the tail used to keep
-  1e-6 of the stiffness with the full vertex mass. Rayleigh damping is proportional to stiffness,
-  so that chain (up to 20 vertices and their twist joints, the twists spinning by ~0.1 rad per
-  step) was practically undamped and never came to rest; it is tied to the live rod at the tip
-  and kept pushing it (4-60 um tip wander, settle() never converged; the model went on moving
-  after a "converged" settle). Joint damping on the tail only turns the wander into a creep
-  (time constant damping / stiffness ~ 1 s); full stiffness with the full mass still swings
-  for ~150 steps after a retraction.
+  Why stiff and light: Rayleigh damping is proportional to stiffness, so a soft tail with the
+  full vertex mass (up to 20 vertices and their twist joints) is practically undamped; tied to
+  the live rod at the tip it keeps pushing it (measured with 1e-6 of the stiffness: 4-60 um tip
+  wander, settle() never converging in retracted three-tube settings). Joint damping on such a
+  tail only turns the wander into a creep (time constant damping / stiffness ~ 1 s); full
+  stiffness with the full mass still swings for ~150 steps after a retraction.
 * tip markers: mocap bodies ``tube{i}_tipmark`` with sites ``tube{i}_tip``, moved to each tube's
   tip after every :meth:`step`.
 

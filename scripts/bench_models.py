@@ -28,19 +28,14 @@ import json
 import math
 import os
 import platform
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import model_rows  # noqa: E402
-
-import models  # noqa: E402
-from solver import presets  # noqa: E402
+import models
+from solver import presets
+from workbench import model_rows
 
 COLUMNS = ("| robot | tubes | segments | us / mj_step (CPU, best of 5) | us / model.step (wall) "
            "| steps to 0.01 mm | ms to 0.01 mm | settle() steps | load |")

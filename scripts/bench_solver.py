@@ -7,7 +7,7 @@ outwards and >= 0, by rejection from the box).
 Measures
   (i)   median / p90 wall time of one ``solver.solve`` (default guess), after numba warm-up;
   (ii)  ``solver.solve_batch`` throughput [actuations/s] for B = 10,000;
-  (iii) the independent scipy implementations (tests/_scipy_reference.py): ``solve_bvp`` and
+  (iii) the independent scipy implementations (workbench/scipy_reference.py): ``solve_bvp`` and
         ``solve_ivp`` + ``root`` shooting, median per solve on a smaller sample, their tip
         agreement with the solver, and the time ratios solver / scipy;
   (iv)  tip error vs ``max_step`` (and at the default, automatic step) against a fine reference
@@ -25,22 +25,17 @@ import json
 import os
 import platform
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from solver import presets, solve, solve_batch
+from solver.batch import BATCH_STEP_CAP  # (default steps, for the labels only)
+from solver.problem import auto_step
+from workbench.scipy_reference import reference_solve, sample_translations
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
-
-from _scipy_reference import reference_solve, sample_translations  # noqa: E402
-
-from solver import presets, solve, solve_batch  # noqa: E402
-from solver.batch import BATCH_STEP_CAP  # noqa: E402  (default steps, for the labels only)
-from solver.problem import auto_step  # noqa: E402
-
 TARGET_SINGLE_S = 1e-3
 TARGET_BATCH = 10_000.0
 TIP_TARGET = 1e-6
@@ -200,7 +195,7 @@ def markdown(res) -> str:
         f"Python {m['python']}, numpy {m['numpy']}.",
         f"Load average (1/5/15 min) before: {res['load_before']}, after: {res['load_after']}. "
         + (f"Other busy processes seen: {', '.join(res['busy'])}. " if res["busy"] else "")
-        + ("**Measured under concurrent load** (the machine is shared; other sessions were "
+        + ("**Measured under concurrent load** (the machine is shared; other jobs were "
            "running)." if res["under_load"] else "No significant concurrent load observed."),
         "",
         f"Robot `three_tube`, random valid actuations with translation (seed {res['seed']}).",

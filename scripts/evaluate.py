@@ -20,14 +20,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "scripts"))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
@@ -47,7 +44,7 @@ def _spaces_env(cfg: dict, env_kwargs: dict):
 
 
 def load_policy(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
-    from train import algo_class
+    from workbench.training import algo_class
 
     path = model_path or (run / "model.zip")
     if not path.exists():
@@ -181,7 +178,7 @@ def write_video(path: Path, frames: list, fps: int = 20) -> Path:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    from train import parse_literal
+    from workbench.training import parse_literal
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder written by scripts/train.py")

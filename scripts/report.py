@@ -6,7 +6,7 @@ page, from this run), then prints a summary table.
 Usage: python scripts/report.py [--preset table1] [--out report] [--quick]
     [--cable-python .venv317/bin/python]
 
-The section "Solver vs flex vs cable" runs scripts/model_rows.py in-process for this MuJoCo's
+The section "Solver vs flex vs cable" runs workbench.model_rows in-process for this MuJoCo's
 backend and with ``--cable-python`` (a Python with mujoco==3.17.0, ``make venv317``) for the
 cable backend; without one it says so and the report still completes.
 """
@@ -17,23 +17,20 @@ import argparse
 import html
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # scripts set the GL backend, never the library
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import report_paper  # noqa: E402
 
 from solver import equilibria, follow, presets, rotation_sweep  # noqa: E402
 from solver.units import DEG  # noqa: E402
+from workbench import report_paper  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -211,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     mj_tips = None
     robot = presets.get(target).robot if isinstance(target, str) else target.robot
     if use_mj:
-        import report_mujoco
+        from workbench import report_mujoco
 
         report_mujoco.BACKEND = args.backend
 

@@ -24,9 +24,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
-import ast
 import datetime as _dt
-import json
 import os
 import platform
 import shlex
@@ -37,15 +35,14 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
 import cannula_env  # noqa: E402,F401  (registers the environments)
+from workbench.training import ALGOS, algo_class, parse_literal  # noqa: E402
 
-ALGOS = ("sac", "ppo", "td3")
 DEFAULT_ENV = "cannula_env/CannulaReachGoal-v0"
 # keys of a config entry that are not algorithm constructor arguments
 META_KEYS = ("n_timesteps", "policy", "n_envs", "vec_env", "normalize", "env_kwargs",
@@ -53,17 +50,6 @@ META_KEYS = ("n_timesteps", "policy", "n_envs", "vec_env", "normalize", "env_kwa
 
 
 # ---------------------------------------------------------------------- configuration
-def parse_literal(text: str) -> Any:
-    """A Python/JSON literal (``ast.literal_eval``; JSON true/false/null accepted)."""
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        try:
-            return json.loads(text)
-        except json.JSONDecodeError:
-            return text  # a bare string
-
-
 def parse_overrides(items: list[str]) -> dict[str, Any]:
     out = {}
     for item in items:
@@ -189,12 +175,6 @@ def wrap_normalize(venv, cfg: dict, path: Path | None = None, training: bool = T
 
 
 # ---------------------------------------------------------------------- algorithm
-def algo_class(name: str):
-    from stable_baselines3 import PPO, SAC, TD3
-
-    return {"sac": SAC, "ppo": PPO, "td3": TD3}[name]
-
-
 def algo_kwargs(cfg: dict) -> dict[str, Any]:
     kw = {k: v for k, v in cfg.items() if k not in META_KEYS and k not in (
         "config_file", "env_id", "algo")}

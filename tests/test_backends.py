@@ -342,6 +342,15 @@ def test_theta_tip_is_the_solver_convention(backend, table1):
     psi = m.psi_at_tips()
     np.testing.assert_allclose(psi - psi[0], ref.distal_angles - ref.distal_angles[0],
                                atol=TOL[backend]["table1_20_theta"])
+    # the second tube's tip inside a cell (Table 2, partial overlap): held at the last node
+    # where the tube is present, within the cell's twist change of the solver's value
+    p = presets.get("table2")
+    beta, rot = p.beta("partial"), [90 * DEG, 0.0]
+    m = build(backend, p.robot, 40, rotations=rot, translations=beta)
+    assert m.settle().converged
+    bb, ref = m.backbone(), solve(p.robot, rot, beta)
+    assert bb.tip_s[1] not in bb.s
+    assert bb.theta_tip == pytest.approx(ref.theta_tip, abs=0.1 * DEG)
 
 
 # ---- state, reset, failures ------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""Calibration and validation against measured shapes (paper Section 5, issue #6).
+"""Calibration and validation against measured shapes (paper Section 5).
 
 Registration, the stiffness-ratio invariance, file formats and their errors, and calibration on
 synthetic experiments with known truth (solver- and MuJoCo-generated).
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -55,6 +56,9 @@ from solver.units import DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
+#: the scripts run on this checkout's packages
+SCRIPT_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(
+    [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])))
 
 
 @pytest.fixture(scope="module")
@@ -520,12 +524,13 @@ def test_mujoco_example_file(table2):
 def test_script_help_and_bad_input(tmp_path):
     script = ROOT / "scripts" / "calibrate.py"
     h = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env=SCRIPT_ENV)
     assert h.returncode == 0 and "--measurements" in h.stdout and "--synthesize" in h.stdout
     bad = tmp_path / "bad.csv"
     bad.write_text(_CSV_HEAD.replace("z [mm]", "z") + "\n" + _CSV_LINE + "\n")
     r = subprocess.run([sys.executable, str(script), "--measurements", str(bad), "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120,
+                       env=SCRIPT_ENV)
     assert r.returncode == 2
     assert "column 'z' needs a length unit" in r.stderr
 
@@ -537,7 +542,7 @@ def test_script_report(tmp_path):
     out = tmp_path / "rep"
     r = subprocess.run([sys.executable, str(script), "--measurements",
                         str(EXAMPLES / "table2_synthetic.csv"), "--model", "all", "--out",
-                        str(out)], capture_output=True, text=True, timeout=900)
+                        str(out)], capture_output=True, text=True, timeout=900, env=SCRIPT_ENV)
     assert r.returncode == 0, r.stderr
     assert "evaluation" in r.stdout  # progress output
     for f in ("report.md", "report.html", "shapes.png", "tip_errors.png", "results.json"):

@@ -1,6 +1,6 @@
 """Two-tube closed form (paper eq. 30-47) and its agreement with the numeric shooting solver.
 
-Reference numbers: /work/shared/README.md ("Reference numbers", Table 1 pair) and the paper's
+Reference numbers: README.md ("Solver numerics", Table 1 pair) and the paper's
 Sections 4.2-4.3 and 5.1-5.2 (Table 2 pair, full and partial overlap).
 """
 

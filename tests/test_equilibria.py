@@ -23,7 +23,8 @@ def table1():
 def test_all_roots_at_180(table1):
     eq = equilibria(table1, [-np.pi, 0.0])
     got = sorted((round(theta_L(r), 2), r.stable) for r in eq)
-    # shared/README: 84.07 and 275.93 deg stable, the untwisted 180 deg a saddle (Fig. 3-4)
+    # README reference numbers: 84.07 and 275.93 deg stable, the untwisted 180 deg a saddle
+    # (Fig. 3-4)
     assert got == [(84.07, True), (180.0, False), (275.93, True)]
 
 
@@ -83,7 +84,7 @@ def test_follow_finds_fold_and_lands_on_other_branch(table1):
     assert len(fr.snaps) == 1
     sn = fr.snaps[0]
     fold = (sn.rotations[1] - sn.rotations[0]) / DEG
-    # shared/README: the stable branch ends at 192.29 deg (fold_tol 1e-6 rad = 6e-5 deg)
+    # README reference numbers: the stable branch ends at 192.29 deg (fold_tol 1e-6 rad = 6e-5 deg)
     assert fold == pytest.approx(192.29, abs=0.01)
     # the landing state is on the other stable branch (theta_L ~ 290 deg) and is stable
     assert 285.0 < theta_L(sn.after) < 295.0 and sn.after.stable

@@ -1,5 +1,5 @@
 """The main job (scripts/report.py --quick) writes a complete report with finite numbers; its
-"Solver vs flex vs cable" section runs the cable rows (scripts/model_rows.py) in the MuJoCo 3.17
+"Solver vs flex vs cable" section runs the cable rows (workbench.model_rows) in the MuJoCo 3.17
 venv: ``CANNULA_CABLE_PYTHON``, else ``<repo>/.venv317/bin/python`` (``make venv317``, CI)."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SIDE = "Solver vs flex vs cable"
-# tests/test_models_cable.py: Table 1 pair at N = 20, tip <= 0.3 mm and theta(L) <= 0.3 deg
+# tests/test_backends.py (cable): Table 1 pair at N = 20, tip <= 0.3 mm and theta(L) <= 0.3 deg
 CABLE_TIP_MM, CABLE_THETA_DEG = 0.3, 0.3
 
 
@@ -25,12 +25,11 @@ def _cable_python() -> str | None:
     return str(py) if py.exists() else None
 
 
-def _report_mujoco(monkeypatch):
+def _report_mujoco():
     import matplotlib
 
     matplotlib.use("Agg")
-    monkeypatch.syspath_prepend(str(ROOT / "scripts"))
-    import report_mujoco
+    from workbench import report_mujoco
 
     return report_mujoco
 
@@ -52,7 +51,8 @@ def test_quick_report(tmp_path):
                            "--out", str(out), "--cable-python", cable_py or "none"],
                           capture_output=True, text=True, timeout=900,
                           env={"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
-                               "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)})
+                               "PATH": "/usr/bin:/bin", "HOME": str(tmp_path),
+                               "PYTHONPATH": str(ROOT)})
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "report written to" in proc.stdout
     index = (out / "index.html").read_text()
@@ -69,7 +69,7 @@ def test_quick_report(tmp_path):
     assert [round(v, 2) for v in hyst["snaps_deg"]] == [192.29, 167.71]
     sec5 = secs["Paper Section 5: the three models on the Table 2 experiment inputs"]
     assert sec5["failed"] == [] and sec5["reference"] == "MuJoCo"
-    # the MuJoCo numbers of the run (issue #3 targets at 40 segments: 0.1 mm, 0.1 deg)
+    # the MuJoCo numbers of the run (targets at 40 segments: 0.1 mm, 0.1 deg)
     shapes = secs["MuJoCo (40 segments) vs solver: table1"]
     assert max(shapes["tip_error_mm"]) < 0.1 and max(shapes["theta_error_deg"]) < 0.1
     assert secs["MuJoCo convergence and cost (Table 1 pair, theta0 = 60 deg)"]["order"] > 1.5
@@ -85,15 +85,15 @@ def test_quick_report(tmp_path):
     assert "mujoco_backends.png" in index and "cable tip error [mm]" in index
 
 
-def test_cable_rows_side_by_side(tmp_path, monkeypatch):
-    """model_rows.py under the MuJoCo 3.17 Python (--quick, 20 segments): the cable rows meet
-    tests/test_models_cable.py's tolerances and the section's table has solver, flex and cable
-    columns, all filled."""
+def test_cable_rows_side_by_side(tmp_path):
+    """workbench.model_rows under the MuJoCo 3.17 Python (--quick, 20 segments): the cable rows
+    meet tests/test_backends.py's cable tolerances and the section's table has solver, flex and
+    cable columns, all filled."""
     py = _cable_python()
     if py is None:
         pytest.skip("no MuJoCo 3.17 Python for the cable backend: run `make venv317` or set "
                     "CANNULA_CABLE_PYTHON")
-    rm = _report_mujoco(monkeypatch)
+    rm = _report_mujoco()
     sec = rm.side_by_side_section(tmp_path, "table1", 20, True, py)
     cable = sec["numbers"]["cable"]
     assert "rows" in cable, cable
@@ -119,10 +119,10 @@ def test_cable_rows_side_by_side(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize("python", [None, "/bin/false"])
-def test_side_by_side_without_cable(tmp_path, monkeypatch, python):
+def test_side_by_side_without_cable(tmp_path, python):
     """No cable Python: the section says how to get one; a failing one: it says so. Either way
     the flex column is there and nothing raises."""
-    rm = _report_mujoco(monkeypatch)
+    rm = _report_mujoco()
     sec = rm.side_by_side_section(tmp_path, "table1", 20, True, python)
     assert "rows" in sec["numbers"]["flex"]
     if python is None:

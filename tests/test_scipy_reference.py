@@ -1,6 +1,6 @@
 """Cross-check of the solver against an independent scipy implementation of the same BVP.
 
-tests/_scipy_reference.py re-derives the torsion model from the paper (eq. 6, 7, 18, 23-29, 46)
+workbench/scipy_reference.py re-derives the torsion model from the paper (eq. 6, 7, 18, 23-29, 46)
 and solves it two ways -- ``scipy.integrate.solve_bvp`` on a multi-point (section-by-section)
 formulation, and forward shooting with ``solve_ivp`` (DOP853) + ``scipy.optimize.root`` on
 tau_i(0) -- without importing solver._kernels (only the Tube / Robot inputs are read).
@@ -31,15 +31,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _scipy_reference import (
+
+from solver import presets, solve
+from solver.units import DEG
+from workbench.scipy_reference import (
     reference_continuation,
     reference_solve,
     sample_translations,
     tube_constants,
 )
-
-from solver import presets, solve
-from solver.units import DEG
 
 TIP_TOL = 1e-6  # [m], see the module docstring
 REF_REF_TOL = 1e-8  # [m] between the two scipy methods

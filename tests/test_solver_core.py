@@ -15,9 +15,10 @@ def table1():
 
 
 # ---------------------------------------------------------------------------------------------
-# Table 1 reference numbers (shared/README.md). The RK4 grid (2 mm steps, 70 over the 140 mm
-# overlap, h sqrt(a) = 0.027) has a local error ~ (h sqrt a)^5 ~ 1e-8 rad, so 0.01 deg (1.7e-4
-# rad) is a loose bound on discretisation; it checks the physics (eq. 30-33) not the numerics.
+# Table 1 reference numbers (README.md, "Solver numerics"). The RK4 grid (2 mm steps, 70 over
+# the 140 mm overlap, h sqrt(a) = 0.027) has a local error ~ (h sqrt a)^5 ~ 1e-8 rad, so
+# 0.01 deg (1.7e-4 rad) is a loose bound on discretisation; it checks the physics (eq. 30-33),
+# not the numerics.
 @pytest.mark.parametrize("theta0, expected", [(60, 18.129), (120, 40.628), (170, 72.422)])
 def test_table1_theta_L(table1, theta0, expected):
     # continuation guess: the stable branch reached from theta0 = 0 has theta_L < theta0

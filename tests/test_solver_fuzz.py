@@ -349,8 +349,8 @@ def test_empty_robot():
 
 
 # ---------------------------------------------------------------------------------------------
-# found by fuzzing: see the report. A tube whose tip lies exactly at the exit is a valid actuation
-# (validate_actuation accepts beta_i + L_i = 0) but the solver fails on it.
+# A tube whose tip lies exactly at the exit is a valid actuation (validate_actuation accepts
+# beta_i + L_i = 0): the solver must solve it (a zero-length section).
 # ---------------------------------------------------------------------------------------------
 def test_outer_tip_at_exit_is_solvable():
     from solver import presets

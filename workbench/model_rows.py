@@ -17,7 +17,7 @@ Actuations: the preset at its default translations with the inner tube rotated t
 
 Usage::
 
-    PYTHONPATH=. python scripts/model_rows.py [--backend cable] [--preset table1]
+    PYTHONPATH=. python -m workbench.model_rows [--backend cable] [--preset table1]
         [--segments 20] [--quick] --out rows.json
 """
 
@@ -37,11 +37,9 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import models  # noqa: E402
-from solver import ActuationError, presets, solve, validate_actuation  # noqa: E402
-from solver.units import DEG  # noqa: E402
+import models
+from solver import ActuationError, presets, solve, validate_actuation
+from solver.units import DEG
 
 FINE = 2.5e-4  # solver step [m] for reference shapes compared along the arc
 SEED = 5  # random three_tube actuations
@@ -213,17 +211,17 @@ def rows_from_python(python: str, out: Path, backend: str, preset: str = presets
     """
     if not Path(python).exists():
         raise RowsError(f"{python} does not exist")
-    cmd = [python, str(Path(__file__).resolve()), "--backend", backend, "--preset", preset,
+    cmd = [python, "-m", "workbench.model_rows", "--backend", backend, "--preset", preset,
            "--segments", str(segments), "--out", str(out)] + (["--quick"] if quick else [])
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
     except subprocess.TimeoutExpired as exc:
-        raise RowsError(f"{python} {Path(__file__).name} timed out after {timeout_s:.0f} s"
+        raise RowsError(f"{python} -m workbench.model_rows timed out after {timeout_s:.0f} s"
                         ) from exc
     if proc.returncode != 0:
         tail = " | ".join(proc.stderr.strip().splitlines()[-3:]) or "(no stderr)"
-        raise RowsError(f"{python} {Path(__file__).name} --backend {backend} exited with "
+        raise RowsError(f"{python} -m workbench.model_rows --backend {backend} exited with "
                         f"{proc.returncode}: {tail}")
     try:
         return json.loads(out.read_text())

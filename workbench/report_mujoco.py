@@ -9,12 +9,13 @@ import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import model_rows
 import numpy as np
 
 import models
 from solver import follow, presets, solve
 from solver.units import DEG
+
+from . import model_rows
 
 FINE = model_rows.FINE  # solver step [m] for reference shapes compared along the arc
 BACKEND = "flex"  # set by report.py --backend
@@ -146,7 +147,7 @@ def telescoping_section(out: Path, segments: int, quick: bool) -> dict:
             "images": ["mujoco_telescoping.png"],
             "tables": [(["waypoint", "rotations [rad]", "translations [mm]", "tip error [mm]",
                          "% of exposed length", "converged"], rows)],
-            "text": "Issue target: tip error <= 0.25 % of the exposed length.",
+            "text": "Target: tip error <= 0.25 % of the exposed length.",
             "numbers": {"tip_error_percent": rel}}
 
 
@@ -195,7 +196,7 @@ def convergence_section(out: Path, quick: bool) -> dict:
             "tables": [(["backend", "segments", "tip error [mm]", "us per step"], rows)],
             "text": f"Backends available with this MuJoCo ({models.mujoco.__version__}): "
             f"{backends} (flex needs MuJoCo >= 4, cable 3.x). Fitted order {order:.2f} "
-            "(issue target >= 1.5). Costs measured on this machine during this run.",
+            "(target >= 1.5). Costs measured on this machine during this run.",
             "numbers": numbers}
 
 

@@ -1,0 +1,13 @@
+"""Code the scripts share (the top layer: matplotlib, stable-baselines3, imported on use).
+
+Scripts in ``scripts/`` are entry points (argument parsing, files); what more than one of them
+needs, or what tests and benchmarks use, lives here:
+
+* :mod:`workbench.training`: algorithm lookup and literal parsing for ``train.py`` and
+  ``evaluate.py``;
+* :mod:`workbench.model_rows`: the settled rod model against the solver as JSON rows (runs
+  under either MuJoCo: ``python -m workbench.model_rows``);
+* :mod:`workbench.report_paper`, :mod:`workbench.report_mujoco`: sections of the report;
+* :mod:`workbench.scipy_reference`: an independent scipy implementation of the equilibrium
+  problem, for cross-checks (tests) and the solver benchmark.
+"""

@@ -1,0 +1,30 @@
+"""Helpers shared by ``scripts/train.py`` and ``scripts/evaluate.py``."""
+
+from __future__ import annotations
+
+import ast
+import json
+from typing import Any
+
+__all__ = ["ALGOS", "algo_class", "parse_literal"]
+
+ALGOS = ("sac", "ppo", "td3")
+
+
+def parse_literal(text: str) -> Any:
+    """A Python/JSON literal (``ast.literal_eval``; JSON true/false/null accepted), else the
+    bare string. Never ``eval``."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            return text  # a bare string
+
+
+def algo_class(name: str):
+    """The stable-baselines3 class of ``name`` (one of :data:`ALGOS`)."""
+    from stable_baselines3 import PPO, SAC, TD3
+
+    return {"sac": SAC, "ppo": PPO, "td3": TD3}[name]
