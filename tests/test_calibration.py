@@ -1,4 +1,4 @@
-"""Calibration and validation against measured shapes (paper Section 5, issue #6).
+"""Calibration and validation against measured shapes (paper Section 5).
 
 Registration, the stiffness-ratio invariance, file formats and their errors, and calibration on
 synthetic experiments with known truth (solver- and MuJoCo-generated).
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,8 +17,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from solver import ActuationError, Robot, equilibria, follow, presets, rotation_sweep, solve
-from solver.calibration import (
+from calibration import (
     CalibrationError,
     ParameterBounds,
     StiffnessParameters,
@@ -34,7 +34,7 @@ from solver.calibration import (
     synthetic_experiment,
     truth_from_metadata,
 )
-from solver.measurements import (
+from calibration.measurements import (
     MeasurementError,
     PointSpec,
     check_measurements,
@@ -44,17 +44,21 @@ from solver.measurements import (
     parse_point,
     save_measurements,
 )
-from solver.registration import (
+from calibration.registration import (
     RegistrationError,
     RigidTransform,
     euler_xyz,
     register_points,
     rotation_matrix,
 )
+from solver import ActuationError, Robot, equilibria, follow, presets, rotation_sweep, solve
+from solver.units import DEG
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-DEG = math.pi / 180.0
+#: the scripts run on this checkout's packages
+SCRIPT_ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(
+    [str(ROOT)] + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else [])))
 
 
 @pytest.fixture(scope="module")
@@ -520,12 +524,13 @@ def test_mujoco_example_file(table2):
 def test_script_help_and_bad_input(tmp_path):
     script = ROOT / "scripts" / "calibrate.py"
     h = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True,
-                       timeout=120)
+                       timeout=120, env=SCRIPT_ENV)
     assert h.returncode == 0 and "--measurements" in h.stdout and "--synthesize" in h.stdout
     bad = tmp_path / "bad.csv"
     bad.write_text(_CSV_HEAD.replace("z [mm]", "z") + "\n" + _CSV_LINE + "\n")
     r = subprocess.run([sys.executable, str(script), "--measurements", str(bad), "--out",
-                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120,
+                       env=SCRIPT_ENV)
     assert r.returncode == 2
     assert "column 'z' needs a length unit" in r.stderr
 
@@ -537,7 +542,7 @@ def test_script_report(tmp_path):
     out = tmp_path / "rep"
     r = subprocess.run([sys.executable, str(script), "--measurements",
                         str(EXAMPLES / "table2_synthetic.csv"), "--model", "all", "--out",
-                        str(out)], capture_output=True, text=True, timeout=900)
+                        str(out)], capture_output=True, text=True, timeout=900, env=SCRIPT_ENV)
     assert r.returncode == 0, r.stderr
     assert "evaluation" in r.stdout  # progress output
     for f in ("report.md", "report.html", "shapes.png", "tip_errors.png", "results.json"):
@@ -576,9 +581,9 @@ def test_mujoco_live_experiment(table2):
     models: recovery within the tolerance of test_mujoco_example_file and the Table 5
     ranking."""
     pytest.importorskip("mujoco")
-    from models.experiments import mujoco_synthetic_experiment
+    from calibration.mujoco_source import MujocoSource
 
-    exp = mujoco_synthetic_experiment(table2.robot, bounds=paper_bounds(), seed=5)
+    exp = synthetic_experiment(table2.robot, bounds=paper_bounds(), seed=5, source=MujocoSource())
     r = calibrate_models(exp.measurements, table2.robot, bounds=paper_bounds())
     t = r["torsion"]
     err = t.fitted.vector() - exp.parameters.vector()

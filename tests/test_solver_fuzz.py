@@ -25,8 +25,8 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from solver import ActuationError, Robot, Tube, solve, solve_batch
+from solver.units import MM
 
-MM = 1e-3
 EPS = 1e-12  # the solver's tolerance on the actuation rules [m]
 MARGIN = 1e-9  # violations of a rule by less than this are not judged (the solver allows 1e-12)
 # The default run draws a fixed, derandomised sample (tests/conftest.py, profile "ci");
@@ -349,8 +349,8 @@ def test_empty_robot():
 
 
 # ---------------------------------------------------------------------------------------------
-# found by fuzzing: see the report. A tube whose tip lies exactly at the exit is a valid actuation
-# (validate_actuation accepts beta_i + L_i = 0) but the solver fails on it.
+# A tube whose tip lies exactly at the exit is a valid actuation (validate_actuation accepts
+# beta_i + L_i = 0): the solver must solve it (a zero-length section).
 # ---------------------------------------------------------------------------------------------
 def test_outer_tip_at_exit_is_solvable():
     from solver import presets
