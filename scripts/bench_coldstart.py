@@ -27,6 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from workbench.machine import cpu_name
+
 ROOT = Path(__file__).resolve().parents[1]
 
 FIRST_USES = {
@@ -97,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         results["install"] = scenario("install", warm=True)
     if args.scenario in ("empty", "both"):
         results["empty"] = scenario("empty", warm=False)
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "cpu": platform.processor() or
-            platform.machine(), "nproc": os.cpu_count(), "python": platform.python_version(),
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M"), "cpu": cpu_name(), "nproc": os.cpu_count(),
+            "python": platform.python_version(),
             "load_before": load, "load_after": os.getloadavg(),
             "command": "python scripts/bench_coldstart.py " + " ".join(argv or sys.argv[1:])}
     lines = ["# Cold start", "",

@@ -38,6 +38,7 @@ import numpy as np
 import models
 from solver import presets
 from workbench import model_rows
+from workbench.machine import cpu_name
 
 COLUMNS = ("| robot | tubes | segments | us / mj_step (CPU, best of 5) | us / model.step (wall) "
            "| steps to 0.01 mm | ms to 0.01 mm | settle() steps | load |")
@@ -93,20 +94,10 @@ def _bench(preset: str, which: str | None, nseg: int, backend: str,
             "load_avg_1min": os.getloadavg()[0]}
 
 
-def _cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
-
-
 def _meta(note: str) -> dict[str, object]:
     import mujoco
 
-    return {"machine": platform.platform(), "cpu": _cpu_name(), "cpus": os.cpu_count(),
+    return {"machine": platform.platform(), "cpu": cpu_name(), "cpus": os.cpu_count(),
             "python": platform.python_version(), "mujoco": mujoco.__version__,
             "date": time.strftime("%Y-%m-%d"), "note": note}
 

@@ -35,6 +35,7 @@ import numpy as np
 from solver import presets, solve, solve_batch
 from solver.batch import BATCH_STEP_CAP  # (default steps, for the labels only)
 from solver.problem import auto_step
+from workbench.machine import cpu_name
 from workbench.scipy_reference import reference_solve, sample_translations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,14 +45,7 @@ TIP_TARGET = 1e-6
 
 
 def machine() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_name()
     try:
         nproc = int(subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip())
     except (OSError, ValueError):

@@ -22,18 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from workbench.machine import cpu_name
+
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = (("make report", ["make", "report"]), ("make test", ["make", "test"]))
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"clone kept at {clone}")
         else:
             shutil.rmtree(clone.parent, ignore_errors=True)
-    meta = {"commit": head, "date": time.strftime("%Y-%m-%d %H:%M"), "cpu": _cpu(),
+    meta = {"commit": head, "date": time.strftime("%Y-%m-%d %H:%M"), "cpu": cpu_name(),
             "nproc": os.cpu_count(), "python": platform.python_version()}
     lines = ["# Quick start from a fresh clone", "",
              f"`python scripts/time_quickstart.py` at commit {head}, {meta['date']}: "

@@ -332,8 +332,8 @@ def test_limit_projection_fuzz(seed, deltas, moving):
 
 
 def test_limit_projection_round_off_move_is_no_move():
-    # Found by fuzzing: tube 2 pushed onto tube 3's base, tube 3 "moved" by -1 ulp; that ulp
-    # was reported as a limit hit.
+    # tube 2 pushed onto tube 3's base while tube 3 "moves" by -1 ulp: the ulp is round-off,
+    # neither a move nor a limit hit
     _check_limit_projection(0, [0.0, 0.046875, -2.220446049250313e-16], [False, True, True])
 
 
