@@ -5,6 +5,11 @@ Importing the package registers (``gym.make("cannula_env/<id>")``):
 * ``cannula_env/CannulaReach-v0``: Box observation (:class:`CannulaReachEnv`).
 * ``cannula_env/CannulaReachGoal-v0``: Dict observation for HER (:class:`CannulaReachGoalEnv`).
 
+``gym.make_vec(id, num_envs=N, **kwargs)`` returns the native vector env
+(:class:`cannula_env.vector.CannulaReachVectorEnv`: all N envs advance together, the solver
+dynamics in one compiled call); :class:`cannula_env.sb3.SB3VecEnv` adapts it to
+stable-baselines3.
+
 Both take the keyword arguments of :class:`EnvConfig`; ``dynamics="solver"`` uses the
 equilibrium solver with branch following, ``dynamics="mujoco"`` the MuJoCo rod model.
 """
@@ -29,12 +34,15 @@ ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0")
 
 def _register() -> None:
     entries = {
-        ENV_IDS[0]: "cannula_env.reach:CannulaReachEnv",
-        ENV_IDS[1]: "cannula_env.reach:CannulaReachGoalEnv",
+        ENV_IDS[0]: ("cannula_env.reach:CannulaReachEnv",
+                     "cannula_env.vector:CannulaReachBoxVectorEnv"),
+        ENV_IDS[1]: ("cannula_env.reach:CannulaReachGoalEnv",
+                     "cannula_env.vector:CannulaReachGoalVectorEnv"),
     }
-    for env_id, entry in entries.items():
+    for env_id, (entry, vector_entry) in entries.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry, max_episode_steps=MAX_EPISODE_STEPS)
+            gym.register(id=env_id, entry_point=entry, vector_entry_point=vector_entry,
+                         max_episode_steps=MAX_EPISODE_STEPS)
 
 
 _register()

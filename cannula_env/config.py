@@ -24,10 +24,6 @@ STABILITY_TESTS = ("det", "full")
 #: Tube parameters that domain randomisation may scale (relative half-widths).
 DR_KEYS = ("youngs_modulus", "shear_modulus", "precurvature")
 CURRICULUM_SCHEDULES = ("linear", "exponential")
-#: ``models.ModelOptions`` the environments use by default: quasi-static mass scaling with
-#: lighter vertices and less damping settle a 0.1 rad / 2 mm step in ~20 mj_steps instead of
-#: several hundred (the statics do not depend on them; tests/test_env_mujoco.py checks the tip).
-MUJOCO_DEFAULTS = {"vertex_mass": 1e-8, "damping": 1e-3}
 
 
 def _finite(name: str, v: Any, lo: float | None = None, hi: float | None = None,
@@ -107,9 +103,9 @@ class EnvConfig:
             up to ``mujoco_max_substeps`` (~5x slower; for sim-to-sim checks against the solver).
         mujoco_max_substeps : mj_step budget per env step with ``mujoco_settle`` (if the rod has
             not settled, ``info["dynamics_settled"]`` is False).
-        mujoco_options : ``models.ModelOptions`` fields; None (default): :data:`MUJOCO_DEFAULTS`
-            on the flex backend (MuJoCo 4), the backend's own defaults on the cable backend
-            (MuJoCo 3.x: its bodies need a real mass and inertia).
+        mujoco_options : ``models.ModelOptions`` fields on top of the installed backend's
+            dynamics defaults (``models.dynamics_options``: light, less damped vertices on the
+            flex backend, MuJoCo 4; the backend's own masses on the cable backend, MuJoCo 3.x).
         solver_max_step : solver integration step [m] (solver dynamics and goal sampling);
             None (default): the solver's default for the robot (``solver.problem.auto_step``,
             ~1e-8 m tip error); 0.01 m stays within 1 um of it and is faster.

@@ -15,14 +15,21 @@ from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
 from .actuation import ActuationLimits
-from .config import MUJOCO_DEFAULTS, EnvConfig
-from .dynamics import Dynamics, DynamicsError, make_dynamics
+from .config import EnvConfig
+from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .goals import sample_goal
 from .robots import load_robot, randomize_robot
 
 __all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
 
 _GOAL_INDEPENDENT_TERMS = ("reward_ctrl", "reward_snap", "reward_limit")
+
+
+def distance(x: NDArray, y: NDArray) -> NDArray:
+    """|x - y| over the last axis, with the same rounding for one point and for a batch (the
+    vector envs' rewards equal the single envs' bit for bit)."""
+    d = x - y
+    return np.sqrt(np.sum(d * d, axis=-1))
 
 
 class CannulaReachBase(gym.Env):
@@ -58,20 +65,10 @@ class CannulaReachBase(gym.Env):
             if bad:
                 raise ValueError("initial_rotations/initial_translations break the actuation "
                                  "limits: " + "; ".join(bad))
-        options: dict[str, Any]
-        if cfg.dynamics == "solver":
-            options = {"max_step": cfg.solver_max_step, "tol": cfg.solver_tolerance,
-                       "stability": cfg.solver_stability}
-        else:
-            options = {"segments_per_tube": cfg.segments_per_tube,
-                       "max_exposed_length": float(self.limits.trans_high[0]
-                                                   + self.robot.lengths[0]),
-                       "substeps": cfg.mujoco_substeps,
-                       "settle": cfg.mujoco_settle,
-                       "max_substeps": cfg.mujoco_max_substeps,
-                       "model_options": _mujoco_options(cfg.mujoco_options),
-                       "build_translations": self.robot_spec.beta()}
-        self.dynamics: Dynamics = make_dynamics(cfg.dynamics, **options)
+        options = dynamics_options(
+            cfg, max_exposed_length=float(self.limits.trans_high[0] + self.robot.lengths[0]),
+            build_translations=self.robot_spec.beta())
+        self.dynamics: Dynamics = make_dynamics(cfg.dynamics, options)
         self._curriculum = cfg.curriculum
         self._curriculum_step = 0
         self._tolerance = (cfg.goal_tolerance if self._curriculum is None
@@ -132,13 +129,12 @@ class CannulaReachBase(gym.Env):
                  ) -> tuple[float, dict[str, float]]:
         cfg = self.config
         achieved, desired = self._reward_points()
-        d = np.linalg.norm(np.asarray(achieved, np.float64) - np.asarray(desired, np.float64),
-                           axis=-1)
+        d = distance(np.asarray(achieved, np.float64), np.asarray(desired, np.float64))
         dist, succ = self._goal_terms(d)
         terms = {
             "reward_dist": float(dist),
             "reward_success": float(succ),
-            "reward_ctrl": -cfg.reward_ctrl_weight * float(np.dot(action, action)),
+            "reward_ctrl": -cfg.reward_ctrl_weight * float(np.sum(action * action)),
             "reward_snap": -cfg.snap_penalty * snaps,
             "reward_limit": -cfg.limit_penalty * float(limited),
         }
@@ -177,8 +173,8 @@ class CannulaReachBase(gym.Env):
     # ------------------------------------------------------------------ info
     def _info(self, tip_meas: NDArray) -> dict[str, Any]:
         true_tip = self.dynamics.tip_position
-        err = float(np.linalg.norm(true_tip - self._goal))
-        d = float(np.linalg.norm(tip_meas - self._goal))
+        err = float(distance(true_tip, self._goal))
+        d = float(distance(tip_meas, self._goal))
         return {
             "is_success": bool(d <= self._tolerance),
             "tip_error": err,
@@ -524,24 +520,12 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         """
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
-        d = np.linalg.norm(ag - dg, axis=-1)
+        d = distance(ag, dg)
         dist, succ = self._goal_terms(d)
         reward = dist + succ + _info_terms(info, d.shape)
         if reward.ndim == 0:
             return float(reward)
         return reward
-
-
-def _mujoco_options(options: dict | None) -> dict:
-    """The rod model options: the given ones, else the env's defaults for the installed backend
-    (quasi-static mass scaling on flex rods; the cable plugin's bodies keep their own)."""
-    if options is not None:
-        return dict(options)
-    try:
-        import models
-    except ImportError:  # pragma: no cover - MujocoDynamics reports it
-        return {}
-    return dict(MUJOCO_DEFAULTS) if models.default_backend() == "flex" else {}
 
 
 def _info_terms(info: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:

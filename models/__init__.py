@@ -29,7 +29,8 @@ __all__ = ["build", "BACKENDS", "available_backends", "default_backend",
            "BackendUnavailableError",
            "DiscretisationError", "RodModel", "Backbone", "SettleResult", "Comparison",
            "compare", "ModelOptions", "SettleOptions", "ModelInstabilityError",
-           "ActuationError", "Grid", "sections", "MIN_SEGMENTS"]
+           "ActuationError", "Grid", "sections", "MIN_SEGMENTS", "DYNAMICS_OPTIONS",
+           "dynamics_options"]
 
 BACKENDS = ("flex", "cable")
 
@@ -84,6 +85,24 @@ def default_backend() -> str:
             f"MuJoCo {mujoco.__version__} has no usable rod backend: flex rods need MuJoCo >= "
             "4.0, the cable plugin MuJoCo 3.x (mujoco==3.17.0 is the last release with it)")
     return have[0]
+
+
+#: ``ModelOptions`` fields per backend for a rod driven as a fast-relaxing dynamic system (the
+#: environments' MuJoCo dynamics): on flex rods, quasi-static mass scaling with lighter vertices
+#: and less damping settles a 0.1 rad / 2 mm step in ~20 mj_steps instead of several hundred (the
+#: statics do not depend on them); the cable plugin's bodies keep the backend's own mass and
+#: inertia.
+DYNAMICS_OPTIONS: dict[str, dict[str, float]] = {"flex": {"vertex_mass": 1e-8, "damping": 1e-3},
+                                                 "cable": {}}
+
+
+def dynamics_options(backend: str | None = None, **overrides) -> ModelOptions:
+    """``ModelOptions`` for driving a rod of ``backend`` (default :func:`default_backend`) as a
+    dynamic system: :data:`DYNAMICS_OPTIONS` with ``overrides`` (ModelOptions fields) on top."""
+    name = default_backend() if backend is None else backend
+    if name not in DYNAMICS_OPTIONS:
+        raise BackendUnavailableError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return ModelOptions(**{**DYNAMICS_OPTIONS[name], **overrides})
 
 
 def build(robot: Robot, *, segments_per_tube: int | None = None,

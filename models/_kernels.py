@@ -1,4 +1,4 @@
-"""Compiled inner loops of the rod model's per-step bookkeeping (numba, via ``solver._jit``).
+"""Compiled inner loops of the rod model's per-step bookkeeping (numba, via ``solver.jit``).
 
 The environment calls ``set_actuation`` and reads the tube twists every step; in numpy these
 short sequential loops (parallel transport along ~20 edges, the rest polygon) cost milliseconds
@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from solver._jit import njit
+from solver.jit import njit
 
 __all__ = ["cell_fields_constant_kernel", "rest_polygon_kernel", "tube_twist_kernel"]
 

@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from solver._jit import HAVE_NUMBA, njit
+from solver.jit import HAVE_NUMBA, njit
 
 __all__ = ["TorqueCorrection", "register", "installed", "registered_count",
            "quat_mul", "quat_conj", "quat_log", "quat_exp", "rotate", "chain_energy"]

@@ -455,19 +455,19 @@ def test_dynamics_failure_truncates_with_reason_and_no_nan():
 
 
 def test_solver_failure_is_reported(monkeypatch):
-    import cannula_env.dynamics as D
+    import solver.tracker as T
 
     env = make()
     env.reset(seed=0)
 
     def no_fast_path(*args, **kw):
-        return (D.F.STEP_NOT_CONVERGED,) + (None,) * 8
+        return (T.FAST_NOT_CONVERGED,) + (None,) * 6
 
     def lost(*args, **kw):
         raise RuntimeError("branch ended and no stable equilibrium was found to land on")
 
-    monkeypatch.setattr(D.F, "step_const", no_fast_path)
-    monkeypatch.setattr(D, "track", lost)
+    monkeypatch.setattr(T, "step_const", no_fast_path)
+    monkeypatch.setattr(T, "track", lost)
     _, r, term, trunc, info = env.step(np.zeros(6, np.float32))
     assert trunc and not term and "no stable equilibrium" in info["truncation_reason"]
     assert np.isfinite(r)

@@ -91,13 +91,13 @@ def test_reset_places_a_stable_state_and_polylines_match_the_tubes():
 
 
 def test_reset_without_stable_state_raises(monkeypatch):
-    import cannula_env.dynamics as D
+    import solver.tracker as T
 
     class Unstable:
         success, stable, distal_angles = True, False, np.zeros(3)
 
-    monkeypatch.setattr(D, "solve", lambda *a, **k: Unstable())
-    monkeypatch.setattr(D, "equilibria", lambda *a, **k: [])
+    monkeypatch.setattr(T, "solve", lambda *a, **k: Unstable())
+    monkeypatch.setattr(T, "equilibria", lambda *a, **k: [])
     p = presets.get("three_tube")
     with pytest.raises(DynamicsError, match="no stable equilibrium"):
         SolverDynamics().reset(p.robot, np.zeros(3), p.beta())

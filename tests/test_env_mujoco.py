@@ -229,4 +229,4 @@ def test_no_snaps_on_the_snap_free_three_tube_preset():
         for _ in range(100):
             _, _, _, _, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
             assert info["dynamics_ok"] and not info["snapped"], info
-    assert env.unwrapped.dynamics.stats["shadow_resyncs"] == 0
+    assert env.unwrapped.dynamics.snap_detector.resyncs == 0

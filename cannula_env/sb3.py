@@ -1,0 +1,116 @@
+"""stable-baselines3 adapter of the native vector envs (:mod:`cannula_env.vector`).
+
+:class:`SB3VecEnv` is an SB3 ``VecEnv`` over one :class:`CannulaReachVectorEnv` (created in
+``SameStep`` autoreset mode, SB3's convention: a finished env is reset within the step and its
+last observation is ``info["terminal_observation"]``). It works with SB3's ``VecNormalize``,
+``VecMonitor`` and ``HerReplayBuffer`` (``env_method("compute_reward", ...)`` is the env's
+vectorised reward). stable-baselines3 is imported only here.
+
+    venv = VecMonitor(SB3VecEnv.make("cannula_env/CannulaReachGoal-v0", 64, dynamics="solver"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+
+from .vector import CannulaReachVectorEnv
+
+__all__ = ["SB3VecEnv", "INFO_KEYS"]
+
+#: Per-env info entries passed to SB3 (the goal-independent reward terms are what
+#: ``compute_reward`` reads back when HER relabels).
+INFO_KEYS = ("is_success", "tip_error", "reward_ctrl", "reward_snap", "reward_limit", "snaps",
+             "dynamics_ok")
+
+
+class SB3VecEnv(VecEnv):
+    """SB3 ``VecEnv`` over a native vector env.
+
+    Parameters
+    ----------
+    venv : CannulaReachVectorEnv
+        In ``AutoresetMode.SAME_STEP``.
+    """
+
+    def __init__(self, venv: CannulaReachVectorEnv):
+        if venv.metadata["autoreset_mode"] != AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnv needs a vector env with autoreset_mode='SameStep'")
+        self.venv = venv
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions: np.ndarray | None = None
+
+    @classmethod
+    def make(cls, env_id: str, num_envs: int, **kwargs: Any) -> SB3VecEnv:
+        """``gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
+        autoreset_mode="SameStep", **kwargs)`` wrapped."""
+        venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                            autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        return cls(venv.unwrapped)  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self):
+        seeds = self._seeds
+        seed: list[int | None] | None = None if all(s is None for s in seeds) else list(seeds)
+        opts = self._options[0] if self._options and self._options[0] else None
+        obs, _ = self.venv.reset(seed=seed, options=opts)
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        dones = terminated | truncated
+        N = self.num_envs
+        cols = {k: info[k] for k in INFO_KEYS}
+        infos: list[dict[str, Any]] = [{k: v[i].item() for k, v in cols.items()}
+                                       for i in range(N)]
+        if np.any(dones):
+            final = info["final_obs"]
+            for i in np.flatnonzero(dones):
+                infos[i]["terminal_observation"] = final[i]
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        return obs, reward.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    # ------------------------------------------------------------------ env access
+    def _targets(self, indices) -> Sequence[int]:
+        return list(self._get_indices(indices))
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "tolerance":
+            return [float(self.venv.tolerances[i]) for i in self._targets(indices)]
+        return [getattr(self.venv.env(i), attr_name) for i in self._targets(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        for i in self._targets(indices):
+            setattr(self.venv.env(i), attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs
+                   ) -> list[Any]:
+        rows = self._targets(indices)
+        if method_name == "compute_reward":  # the same for every env (shared config)
+            r = self.venv.compute_reward(*method_args, **method_kwargs)
+            return [r for _ in rows]
+        if method_name == "set_curriculum_step" and len(rows) == self.num_envs:
+            self.venv.set_curriculum_step(*method_args, **method_kwargs)
+            return [None] * len(rows)
+        return [getattr(self.venv.env(i), method_name)(*method_args, **method_kwargs)
+                for i in rows]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._targets(indices)]
+
+    def get_images(self):
+        frames = self.venv.render()
+        return list(frames) if frames is not None else [None] * self.num_envs
