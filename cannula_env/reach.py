@@ -522,7 +522,11 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         dg = np.asarray(desired_goal, dtype=np.float64)
         d = distance(ag, dg)
         dist, succ = self._goal_terms(d)
-        reward = dist + succ + _info_terms(info, d.shape)
+        cfg = self.config
+        if cfg.reward_ctrl_weight or cfg.snap_penalty or cfg.limit_penalty:
+            reward = dist + succ + _info_terms(info, d.shape)
+        else:  # every goal-independent term is zero: no need to read the infos (HER batches)
+            reward = dist + succ + np.zeros(d.shape)
         if reward.ndim == 0:
             return float(reward)
         return reward

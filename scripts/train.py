@@ -148,14 +148,26 @@ def make_env_fn(env_id: str, env_kwargs: dict, max_steps: int, monitor_dir: Path
 
 
 def make_vec_env(cfg: dict, seed: int, monitor_dir: Path | None, n_envs: int | None = None,
-                 env_kwargs: dict | None = None):
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+                 env_kwargs: dict | None = None, kind: str | None = None):
+    """SB3 vector env: ``native`` (cannula_env's batched vector env: one compiled step for all
+    envs, cannula_env.sb3), ``dummy`` or ``subproc`` (single envs)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     n = int(n_envs or cfg["n_envs"])
     kw = cfg["env_kwargs"] if env_kwargs is None else env_kwargs
+    kind = kind or cfg.get("vec_env", "dummy")
+    if kind == "native":
+        from cannula_env.sb3 import SB3VecEnv
+
+        venv = SB3VecEnv.make(cfg["env_id"], n, max_episode_steps=int(cfg["max_episode_steps"]),
+                              **kw)
+        venv = VecMonitor(venv, None if monitor_dir is None else str(monitor_dir / "native"),
+                          info_keywords=("is_success", "tip_error"))
+        venv.seed(seed)
+        return venv
     fns = [make_env_fn(cfg["env_id"], kw, int(cfg["max_episode_steps"]), monitor_dir, i, seed)
            for i in range(n)]
-    if cfg.get("vec_env") == "subproc" and n > 1:
+    if kind == "subproc" and n > 1:
         venv = SubprocVecEnv(fns, start_method="spawn")
     else:
         venv = DummyVecEnv(fns)
@@ -286,7 +298,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-n", "--total-timesteps", type=int, help="override n_timesteps")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-envs", type=int)
-    ap.add_argument("--vec-env", choices=("dummy", "subproc"))
+    ap.add_argument("--vec-env", choices=("dummy", "subproc", "native"),
+                    help="native: cannula_env's batched vector env (all envs in one compiled "
+                    "step); dummy/subproc: SB3's over single envs")
     ap.add_argument("--log-folder", default="runs")
     ap.add_argument("--run-name", help="run folder name (default algo_env_sSEED_time)")
     ap.add_argument("--resume", help="run folder to continue from its latest checkpoint")
@@ -350,7 +364,8 @@ def main(argv: list[str] | None = None) -> Path:
         ekw.pop("tolerance_curriculum", None)
         if args.eval_env_kwargs:
             ekw.update(parse_literal(args.eval_env_kwargs))
-        eval_env = make_vec_env(cfg, 10_000 + args.seed, None, n_envs=1, env_kwargs=ekw)
+        eval_env = make_vec_env(cfg, 10_000 + args.seed, None, n_envs=1, env_kwargs=ekw,
+                                kind="dummy")
         eval_env = wrap_normalize(eval_env, cfg, training=False)
 
     algo = algo_class(cfg["algo"])

@@ -76,12 +76,24 @@ def test_ppo_on_the_box_env(tmp_path):
 
 
 def test_bench_env_writes_results(tmp_path):
-    out = tmp_path / "bench.json"
     rows = bench_env.main(["--robots", "three_tube", "--dynamics", "solver", "--steps", "200",
-                           "--episode-steps", "50", "--out", str(out)])
-    assert rows[0]["steps_per_s"] > 0 and rows[0]["resets"] == 4
-    assert json.loads(out.read_text())["results"][0]["tubes"] == 3
-    assert "env steps/s" in out.with_suffix(".md").read_text()
+                           "--episode-steps", "50", "--num-envs", "4", "--vector-steps", "60",
+                           "--out", str(tmp_path)])
+    single, vector = rows
+    assert single["steps_per_s"] > 0 and single["resets"] == 4
+    assert vector["kind"] == "vector" and vector["steps"] == 240 and vector["load_1min"] >= 0
+    assert json.loads((tmp_path / "env.json").read_text())["results"][0]["tubes"] == 3
+    assert "ratio to single" in (tmp_path / "env.md").read_text()
+
+
+def test_train_on_native_vector_envs(tmp_path):
+    run = train.main(["-n", "400", "--n-envs", "4", "--vec-env", "native", "--log-folder",
+                      str(tmp_path), "--run-name", "native", "--checkpoint-freq", "0",
+                      "--eval-freq", "0", "--verbose", "0", "--hyperparams", "max_episode_steps=25",
+                      "learning_starts=120", "batch_size=32", "buffer_size=2000",
+                      "policy_kwargs={'net_arch': [32, 32]}"])
+    assert (run / "model.zip").exists()
+    assert (run / "monitor" / "native.monitor.csv").exists()
 
 
 def test_checkpoint_uses_its_own_observation_statistics(tmp_path):
