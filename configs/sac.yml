@@ -3,19 +3,23 @@
 # tolerance_curriculum "steps" count each env instance's own steps.
 
 cannula_env/CannulaReachGoal-v0:
-  # the 2-hour run of cannula_env/README.md ("Results"): ~250k steps on the 2-core machine.
+  # Fast learner (benchmarks/learner.md): 16 native vector envs (one compiled solver step for
+  # all), one SAC update per 4 env steps (train_freq 1 vector step, gradient_steps 4), HER.
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
-  n_timesteps: 250000
+  # The curriculum's steps count each env's own steps: 10k per env = 160k in all.
+  n_timesteps: 400000
   policy: MultiInputPolicy
-  n_envs: 1
+  n_envs: 16
+  vec_env: native
+  backend: sb3
   normalize: {norm_obs: true, norm_reward: false}
   max_episode_steps: 100
   env_kwargs:
     dynamics: solver
     reward_type: dense
     reward_success_bonus: 1.0
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 10000, schedule: exponential}
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 0.001
@@ -23,9 +27,9 @@ cannula_env/CannulaReachGoal-v0:
   batch_size: 256
   gamma: 0.95
   tau: 0.05
-  learning_starts: 1000
+  learning_starts: 4000
   train_freq: 1
-  gradient_steps: 1
+  gradient_steps: 4
   policy_kwargs: {net_arch: [256, 256]}
 
 cannula_env/CannulaReach-v0:

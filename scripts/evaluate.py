@@ -55,8 +55,9 @@ def load_policy(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None 
         path = best if best.exists() else path
     # HER needs an env to load; a one-transition buffer avoids allocating the training one
     custom = {"buffer_size": 1} if cfg["algo"] != "ppo" else None
-    model = algo_class(cfg["algo"]).load(str(path), env=_spaces_env(cfg, env_kwargs),
-                                         device="cpu", custom_objects=custom)
+    algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))
+    model = algo.load(str(path), env=_spaces_env(cfg, env_kwargs), device="cpu",
+                      custom_objects=custom)
     return model, path
 
 

@@ -36,6 +36,10 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# numba's OpenMP threading layer shares libgomp with torch: after the vector env's parallel
+# step its worker threads slowed every SAC update ~8x (50 -> 420 ms CPU, benchmarks/learner.md);
+# numba's own workqueue layer does not interfere
+os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -49,7 +53,7 @@ ALGOS = ("sac", "ppo", "td3")
 DEFAULT_ENV = "cannula_env/CannulaReachGoal-v0"
 # keys of a config entry that are not algorithm constructor arguments
 META_KEYS = ("n_timesteps", "policy", "n_envs", "vec_env", "normalize", "env_kwargs",
-             "max_episode_steps")
+             "max_episode_steps", "backend")
 
 
 # ---------------------------------------------------------------------- configuration
@@ -201,10 +205,56 @@ def wrap_normalize(venv, cfg: dict, path: Path | None = None, training: bool = T
 
 
 # ---------------------------------------------------------------------- algorithm
-def algo_class(name: str):
+def algo_class(name: str, backend: str = "sb3"):
+    """The algorithm class: stable-baselines3's (torch) or sbx's (JAX; ``pip install sbx-rl``,
+    the ``jax`` extra), which take the same arguments, HER included."""
+    if backend == "sbx":
+        try:
+            import sbx
+        except ImportError as exc:
+            raise SystemExit(f"--backend sbx needs the sbx-rl package (JAX): {exc}") from exc
+        if name not in ("sac", "ppo", "td3"):
+            raise SystemExit(f"sbx has no {name!r}")
+        return {"sac": sbx.SAC, "ppo": sbx.PPO, "td3": sbx.TD3}[name]
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"sac": SAC, "ppo": PPO, "td3": TD3}[name]
+
+
+#: Where a training step's wall time goes: (label, function whose cumulative time it is).
+PROFILE_PARTS = (
+    ("learn (all)", "off_policy_algorithm.py", "learn"),
+    ("gradient updates (train)", None, "train"),
+    ("  HER / replay sampling", "her_replay_buffer.py", "sample"),
+    ("  relabelled rewards (compute_reward)", "reach.py", "compute_reward"),
+    ("collect rollouts", "off_policy_algorithm.py", "collect_rollouts"),
+    ("  env step (vec env)", "base_vec_env.py", "step"),
+    ("  action selection", "off_policy_algorithm.py", "_sample_action"),
+    ("  replay buffer add", "her_replay_buffer.py", "add"),
+    ("  callbacks", "callbacks.py", "on_step"),
+)
+
+
+def profile_split(stats_path: Path) -> list[tuple[str, float]]:
+    """Cumulative seconds of each :data:`PROFILE_PARTS` entry in a cProfile dump (the
+    algorithm's ``train`` is matched in sac.py / td3.py of either backend)."""
+    import pstats
+
+    stats = pstats.Stats(str(stats_path)).stats  # type: ignore[attr-defined]
+    out = []
+    for label, file, fn in PROFILE_PARTS:
+        total = 0.0
+        for (f, _line, name), (_cc, _nc, _tt, ct, _callers) in stats.items():
+            if name != fn:
+                continue
+            if file is None:
+                if not (f.endswith("sac.py") or f.endswith("td3.py")):
+                    continue
+            elif not f.endswith(file):
+                continue
+            total = max(total, ct)  # nested calls of one function: the outermost
+        out.append((label, total))
+    return out
 
 
 def algo_kwargs(cfg: dict) -> dict[str, Any]:
@@ -313,6 +363,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
     ap.add_argument("--progress-bar", action="store_true")
     ap.add_argument("--verbose", type=int, default=1)
+    ap.add_argument("--backend", choices=("sb3", "sbx"), default=None,
+                    help="stable-baselines3 (torch) or sbx (JAX, optional: pip install sbx-rl); "
+                    "default: the config's backend, else sb3")
+    ap.add_argument("--profile", action="store_true",
+                    help="run learn() under cProfile: profile.prof and profile.md (split of the "
+                    "wall time: updates, HER sampling, env steps, ...) in the run folder")
     return ap
 
 
@@ -342,6 +398,7 @@ def main(argv: list[str] | None = None) -> Path:
     else:
         cfg = resolve_config(args)
         cfg["env_id"], cfg["algo"] = args.env, args.algo
+        cfg["backend"] = args.backend or cfg.get("backend", "sb3")
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{args.algo}_{args.env.split('/')[-1]}_s{args.seed}_{stamp}"
         run = Path(args.log_folder) / name
@@ -368,7 +425,7 @@ def main(argv: list[str] | None = None) -> Path:
                                 kind="dummy")
         eval_env = wrap_normalize(eval_env, cfg, training=False)
 
-    algo = algo_class(cfg["algo"])
+    algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))
     if args.resume:
         vn_path = ckpt.with_name(f"model_vecnormalize_{resume_steps}_steps.pkl")
         venv = wrap_normalize(venv, cfg, vn_path if vn_path.exists() else None)
@@ -389,8 +446,27 @@ def main(argv: list[str] | None = None) -> Path:
         eval_env.obs_rms = venv.obs_rms  # EvalCallback syncs it during training too
     callbacks = make_callbacks(run, cfg, args, eval_env)
     remaining = max(0, int(cfg["n_timesteps"]) - resume_steps)
-    model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not args.resume,
-                progress_bar=args.progress_bar)
+    learn = dict(total_timesteps=remaining, callback=callbacks,
+                 reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
+    if args.profile:
+        import cProfile
+        import time
+
+        prof = cProfile.Profile()
+        t0 = time.perf_counter()
+        prof.runcall(model.learn, **learn)
+        wall = time.perf_counter() - t0
+        prof.dump_stats(str(run / "profile.prof"))
+        rows = profile_split(run / "profile.prof")
+        lines = [f"# Wall-time split of learn() ({model.num_timesteps} steps, {wall:.1f} s, "
+                 f"{model.num_timesteps / wall:.1f} steps/s; load {os.getloadavg()[0]:.2f})", "",
+                 "| part | s | % of learn |", "|---|---|---|"]
+        total = rows[0][1] or 1.0
+        lines += [f"| {k} | {v:.1f} | {100 * v / total:.0f} |" for k, v in rows]
+        (run / "profile.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+    else:
+        model.learn(**learn)
     model.save(str(run / "model.zip"))
     if hasattr(venv, "obs_rms"):
         venv.save(str(run / "vecnormalize.pkl"))
