@@ -382,7 +382,7 @@ class BranchTracker:
         self._p = _Params(robot, self.options)
         self._code = model_code(self.options.model)
         self._full = self.options.stability == "full"
-        self._phi: NDArray[np.float64] | None = None
+        self._phi: NDArray[np.float64] = np.zeros(0)  # not started
 
     @property
     def robot(self) -> Robot:
@@ -405,17 +405,17 @@ class BranchTracker:
         """
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
-        tip = self.tip_position if self._phi is not None else np.full(3, np.nan)
+        tip = self.tip_position if self.started else np.full(3, np.nan)
         if guess is None:
             o = self.options
             res = solve(self.robot, a, b, model=o.model, max_step=self.max_step, tol=o.tol)
             if not (res.success and res.stable):
-                stable = [e for e in equilibria(self.robot, a, b, model=o.model,
+                minima = [e for e in equilibria(self.robot, a, b, model=o.model,
                                                 max_step=self.max_step) if e.stable]
-                if not stable:
+                if not minima:
                     return _lost(f"no stable equilibrium at rotations {a.tolist()} rad, "
                                  f"translations {b.tolist()} m", tip)
-                res = stable[0]
+                res = minima[0]
             phi0, check = res.distal_angles, False
         else:
             phi0, check = np.asarray(guess, float), True
@@ -451,7 +451,7 @@ class BranchTracker:
     # ------------------------------------------------------------------ stepping
     def step(self, rotations: ArrayLike, translations: ArrayLike) -> TrackStep:
         """Move to a new (valid) actuation along the followed branch (snapping at folds)."""
-        if self._phi is None:
+        if not self.started:
             raise RuntimeError("call start() before step()")
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
@@ -490,7 +490,7 @@ class BranchTracker:
     # ------------------------------------------------------------------ state
     @property
     def started(self) -> bool:
-        return self._phi is not None
+        return self._phi.size > 0
 
     @property
     def tip_position(self) -> NDArray[np.float64]:
@@ -600,18 +600,22 @@ class BatchTracker:
 
     def _pull(self, row: int) -> None:
         """Copy a row tracker's state into the batch arrays."""
-        tr = self._trackers[row]
+        tr = self.tracker_raw(row)
         phi, Jg, off, a, b = tr._export()
         self.phi[row], self.off[row], self.a[row], self.b[row] = phi, off, a, b
         self.Jg[row] = Jg
         self.tips[row] = tr.tip_position
         self._fresh[row] = True
 
-    def tracker(self, row: int) -> BranchTracker:
-        """The row's tracker, brought up to date (its backbone recomputed when stale)."""
+    def tracker_raw(self, row: int) -> BranchTracker:
         tr = self._trackers[row]
         if tr is None:
             raise RuntimeError(f"row {row} has not been started")
+        return tr
+
+    def tracker(self, row: int) -> BranchTracker:
+        """The row's tracker, brought up to date (its backbone recomputed when stale)."""
+        tr = self.tracker_raw(row)
         if not self._fresh[row]:
             tr._adopt(self.phi[row], self.Jg[row], self.off[row], self.a[row], self.b[row])
             self._fresh[row] = True
@@ -644,7 +648,7 @@ class BatchTracker:
         energy = np.zeros(self.count)
         messages = [""] * self.count
         events: dict[int, tuple[SnapEvent, ...]] = {}
-        for row in np.flatnonzero(act & ~ok_rows):
+        for row in (int(r) for r in np.flatnonzero(act & ~ok_rows)):
             tr = self.tracker(row)
             out = tr.track_to(A[row], Bt[row], int(codes[row]))
             messages[row] = out.message
@@ -654,7 +658,7 @@ class BatchTracker:
                 snaps[row] = len(out.snaps)
                 energy[row] = out.energy_released
                 if out.snaps:
-                    events[int(row)] = out.snaps
+                    events[row] = out.snaps
             else:
                 success[row] = False
                 status[row] = STATUS_LOST
