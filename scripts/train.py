@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import os
 import platform
 import shlex
 import shutil
@@ -33,6 +34,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+# numba's OpenMP threading layer shares libgomp with torch: after the vector env's parallel
+# step its worker threads slowed every SAC update ~8x (50 -> 420 ms CPU, benchmarks/learner.md);
+# numba's own workqueue layer does not interfere
+os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
 ROOT = Path(__file__).resolve().parents[1]
 
 import gymnasium as gym  # noqa: E402
@@ -45,7 +50,7 @@ from workbench.training import ALGOS, algo_class, parse_literal  # noqa: E402
 DEFAULT_ENV = "cannula_env/CannulaReachGoal-v0"
 # keys of a config entry that are not algorithm constructor arguments
 META_KEYS = ("n_timesteps", "policy", "n_envs", "vec_env", "normalize", "env_kwargs",
-             "max_episode_steps")
+             "max_episode_steps", "backend")
 
 
 # ---------------------------------------------------------------------- configuration
@@ -133,14 +138,26 @@ def make_env_fn(env_id: str, env_kwargs: dict, max_steps: int, monitor_dir: Path
 
 
 def make_vec_env(cfg: dict, seed: int, monitor_dir: Path | None, n_envs: int | None = None,
-                 env_kwargs: dict | None = None):
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+                 env_kwargs: dict | None = None, kind: str | None = None):
+    """SB3 vector env: ``native`` (cannula_env's batched vector env: one compiled step for all
+    envs, cannula_env.sb3), ``dummy`` or ``subproc`` (single envs)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     n = int(n_envs or cfg["n_envs"])
     kw = cfg["env_kwargs"] if env_kwargs is None else env_kwargs
+    kind = kind or cfg.get("vec_env", "dummy")
+    if kind == "native":
+        from cannula_env.sb3 import SB3VecEnv
+
+        venv = SB3VecEnv.make(cfg["env_id"], n, max_episode_steps=int(cfg["max_episode_steps"]),
+                              **kw)
+        venv = VecMonitor(venv, None if monitor_dir is None else str(monitor_dir / "native"),
+                          info_keywords=("is_success", "tip_error"))
+        venv.seed(seed)
+        return venv
     fns = [make_env_fn(cfg["env_id"], kw, int(cfg["max_episode_steps"]), monitor_dir, i, seed)
            for i in range(n)]
-    if cfg.get("vec_env") == "subproc" and n > 1:
+    if kind == "subproc" and n > 1:
         venv = SubprocVecEnv(fns, start_method="spawn")
     else:
         venv = DummyVecEnv(fns)
@@ -174,6 +191,42 @@ def wrap_normalize(venv, cfg: dict, path: Path | None = None, training: bool = T
 
 
 # ---------------------------------------------------------------------- algorithm
+#: Where a training step's wall time goes: (label, function whose cumulative time it is).
+PROFILE_PARTS = (
+    ("learn (all)", "off_policy_algorithm.py", "learn"),
+    ("gradient updates (train)", None, "train"),
+    ("  HER / replay sampling", "her_replay_buffer.py", "sample"),
+    ("  relabelled rewards (compute_reward)", "reach.py", "compute_reward"),
+    ("collect rollouts", "off_policy_algorithm.py", "collect_rollouts"),
+    ("  env step (vec env)", "base_vec_env.py", "step"),
+    ("  action selection", "off_policy_algorithm.py", "_sample_action"),
+    ("  replay buffer add", "her_replay_buffer.py", "add"),
+    ("  callbacks", "callbacks.py", "on_step"),
+)
+
+
+def profile_split(stats_path: Path) -> list[tuple[str, float]]:
+    """Cumulative seconds of each :data:`PROFILE_PARTS` entry in a cProfile dump (the
+    algorithm's ``train`` is matched in sac.py / td3.py of either backend)."""
+    import pstats
+
+    stats = pstats.Stats(str(stats_path)).stats  # type: ignore[attr-defined]
+    out = []
+    for label, file, fn in PROFILE_PARTS:
+        total = 0.0
+        for (f, _line, name), (_cc, _nc, _tt, ct, _callers) in stats.items():
+            if name != fn:
+                continue
+            if file is None:
+                if not (f.endswith("sac.py") or f.endswith("td3.py")):
+                    continue
+            elif not f.endswith(file):
+                continue
+            total = max(total, ct)  # nested calls of one function: the outermost
+        out.append((label, total))
+    return out
+
+
 def algo_kwargs(cfg: dict) -> dict[str, Any]:
     kw = {k: v for k, v in cfg.items() if k not in META_KEYS and k not in (
         "config_file", "env_id", "algo")}
@@ -265,8 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-n", "--total-timesteps", type=int, help="override n_timesteps")
     ap.add_argument("--seed", type=int, default=0, help="random seed (envs, networks, goals)")
     ap.add_argument("--n-envs", type=int, help="parallel training envs (default from config)")
-    ap.add_argument("--vec-env", choices=("dummy", "subproc"),
-                    help="vector env type (default from config)")
+    ap.add_argument("--vec-env", choices=("dummy", "subproc", "native"),
+                    help="native: cannula_env's batched vector env (all envs in one compiled "
+                    "step); dummy/subproc: SB3's over single envs (default from config)")
     ap.add_argument("--log-folder", default="runs", help="parent folder of the run folders")
     ap.add_argument("--run-name", help="run folder name (default algo_env_sSEED_time)")
     ap.add_argument("--overwrite", action="store_true",
@@ -283,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--progress-bar", action="store_true",
                     help="tqdm/rich progress bar of the timesteps (extras 'train' or 'dev')")
     ap.add_argument("--verbose", type=int, default=1, help="SB3 verbosity (0, 1, 2)")
+    ap.add_argument("--backend", choices=("sb3", "sbx"), default=None,
+                    help="stable-baselines3 (torch) or sbx (JAX, optional: pip install sbx-rl); "
+                    "default: the config's backend, else sb3")
+    ap.add_argument("--profile", action="store_true",
+                    help="run learn() under cProfile: profile.prof and profile.md (split of the "
+                    "wall time: updates, HER sampling, env steps, ...) in the run folder")
     return ap
 
 
@@ -312,6 +372,7 @@ def main(argv: list[str] | None = None) -> Path:
     else:
         cfg = resolve_config(args)
         cfg["env_id"], cfg["algo"] = args.env, args.algo
+        cfg["backend"] = args.backend or cfg.get("backend", "sb3")
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{args.algo}_{args.env.split('/')[-1]}_s{args.seed}_{stamp}"
         run = Path(args.log_folder) / name
@@ -339,10 +400,11 @@ def main(argv: list[str] | None = None) -> Path:
         ekw.pop("tolerance_curriculum", None)
         if args.eval_env_kwargs:
             ekw.update(parse_literal(args.eval_env_kwargs))
-        eval_env = make_vec_env(cfg, 10_000 + args.seed, None, n_envs=1, env_kwargs=ekw)
+        eval_env = make_vec_env(cfg, 10_000 + args.seed, None, n_envs=1, env_kwargs=ekw,
+                                kind="dummy")
         eval_env = wrap_normalize(eval_env, cfg, training=False)
 
-    algo = algo_class(cfg["algo"])
+    algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))
     if args.resume:
         vn_path = ckpt.with_name(f"model_vecnormalize_{resume_steps}_steps.pkl")
         venv = wrap_normalize(venv, cfg, vn_path if vn_path.exists() else None)
@@ -363,8 +425,27 @@ def main(argv: list[str] | None = None) -> Path:
         eval_env.obs_rms = venv.obs_rms  # EvalCallback syncs it during training too
     callbacks = make_callbacks(run, cfg, args, eval_env)
     remaining = max(0, int(cfg["n_timesteps"]) - resume_steps)
-    model.learn(total_timesteps=remaining, callback=callbacks, reset_num_timesteps=not args.resume,
-                progress_bar=args.progress_bar)
+    learn = dict(total_timesteps=remaining, callback=callbacks,
+                 reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
+    if args.profile:
+        import cProfile
+        import time
+
+        prof = cProfile.Profile()
+        t0 = time.perf_counter()
+        prof.runcall(model.learn, **learn)
+        wall = time.perf_counter() - t0
+        prof.dump_stats(str(run / "profile.prof"))
+        rows = profile_split(run / "profile.prof")
+        lines = [f"# Wall-time split of learn() ({model.num_timesteps} steps, {wall:.1f} s, "
+                 f"{model.num_timesteps / wall:.1f} steps/s; load {os.getloadavg()[0]:.2f})", "",
+                 "| part | s | % of learn |", "|---|---|---|"]
+        total = rows[0][1] or 1.0
+        lines += [f"| {k} | {v:.1f} | {100 * v / total:.0f} |" for k, v in rows]
+        (run / "profile.md").write_text("\n".join(lines) + "\n")
+        print("\n".join(lines))
+    else:
+        model.learn(**learn)
     model.save(str(run / "model.zip"))
     if hasattr(venv, "obs_rms"):
         venv.save(str(run / "vecnormalize.pkl"))
