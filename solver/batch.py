@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -11,6 +12,9 @@ from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, model_code
 from .solve import solve
 from .tubes import ActuationError, Robot
+
+if TYPE_CHECKING:
+    from .loads import Loads
 
 __all__ = ["BatchResult", "solve_batch", "validate_actuations"]
 
@@ -80,7 +84,8 @@ def validate_actuations(robot: Robot, rotations: ArrayLike, translations: ArrayL
 def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
                 model: str = "torsion", guess: ArrayLike | None = None,
                 max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
-                check_stability: bool = True, min_steps: int = 2) -> BatchResult:
+                check_stability: bool = True, min_steps: int = 2,
+                loads: Loads | None = None) -> BatchResult:
     """Solve B actuations (tips only), in parallel over the available cores.
 
     Parameters
@@ -96,6 +101,12 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     check_stability : bool
         Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
         the cost). Without a guess the default strategy always checks stability.
+    loads : Loads, optional
+        The same external loads on every row (:class:`solver.Loads`). Each row solves the
+        unloaded equilibrium first (from ``guess`` or the default strategy), then the loaded one
+        from it (Newton at full load, load continuation if needed); ``distal_angles`` are a warm
+        start for the next ``guess`` (the unloaded branch's distal angles) and ``stable`` the
+        loaded test (checked only if ``check_stability``).
 
     Returns
     -------
@@ -118,7 +129,35 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     g = np.zeros((B, n)) if guess is None else np.asarray(guess, dtype=float)
     if g.shape != (B, n) or not np.all(np.isfinite(g)):
         raise ValueError(f"guess must be finite with shape {(B, n)}, got {g.shape}")
-    if robot.all_constant:
+    loaded = loads is not None and not loads.is_zero
+    if loaded and robot.all_constant and not callable(loads.distributed_force):  # type: ignore[union-attr]
+        from . import _loaded_kernels as LK
+
+        assert loads is not None
+        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        weights = np.array([t.linear_density * np.array(loads.gravity) for t in robot.tubes])
+        fdc = np.zeros(3) if loads.distributed_force is None else np.array(
+            loads.distributed_force, dtype=float)
+        tips, frames, phis, status, resid, stable = LK.solve_batch_const(
+            a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
+            robot.torsional_stiffness, code, float(max_step), int(min_steps),
+            0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
+            bool(check_stability), weights, fdc, loads.distributed_force is not None,
+            np.array(loads.tip_force), np.array(loads.tip_moment))
+    elif loaded:  # variable precurvature or a callable distributed force: one row at a time
+        tips = np.full((B, 3), np.nan)
+        frames = np.full((B, 3, 3), np.nan)
+        phis = np.zeros((B, n))
+        status = np.zeros(B, dtype=np.int64)
+        resid = np.zeros(B)
+        stable = np.zeros(B, dtype=bool)
+        for row in range(B):
+            r = solve(robot, a[row], b[row], model=model, guess=g[row] if use_guess else None,
+                      max_step=max_step, tol=tol, maxiter=maxiter, min_steps=min_steps,
+                      loads=loads)
+            tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
+            status[row], resid[row], stable[row] = r.status, r.residual, r.stable
+    elif robot.all_constant:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
         tips, frames, phis, status, resid, stable = K.solve_batch_const(
             a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -21,6 +22,9 @@ from .equilibria import equilibria
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
 from .solve import SolveResult, solve_problem
 from .tubes import Robot
+
+if TYPE_CHECKING:
+    from .loads import Loads
 
 __all__ = ["SnapEvent", "FollowResult", "follow", "track"]
 
@@ -104,6 +108,7 @@ class _Tracker:
                  max_angle: float, max_shift: float, fold_tol: float):
         self.robot, self.model, self.max_step, self.tol = robot, model, max_step, tol
         self.max_angle, self.max_shift, self.fold_tol = max_angle, max_shift, fold_tol
+        self.fold_scale = 0.0  # a lower bound of the fold-location scale (load-only segments)
 
     def problem(self, a, b) -> Problem:
         return build_problem(self.robot, a, b, self.model, self.max_step)
@@ -120,17 +125,31 @@ class _Tracker:
         stable, _ = K.stability(new, *args, prob.offset, prob.trans)
         return new if stable else None
 
-    def advance(self, phi, a0, b0, a1, b1, segment: int, snaps: list[SnapEvent]):
-        """Move from actuation (a0, b0) at state phi to (a1, b1); returns the final phi."""
+    def at(self, a0, b0, a1, b1, frac: float):
+        """The problem at fraction ``frac`` of the current segment."""
+        return self.problem(a0 + frac * (a1 - a0), b0 + frac * (b1 - b0))
+
+    def solve(self, prob, state) -> SolveResult:
+        return solve_problem(prob, state, tol=self.tol)
+
+    def state_of(self, result: SolveResult):
+        return result.distal_angles
+
+    def substeps(self, a0, b0, a1, b1) -> int:
         span = max(np.max(np.abs(a1 - a0)) / self.max_angle,
                    np.max(np.abs(b1 - b0)) / self.max_shift, 1e-300)
-        nsub = max(1, int(np.ceil(span)))
+        return max(1, int(np.ceil(span)))
+
+    def advance(self, phi, a0, b0, a1, b1, segment: int, snaps: list[SnapEvent]):
+        """Move from actuation (a0, b0) at state phi to (a1, b1); returns the final state."""
+        nsub = self.substeps(a0, b0, a1, b1)
         lam = 0.0
         dl = 1.0 / nsub
         scale = max(np.max(np.abs(a1 - a0)), np.max(np.abs(b1 - b0)) / 0.01, 1e-300)
+        scale = max(scale, self.fold_scale)
         while lam < 1.0 - 1e-15:
             nxt = min(1.0, lam + dl)
-            prob = self.problem(a0 + nxt * (a1 - a0), b0 + nxt * (b1 - b0))
+            prob = self.at(a0, b0, a1, b1, nxt)
             new = self.attempt(prob, phi)
             if new is not None:
                 phi, lam = new, nxt
@@ -139,24 +158,24 @@ class _Tracker:
             good, bad = lam, nxt
             while (bad - good) * scale > self.fold_tol:
                 mid = 0.5 * (good + bad)
-                pm = self.problem(a0 + mid * (a1 - a0), b0 + mid * (b1 - b0))
+                pm = self.at(a0, b0, a1, b1, mid)
                 trial = self.attempt(pm, phi)
                 if trial is None:
                     bad = mid
                 else:
                     good, phi = mid, trial
-            pg = self.problem(a0 + good * (a1 - a0), b0 + good * (b1 - b0))
-            before = solve_problem(pg, phi, tol=self.tol)
-            pb = self.problem(a0 + bad * (a1 - a0), b0 + bad * (b1 - b0))
+            pg = self.at(a0, b0, a1, b1, good)
+            before = self.solve(pg, phi)
+            pb = self.at(a0, b0, a1, b1, bad)
             landing = self.land(pb, before)
             if landing is None:
                 raise _Lost(f"branch ended at segment {segment} (fraction {good:.6f}) and no "
                             "stable equilibrium was found to land on")
             snaps.append(SnapEvent(
-                segment=segment, fraction=float(good), rotations=pg.rotations,
-                translations=pg.translations, before=before, after=landing,
+                segment=segment, fraction=float(good), rotations=before.rotations,
+                translations=before.translations, before=before, after=landing,
                 energy_released=float(before.energy - landing.energy)))
-            phi, lam = landing.distal_angles, bad
+            phi, lam = self.state_of(landing), bad
         return phi
 
     def land(self, prob: Problem, before: SolveResult) -> SolveResult | None:
@@ -192,8 +211,10 @@ def _start_state(robot, a, b, model, max_step, tol, start):
 def follow(robot: Robot, path, *, model: str = "torsion",
            start: SolveResult | ArrayLike | None = None, max_angle_step: float = 0.05,
            max_shift_step: float = 2e-3, fold_tol: float = 1e-6,
-           max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10) -> FollowResult:
-    """Follow the robot's equilibrium quasi-statically along an actuation path.
+           max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10,
+           loads: Loads | Sequence[Loads] | None = None,
+           max_load_step: float = 0.1) -> FollowResult:
+    """Follow the robot's equilibrium quasi-statically along an actuation path (and a load path).
 
     Parameters
     ----------
@@ -212,6 +233,13 @@ def follow(robot: Robot, path, *, model: str = "torsion",
         Fold location tolerance, in rotation [rad] (translations count 1 cm as 1 rad).
     max_step, tol : float
         Integration step [m] and Newton tolerance [rad].
+    loads : Loads or sequence of K Loads, optional
+        External loads (:class:`solver.Loads`): the same at every path point, or one per path
+        point, blended linearly between points together with the actuation. A path whose
+        actuation stays put while the loads grow is a continuation in the load magnitude; folds
+        under load snap as in actuation.
+    max_load_step : float
+        Largest substep of the load, as a fraction of the larger load magnitude of a segment.
 
     Returns
     -------
@@ -222,6 +250,13 @@ def follow(robot: Robot, path, *, model: str = "torsion",
         if not np.isfinite(v) or v <= 0:
             raise ValueError(f"{name} must be > 0, got {v!r}")
     rot, tr = _normalise_path(robot, path)
+    if loads is not None:
+        from .loads import follow_loaded
+
+        return follow_loaded(robot, rot, tr, loads, model=model, start=start,
+                             max_angle_step=max_angle_step, max_shift_step=max_shift_step,
+                             fold_tol=fold_tol, max_step=max_step, tol=tol,
+                             max_load_step=max_load_step)
     first, unique = _start_state(robot, rot[0], tr[0], model, max_step, tol, start)
     if first is None or not first.success:
         return FollowResult((), (), False, "no stable equilibrium at the start of the path",

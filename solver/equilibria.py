@@ -10,6 +10,8 @@ solutions are de-duplicated.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -17,6 +19,9 @@ from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
 from .solve import SolveResult, solve_problem
 from .tubes import Robot
+
+if TYPE_CHECKING:
+    from .loads import Loads
 
 __all__ = ["equilibria", "reduced_residual"]
 
@@ -50,7 +55,8 @@ def _torus(m: int, per_dim: int) -> np.ndarray:
 
 def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
                model: str = "torsion", max_step: float | None = DEFAULT_MAX_STEP,
-               tol: float = 1e-10, resolution: int | None = None) -> tuple[SolveResult, ...]:
+               tol: float = 1e-10, resolution: int | None = None,
+               loads: Loads | None = None) -> tuple[SolveResult, ...]:
     """All equilibria of ``robot`` at one actuation, lowest energy first.
 
     Parameters
@@ -63,6 +69,11 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
     resolution : int, optional
         Samples per 2 pi along each relative angle (default 720 for two tubes, 32 for three,
         12 for more). Roots closer than about 2 pi / resolution may merge.
+    loads : Loads, optional
+        External loads (:class:`solver.Loads`). The unloaded equilibria are found as above and
+        each is continued in the load magnitude from zero to ``loads``; branches that end at a
+        fold on the way are dropped, and equilibria that exist only under load (not connected
+        to an unloaded one) are not found.
 
     Returns
     -------
@@ -71,6 +82,12 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         the configurations the robot can rest in, unstable ones are saddles between them.
     """
     prob = build_problem(robot, rotations, translations, model, max_step)
+    if loads is not None and not loads.is_zero:
+        from .loads import continue_in_load
+
+        unloaded = equilibria(robot, rotations, translations, model=model, max_step=max_step,
+                              tol=tol, resolution=resolution)
+        return continue_in_load(prob, loads, unloaded, tol=tol)
     n = robot.n
     if n == 1 or model in ("bending", "planar"):
         return (solve_problem(prob, prob.offset.copy(), tol=tol),)

@@ -155,7 +155,7 @@ def get(name: str) -> Preset:
 #: Keys a tube entry of a robot file may have (the :class:`solver.Tube` fields).
 TUBE_KEYS = frozenset({"outer_diameter", "inner_diameter", "youngs_modulus", "shear_modulus",
                        "poisson_ratio", "straight_length", "curved_length", "precurvature",
-                       "name"})
+                       "name", "density"})
 
 
 def load_file(path: str | Path) -> Preset:

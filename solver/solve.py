@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -10,6 +11,9 @@ from numpy.typing import ArrayLike, NDArray
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
 from .tubes import Robot
+
+if TYPE_CHECKING:
+    from .loads import Loads
 
 __all__ = ["SolveResult", "solve", "solve_problem"]
 
@@ -64,12 +68,24 @@ class SolveResult:
     stability_det : float
         Determinant of the proximal Jacobi matrix (> 0 when stable; 0 at a fold).
     energy : float
-        Elastic energy (eq. 6 plus the transmissions) [J].
+        Elastic energy (eq. 6 plus the transmissions) [J]; under loads minus the work of the dead
+        forces (tip force, weight, distributed force; a tip moment has no potential).
     model : str
     rotations, translations : (n,) ndarray
         The actuation [rad], [m].
     tip_index : (n,) ndarray of int
         Index of each tube's tip in ``s``.
+    force : (m, 3) ndarray
+        Internal force n(s) [N] in the world frame: the force the distal part exerts on the
+        proximal part across s (zero without loads).
+    moment : (m, 3) ndarray
+        Total internal moment m(s) [N m] of all tubes, world frame (zero without loads: the tubes'
+        moments cancel).
+    loads : Loads or None
+        The external loads of this equilibrium (None: unloaded).
+    problem : Problem
+        The discretised problem (grid, coefficients) the result was solved on
+        (:func:`solver.jacobian` reuses it).
     """
 
     s: NDArray[np.float64]
@@ -94,6 +110,10 @@ class SolveResult:
     rotations: NDArray[np.float64]
     translations: NDArray[np.float64]
     tip_index: NDArray[np.int64]
+    force: NDArray[np.float64]
+    moment: NDArray[np.float64]
+    loads: Loads | None = None
+    problem: Any = field(default=None, repr=False, compare=False)
 
     def positions_at(self, s: ArrayLike) -> NDArray[np.float64]:
         """Backbone positions [m] at arc lengths ``s`` (k,) [m], shape (k, 3).
@@ -159,15 +179,16 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
         tube_tips=pos[tip_index].copy(), distal_angles=phi, success=success, status=int(status),
         message=msg, residual=residual, iterations=int(iters), stable=bool(stable),
         stability_det=sdet, energy=energy, model=prob.model, rotations=prob.rotations,
-        translations=prob.translations, tip_index=tip_index,
+        translations=prob.translations, tip_index=tip_index, force=np.zeros((m, 3)),
+        moment=np.zeros((m, 3)), loads=None, problem=prob,
     )
 
 
 def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
           model: str = "torsion", guess: ArrayLike | SolveResult | None = None,
           max_step: float | None = DEFAULT_MAX_STEP, tol: float = 1e-10, maxiter: int = 50,
-          min_steps: int = 2) -> SolveResult:
-    """Equilibrium conformation of ``robot`` at one actuation.
+          min_steps: int = 2, loads: Loads | None = None) -> SolveResult:
+    """Equilibrium conformation of ``robot`` at one actuation, optionally under external loads.
 
     Parameters
     ----------
@@ -197,6 +218,12 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         Newton iteration limit.
     min_steps : int
         Fewest steps per section.
+    loads : Loads, optional
+        Tip force and moment, gravity, distributed force (:class:`solver.Loads`, base frame).
+        None or all-zero loads take the unloaded path above. Otherwise the Cosserat statics of
+        :mod:`solver.loads`: from a loaded ``guess`` (a SolveResult) Newton at full load; from
+        distal angles or by default, the unloaded equilibrium of that rule continued in the
+        load magnitude.
 
     Returns
     -------
@@ -204,6 +231,11 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         ``success`` False (with NaN shape) if Newton did not converge.
     """
     prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
+    if loads is not None and not loads.is_zero:
+        from .loads import solve_loaded_problem
+
+        return solve_loaded_problem(prob, loads, guess, tol=tol, maxiter=maxiter)
     if isinstance(guess, SolveResult):
         guess = guess.distal_angles
-    return solve_problem(prob, guess, tol=tol, maxiter=maxiter)
+    res = solve_problem(prob, guess, tol=tol, maxiter=maxiter)
+    return res if loads is None else replace(res, loads=loads)

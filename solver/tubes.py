@@ -67,6 +67,9 @@ class Tube:
         curved part (``0 <= t <= curved_length``). ``uz`` is a built-in twist rate [rad/m].
     name : str
         Optional label (used in model element names and reports).
+    density : float
+        Material density [kg/m^3], in (0, 1e5]; default 6450 (Nitinol). Only the weight under
+        gravity (:class:`solver.Loads`) depends on it.
     """
 
     outer_diameter: float
@@ -78,6 +81,7 @@ class Tube:
     curved_length: float
     precurvature: Precurvature
     name: str = ""
+    density: float = 6450.0
     _const_u: tuple[float, float, float] | None = field(
         init=False, repr=False, compare=False, default=None
     )
@@ -105,6 +109,9 @@ class Tube:
             v = float(getattr(self, fname))
             if not math.isfinite(v) or v < 0.0:
                 raise ValueError(f"{fname} must be a finite length >= 0 [m], got {v!r}")
+        rho = float(self.density)
+        if not math.isfinite(rho) or not (0.0 < rho <= 1e5):
+            raise ValueError(f"density must lie in (0, 1e5] kg/m^3, got {self.density!r}")
         if self.straight_length + self.curved_length <= 0.0:
             raise ValueError("straight_length + curved_length must be > 0 [m]")
         object.__setattr__(self, "_const_u", self._constant_precurvature())
@@ -175,6 +182,16 @@ class Tube:
         return self.shear * self.polar_moment
 
     @property
+    def area(self) -> float:
+        """Cross-section area of the annulus pi (OD^2 - ID^2) / 4 [m^2]."""
+        return math.pi * (self.outer_diameter**2 - self.inner_diameter**2) / 4.0
+
+    @property
+    def linear_density(self) -> float:
+        """Mass per length density x area [kg/m] (its weight per length is this times g)."""
+        return float(self.density) * self.area
+
+    @property
     def constant_precurvature(self) -> tuple[float, float, float] | None:
         """The precurvature (ux, uy, uz) [1/m] if it is constant, else None."""
         return self._const_u
@@ -216,6 +233,7 @@ class Tube:
             "curved_length": self.curved_length,
             "precurvature": self.precurvature,
             "name": self.name,
+            "density": self.density,
         }
         if "shear_modulus" in changes and changes["shear_modulus"] is not None:
             fields["poisson_ratio"] = None

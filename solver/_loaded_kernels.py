@@ -1,0 +1,876 @@
+"""Compiled kernels of the externally loaded robot (numba-compatible Python).
+
+Model: Rucker, Jones and Webster, "A geometrically exact model for externally loaded
+concentric-tube continuum robots", IEEE T-RO 26(5), 2010, written in the parallel-transport
+(Bishop) backbone frame of :mod:`solver._kernels`:
+
+* state ``y = (R, m, p, psi, tau)``: backbone frame R (world from Bishop, 9 entries, row-major),
+  total internal moment m [N m] and position p [m] in the world (exit) frame, twist angles psi_i
+  [rad] and torsional strains tau_i = u_iz - u*_iz [1/m];
+* shared bending from the total moment: with w_i = Rz(psi_i) u*_i,xy the precurvature seen in
+  the Bishop frame, ``u_b,xy = (sum_i EI_i w_i + (R^T m)_xy) / sum_i EI_i`` (the loaded form of
+  eq. 18);
+* ``R' = R [u_b]^``, ``p' = R e3``, ``m' = -p' x n`` with the internal force
+  ``n(s) = F + int_s^L f`` (dead loads: tip force F and distributed force f, given as functions of
+  s, so n is known without integration), ``psi_i' = c_i (tau_i + u*_iz)`` and the torsion of
+  every tube ``tau_i' = EI_i / GJ_i (u_b x w_i)_z`` (eq. 23-24; the loads do not enter it
+  directly: the frictionless interaction and the weight act through the backbone);
+* at the exit R = I, p = 0 and the transmissions give psi_i(0) = offset_i - beta_i tau_i(0)
+  (eq. 46); the unknowns are x = (m_x(0), m_y(0), tau_1(0), ..., tau_n(0)) (m_z(0) is the sum of
+  the torsional moments), shot forwards with RK4 on the grid of :func:`solver._kernels.build_grid`;
+* at the robot's distal end (tube 1's tip) ``(R^T (m - M))_xy = 0`` and
+  ``GJ_1 tau_1 = (R^T M)_z`` (the innermost tube takes the axial moment), and ``tau_i = 0`` at
+  every other tube's tip.
+
+Sensitivities of the state with respect to any set of parameters (the unknowns, the actuation,
+the tip wrench) are integrated alongside with the same RK4 steps (variational equations), so
+they are the exact derivatives of the discrete map. Parameters that move a section boundary (a
+translation) add the jump ``f_left - f_right`` of the right-hand side at that node.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _kernels as K
+from ._jit import njit, njit_parallel, prange
+
+IR = 0  # R: entries 0..8
+IM = 9  # m: 9..11
+IP = 12  # p: 12..14
+IPSI = 15  # psi: 15..15+n, tau: 15+n..15+2n
+
+
+@njit
+def state_size(n):
+    return 15 + 2 * n
+
+
+@njit
+def internal_force(s, present, weights, fd, has_fd, F):
+    """Internal force n [N] (world frame) at the nodes (M+1, 3) and step midpoints (M, 3).
+
+    n(s) = F + int_s^L f, f = sum of the present tubes' weights per length (n, 3) [N/m] plus the
+    distributed force sampled at each step's start/middle/end fd (M, 3, 3) [N/m]. Simpson per
+    step, and for the midpoint the integral of the quadratic through the three samples (exact
+    for the piecewise-constant weights).
+    """
+    M = s.size - 1
+    n = weights.shape[0]
+    nn = np.zeros((M + 1, 3))
+    nm = np.zeros((M, 3))
+    for c in range(3):
+        nn[M, c] = F[c]
+    f0 = np.zeros(3)
+    fm = np.zeros(3)
+    f1 = np.zeros(3)
+    for k in range(M - 1, -1, -1):
+        h = s[k + 1] - s[k]
+        for c in range(3):
+            g = 0.0
+            for i in range(n):
+                if present[k, i] > 0.5:
+                    g += weights[i, c]
+            f0[c] = g
+            fm[c] = g
+            f1[c] = g
+            if has_fd:
+                f0[c] += fd[k, 0, c]
+                fm[c] += fd[k, 1, c]
+                f1[c] += fd[k, 2, c]
+            nn[k, c] = nn[k + 1, c] + h / 6.0 * (f0[c] + 4.0 * fm[c] + f1[c])
+            nm[k, c] = nn[k + 1, c] + h * (-f0[c] + 8.0 * fm[c] + 5.0 * f1[c]) / 24.0
+    return nn, nm
+
+
+@njit
+def _rhs(y, S, ncol, sens, u, pres, cmp, EI, GJ, nv, lam, dnk, has_dn, dy, dS, wx, wy):
+    """dy/ds and (with sens) dS/ds = A(y) S + sources; nv is the internal force (unscaled)."""
+    n = EI.size
+    ip = IPSI
+    it = IPSI + n
+    eis = 0.0
+    sx = 0.0
+    sy = 0.0
+    for i in range(n):
+        if pres[i] > 0.5:
+            c = math.cos(y[ip + i])
+            sn = math.sin(y[ip + i])
+            wx[i] = c * u[i, 0] - sn * u[i, 1]
+            wy[i] = sn * u[i, 0] + c * u[i, 1]
+            eis += EI[i]
+            sx += EI[i] * wx[i]
+            sy += EI[i] * wy[i]
+        else:
+            wx[i] = 0.0
+            wy[i] = 0.0
+    # Bishop-frame moment R^T m
+    mbx = y[0] * y[9] + y[3] * y[10] + y[6] * y[11]
+    mby = y[1] * y[9] + y[4] * y[10] + y[7] * y[11]
+    ux = (sx + mbx) / eis
+    uy = (sy + mby) / eis
+    n0 = lam * nv[0]
+    n1 = lam * nv[1]
+    n2 = lam * nv[2]
+    for a in range(3):
+        r0 = y[3 * a]
+        r1 = y[3 * a + 1]
+        r2 = y[3 * a + 2]
+        dy[3 * a] = -uy * r2
+        dy[3 * a + 1] = ux * r2
+        dy[3 * a + 2] = uy * r0 - ux * r1
+    t0 = y[2]
+    t1 = y[5]
+    t2 = y[8]
+    dy[IM] = -(t1 * n2 - t2 * n1)
+    dy[IM + 1] = -(t2 * n0 - t0 * n2)
+    dy[IM + 2] = -(t0 * n1 - t1 * n0)
+    dy[IP] = t0
+    dy[IP + 1] = t1
+    dy[IP + 2] = t2
+    for i in range(n):
+        if pres[i] > 0.5:
+            dy[ip + i] = cmp[i] * (y[it + i] + u[i, 2])
+            dy[it + i] = EI[i] / GJ[i] * (ux * wy[i] - uy * wx[i])
+        else:
+            dy[ip + i] = 0.0
+            dy[it + i] = 0.0
+    if not sens:
+        return
+    for q in range(ncol):
+        dmbx = (S[0, q] * y[9] + S[3, q] * y[10] + S[6, q] * y[11]
+                + y[0] * S[9, q] + y[3] * S[10, q] + y[6] * S[11, q])
+        dmby = (S[1, q] * y[9] + S[4, q] * y[10] + S[7, q] * y[11]
+                + y[1] * S[9, q] + y[4] * S[10, q] + y[7] * S[11, q])
+        dsx = 0.0
+        dsy = 0.0
+        for i in range(n):
+            if pres[i] > 0.5:
+                dp = S[ip + i, q]
+                dsx -= EI[i] * wy[i] * dp
+                dsy += EI[i] * wx[i] * dp
+        dux = (dsx + dmbx) / eis
+        duy = (dsy + dmby) / eis
+        for a in range(3):
+            r0 = y[3 * a]
+            r1 = y[3 * a + 1]
+            r2 = y[3 * a + 2]
+            d0 = S[3 * a, q]
+            d1 = S[3 * a + 1, q]
+            d2 = S[3 * a + 2, q]
+            dS[3 * a, q] = -uy * d2 - duy * r2
+            dS[3 * a + 1, q] = ux * d2 + dux * r2
+            dS[3 * a + 2, q] = uy * d0 + duy * r0 - ux * d1 - dux * r1
+        e0 = S[2, q]
+        e1 = S[5, q]
+        e2 = S[8, q]
+        dS[IM, q] = -(e1 * n2 - e2 * n1)
+        dS[IM + 1, q] = -(e2 * n0 - e0 * n2)
+        dS[IM + 2, q] = -(e0 * n1 - e1 * n0)
+        if has_dn:
+            g0 = dnk[q, 0]
+            g1 = dnk[q, 1]
+            g2 = dnk[q, 2]
+            dS[IM, q] -= t1 * g2 - t2 * g1
+            dS[IM + 1, q] -= t2 * g0 - t0 * g2
+            dS[IM + 2, q] -= t0 * g1 - t1 * g0
+        dS[IP, q] = e0
+        dS[IP + 1, q] = e1
+        dS[IP + 2, q] = e2
+        for i in range(n):
+            if pres[i] > 0.5:
+                dp = S[ip + i, q]
+                dS[ip + i, q] = cmp[i] * S[it + i, q]
+                dS[it + i, q] = EI[i] / GJ[i] * (dux * wy[i] + ux * wx[i] * dp
+                                                 - duy * wx[i] + uy * wy[i] * dp)
+            else:
+                dS[ip + i, q] = 0.0
+                dS[it + i, q] = 0.0
+
+
+@njit
+def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, dnk, has_dn,
+         kk, KK, yt, St, wx, wy):
+    """One RK4 step of length h (negative: backwards) for the state and its sensitivities.
+
+    ua, um, ub: precurvature at the step's start, middle and end (in the direction of travel);
+    na, nmid, nb: internal force there. kk (4, ny), KK (4, ny, ncol): stage work arrays.
+    """
+    ny = y.size
+    _rhs(y, S, ncol, sens, ua, pres, cmp, EI, GJ, na, lam, dnk, has_dn, kk[0], KK[0], wx, wy)
+    for j in range(ny):
+        yt[j] = y[j] + 0.5 * h * kk[0, j]
+        if sens:
+            for q in range(ncol):
+                St[j, q] = S[j, q] + 0.5 * h * KK[0, j, q]
+    _rhs(yt, St, ncol, sens, um, pres, cmp, EI, GJ, nmid, lam, dnk, has_dn, kk[1], KK[1], wx, wy)
+    for j in range(ny):
+        yt[j] = y[j] + 0.5 * h * kk[1, j]
+        if sens:
+            for q in range(ncol):
+                St[j, q] = S[j, q] + 0.5 * h * KK[1, j, q]
+    _rhs(yt, St, ncol, sens, um, pres, cmp, EI, GJ, nmid, lam, dnk, has_dn, kk[2], KK[2], wx, wy)
+    for j in range(ny):
+        yt[j] = y[j] + h * kk[2, j]
+        if sens:
+            for q in range(ncol):
+                St[j, q] = S[j, q] + h * KK[2, j, q]
+    _rhs(yt, St, ncol, sens, ub, pres, cmp, EI, GJ, nb, lam, dnk, has_dn, kk[3], KK[3], wx, wy)
+    for j in range(ny):
+        y[j] += h / 6.0 * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
+        if sens:
+            for q in range(ncol):
+                S[j, q] += h / 6.0 * (KK[0, j, q] + 2.0 * (KK[1, j, q] + KK[2, j, q])
+                                      + KK[3, j, q])
+
+
+@njit
+def _initial_state(x, beta, offset, trans, GJ, pres0, y):
+    n = GJ.size
+    for j in range(y.size):
+        y[j] = 0.0
+    y[0] = 1.0
+    y[4] = 1.0
+    y[8] = 1.0
+    y[IM] = x[0]
+    y[IM + 1] = x[1]
+    mz = 0.0
+    for i in range(n):
+        ti = x[2 + i]
+        y[IPSI + n + i] = ti
+        y[IPSI + i] = offset[i] - trans * beta[i] * ti
+        if pres0[i] > 0.5:
+            mz += GJ[i] * ti
+    y[IM + 2] = mz
+
+
+@njit
+def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+          ncol, S0, dn, has_dn, jumps, has_jumps, sens, store, Y):
+    """Integrate from the exit (unknowns x, loads scaled by lam) to the robot's distal end.
+
+    Returns the distal residual r (n + 2,) [N m] and, with ``sens``, dr/d(columns) (n + 2, ncol)
+    and the end state and sensitivities. Columns 0..n+1 are the unknowns x; further columns
+    start from S0[:, q], get the internal-force source dn[k, q] (d n / d parameter on step k) and
+    the boundary jumps jumps[node, q] * (f_left - f_right).
+    """
+    n = EI.size
+    M = s.size - 1
+    ny = 15 + 2 * n
+    nx = n + 2
+    y = np.zeros(ny)
+    S = np.zeros((ny, ncol))
+    kk = np.zeros((4, ny))
+    KK = np.zeros((4, ny, ncol))
+    yt = np.zeros(ny)
+    St = np.zeros((ny, ncol))
+    wx = np.zeros(n)
+    wy = np.zeros(n)
+    fl = np.zeros(ny)
+    fr = np.zeros(ny)
+    dummyS = np.zeros((ny, 1))
+    dummyF = np.zeros((ny, 1))
+    r = np.zeros(nx)
+    Jr = np.zeros((nx, ncol))
+    _initial_state(x, beta, offset, trans, GJ, present[0], y)
+    if sens:
+        for j in range(ny):
+            for q in range(nx, ncol):
+                S[j, q] = S0[j, q]
+        S[IM, 0] = 1.0
+        S[IM + 1, 1] = 1.0
+        for i in range(n):
+            q = 2 + i
+            S[IPSI + n + i, q] += 1.0
+            S[IPSI + i, q] += -trans * beta[i]
+            if present[0, i] > 0.5:
+                S[IM + 2, q] += GJ[i]
+    for i in range(1, n):
+        if tip_index[i] == 0:
+            r[2 + i] = GJ[i] * y[IPSI + n + i]
+            if sens:
+                for q in range(ncol):
+                    Jr[2 + i, q] = GJ[i] * S[IPSI + n + i, q]
+    if store:
+        for j in range(ny):
+            Y[0, j] = y[j]
+    dnk = dn[0]
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        if has_dn:
+            dnk = dn[k]
+        _rk4(y, S, ncol, sens, h, ustar[k, 0], ustar[k, 1], ustar[k, 2], present[k], comp[k],
+             EI, GJ, nn[k], nm[k], nn[k + 1], lam, dnk, has_dn, kk, KK, yt, St, wx, wy)
+        node = k + 1
+        if sens and has_jumps:
+            anyj = False
+            for q in range(ncol):
+                if jumps[node, q] != 0.0:
+                    anyj = True
+            if anyj:
+                _rhs(y, dummyS, 1, False, ustar[k, 2], present[k], comp[k], EI, GJ, nn[node],
+                     lam, dnk, False, fl, dummyF, wx, wy)
+                if node < M:
+                    _rhs(y, dummyS, 1, False, ustar[node, 0], present[node], comp[node], EI, GJ,
+                         nn[node], lam, dnk, False, fr, dummyF, wx, wy)
+                else:
+                    for j in range(ny):
+                        fr[j] = 0.0
+                for q in range(ncol):
+                    if jumps[node, q] != 0.0:
+                        for j in range(ny):
+                            S[j, q] += jumps[node, q] * (fl[j] - fr[j])
+        for i in range(1, n):
+            if tip_index[i] == node:
+                r[2 + i] = GJ[i] * y[IPSI + n + i]
+                if sens:
+                    for q in range(ncol):
+                        Jr[2 + i, q] = GJ[i] * S[IPSI + n + i, q]
+        if store:
+            for j in range(ny):
+                Y[node, j] = y[j]
+    # distal end: (R^T (m - lam M))_xy = 0, GJ_1 tau_1 - (R^T lam M)_z = 0
+    d0 = y[IM] - lam * Mtip[0]
+    d1 = y[IM + 1] - lam * Mtip[1]
+    d2 = y[IM + 2] - lam * Mtip[2]
+    for a in range(2):
+        r[a] = y[a] * d0 + y[3 + a] * d1 + y[6 + a] * d2
+    mbz = lam * (y[2] * Mtip[0] + y[5] * Mtip[1] + y[8] * Mtip[2])
+    r[2] = GJ[0] * y[IPSI + n] - mbz
+    if sens:
+        for q in range(ncol):
+            for a in range(2):
+                Jr[a, q] = (S[a, q] * d0 + S[3 + a, q] * d1 + S[6 + a, q] * d2
+                            + y[a] * S[IM, q] + y[3 + a] * S[IM + 1, q] + y[6 + a] * S[IM + 2, q])
+            Jr[2, q] = GJ[0] * S[IPSI + n, q] - lam * (S[2, q] * Mtip[0] + S[5, q] * Mtip[1]
+                                                      + S[8, q] * Mtip[2])
+    return r, Jr, y, S
+
+
+@njit
+def weights_of(s, EI, GJ, present):
+    """Residual weights [rad / (N m)] and unknown scales [rad per unit] (exposed length L):
+    moment rows L / sum EI, torsion rows L / GJ_i; unknowns m(0): L / sum EI, tau(0): L."""
+    n = EI.size
+    L = max(s[s.size - 1], 1e-12)
+    eis = 0.0
+    for i in range(n):
+        if present[0, i] > 0.5:
+            eis += EI[i]
+    if eis == 0.0:
+        eis = EI.sum()
+    wr = np.empty(n + 2)
+    ws = np.empty(n + 2)
+    wr[0] = L / eis
+    wr[1] = L / eis
+    ws[0] = L / eis
+    ws[1] = L / eis
+    for i in range(n):
+        wr[2 + i] = L / GJ[i]
+        ws[2 + i] = L
+    return wr, ws
+
+
+@njit
+def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+           tip_index, tol, maxiter, max_jump):
+    """Newton with backtracking on the n + 2 base unknowns (weighted residual in rad).
+
+    Returns (x, status, residual, iterations, raw Jacobian dr/dx). A Newton path moving an
+    unknown by more than ``max_jump`` (scaled: rad) in total is stopped with status SINGULAR: it
+    left the branch it started on.
+    """
+    n = EI.size
+    nx = n + 2
+    ny = 15 + 2 * n
+    S0 = np.zeros((ny, nx))
+    dn = np.zeros((1, nx, 3))
+    jumps = np.zeros((1, nx))
+    Y = np.zeros((1, ny))
+    wr, ws = weights_of(s, EI, GJ, present)
+    x = x0.copy()
+    r, J, _, _ = shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                       tip_index, nx, S0, dn, False, jumps, False, True, False, Y)
+    g = np.empty(nx)
+    Jg = np.empty((nx, nx))
+    norm = 0.0
+    ok = True
+    for a in range(nx):
+        g[a] = wr[a] * r[a]
+        if not np.isfinite(g[a]):
+            ok = False
+        norm = max(norm, abs(g[a]))
+    it = 0
+    status = K.STATUS_MAXITER
+    trial = np.empty(nx)
+    while True:
+        if not ok:
+            status = K.STATUS_NONFINITE
+            break
+        if norm < tol:
+            status = K.STATUS_SUCCESS
+            break
+        if it >= maxiter:
+            status = K.STATUS_MAXITER
+            break
+        for a in range(nx):
+            for b in range(nx):
+                Jg[a, b] = wr[a] * J[a, b] / ws[b]
+        if not np.all(np.isfinite(Jg)) or abs(np.linalg.det(Jg)) < 1e-300:
+            status = K.STATUS_SINGULAR
+            break
+        step = np.linalg.solve(Jg, -g)
+        smax = np.abs(step).max()
+        if smax > 1.0:  # about a radian per step at most (the residual is trigonometric)
+            step *= 1.0 / smax
+        t = 1.0
+        accepted = False
+        rt = r
+        Jt = J
+        for _ls in range(30):
+            for a in range(nx):
+                trial[a] = x[a] + t * step[a] / ws[a]
+            rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                 nn, nm, Mtip, tip_index, nx, S0, dn, False, jumps, False, True,
+                                 False, Y)
+            nt = 0.0
+            okt = True
+            for a in range(nx):
+                v = wr[a] * rt[a]
+                if not np.isfinite(v):
+                    okt = False
+                nt = max(nt, abs(v))
+            if okt and nt <= (1.0 - 1e-4 * t) * norm:
+                accepted = True
+                break
+            t *= 0.5
+        it += 1
+        if not accepted:
+            status = K.STATUS_SINGULAR
+            break
+        moved = 0.0
+        for a in range(nx):
+            x[a] = trial[a]
+            moved = max(moved, abs(x[a] - x0[a]) * ws[a])
+        r = rt
+        J = Jt
+        norm = 0.0
+        for a in range(nx):
+            g[a] = wr[a] * r[a]
+            norm = max(norm, abs(g[a]))
+        if moved > max_jump:
+            status = K.STATUS_SINGULAR
+            break
+    return x, status, norm, it, J
+
+
+@njit
+def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                 tip_index, tol, maxiter, lam0):
+    """Follow the solution x0 at load factor lam0 to full load (lam = 1), with step control.
+
+    The load is the only thing that changes, so the branch is followed in the load magnitude;
+    each step starts from the secant prediction of the last two solutions and may move the
+    unknowns by at most about a radian (scaled) from it. Returns (x, status, residual, steps).
+    """
+    n = EI.size
+    nx = n + 2
+    _, ws = weights_of(s, EI, GJ, present)
+    x, st, res, its, _ = newton(x0, lam0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                nn, nm, Mtip, tip_index, tol, maxiter, 1e300)
+    if st != K.STATUS_SUCCESS:
+        return x, st, res, its
+    lam = lam0
+    xprev = x.copy()
+    lprev = lam0
+    dl = 1.0 - lam0
+    total = its
+    guess = np.empty(nx)
+    while lam < 1.0:
+        nxt = min(1.0, lam + dl)
+        for a in range(nx):
+            if lam > lprev:
+                guess[a] = x[a] + (x[a] - xprev[a]) * (nxt - lam) / (lam - lprev)
+            else:
+                guess[a] = x[a]
+        xn, st, res, its, _ = newton(guess, nxt, s, present, comp, ustar, EI, GJ, beta, offset,
+                                     trans, nn, nm, Mtip, tip_index, tol, maxiter, 1.0)
+        total += its
+        if st == K.STATUS_SUCCESS:
+            xprev = x
+            lprev = lam
+            x = xn
+            lam = nxt
+            dl = min(1.0, 1.5 * dl)
+        else:
+            dl *= 0.5
+            if dl < 1e-5:
+                return x, K.STATUS_SINGULAR, res, total
+    return x, K.STATUS_SUCCESS, res, total
+
+
+@njit
+def solve_from(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+               tol, maxiter):
+    """Newton at full load from x0; if it fails or leaves the branch, load continuation from
+    x0 taken as the solution at zero load (lam = 0)."""
+    x, st, res, its, _ = newton(x0, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                nn, nm, Mtip, tip_index, tol, maxiter, 2.0)
+    if st == K.STATUS_SUCCESS:
+        return x, st, res, its
+    x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                       nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
+    return x2, st2, res2, its + its2
+
+
+@njit
+def det_lu(A, m):
+    """Determinant of the leading m x m block of A (LU with partial pivoting, A unchanged)."""
+    if m <= 3:
+        return K.det_small(A, m)
+    B = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            B[i, j] = A[i, j]
+    d = 1.0
+    for c in range(m):
+        p = c
+        for i in range(c + 1, m):
+            if abs(B[i, c]) > abs(B[p, c]):
+                p = i
+        if B[p, c] == 0.0:
+            return 0.0
+        if p != c:
+            for j in range(m):
+                tmp = B[c, j]
+                B[c, j] = B[p, j]
+                B[p, j] = tmp
+            d = -d
+        d *= B[c, c]
+        for i in range(c + 1, m):
+            f = B[i, c] / B[c, c]
+            for j in range(c, m):
+                B[i, j] -= f * B[c, j]
+    return d
+
+
+@njit
+def _config_rows(y, S, n, started_count, C):
+    """Configuration variations of the Jacobi fields: (theta_bx, theta_by, theta_bz + dpsi_i)."""
+    ncol = S.shape[1]
+    for q in range(ncol):
+        # A = R^T dR; theta = vee(skew part)
+        a21 = y[2] * S[1, q] + y[5] * S[4, q] + y[8] * S[7, q]
+        a12 = y[1] * S[2, q] + y[4] * S[5, q] + y[7] * S[8, q]
+        a02 = y[0] * S[2, q] + y[3] * S[5, q] + y[6] * S[8, q]
+        a20 = y[2] * S[0, q] + y[5] * S[3, q] + y[8] * S[6, q]
+        a10 = y[1] * S[0, q] + y[4] * S[3, q] + y[7] * S[6, q]
+        a01 = y[0] * S[1, q] + y[3] * S[4, q] + y[6] * S[7, q]
+        C[0, q] = 0.5 * (a21 - a12)
+        C[1, q] = 0.5 * (a02 - a20)
+        tz = 0.5 * (a10 - a01)
+        for i in range(started_count):
+            C[2 + i, q] = tz + S[IPSI + i, q]
+
+
+@njit
+def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip_index):
+    """Jacobi (conjugate-point) test of a loaded equilibrium stored at the nodes Y (M+1, ny).
+
+    The Jacobi fields satisfying the linearised distal conditions (moment and force fixed in the
+    world, the innermost tube's torsion taking the axial moment, zero torsion at the other tips)
+    are integrated backwards from the tips, parametrised by the tip tangent's rotation (two
+    columns) and each tube's distal twist (a column from its tip on), as the unloaded test of
+    :func:`solver._kernels.stability_from` is by the distal angles. Along s the determinant of
+    their configuration part (tangent rotation; material twist of every present tube) must stay
+    positive, and at the exit also along the homotopy that switches the transmissions on.
+    Exact for conservative loads (dead forces, gravity). Returns (stable, det at the exit).
+    """
+    n = EI.size
+    M = s.size - 1
+    ny = 15 + 2 * n
+    ncol = n + 2
+    y = Y[M].copy()
+    S = np.zeros((ny, ncol))
+    kk = np.zeros((4, ny))
+    KK = np.zeros((4, ny, ncol))
+    yt = np.zeros(ny)
+    St = np.zeros((ny, ncol))
+    wx = np.zeros(n)
+    wy = np.zeros(n)
+    C = np.zeros((ncol, ncol))
+    dn = np.zeros((1, ncol, 3))
+    started = 0
+    # tangent rotations about body x and y: dR = R [e_x]^, R [e_y]^; the moment is dead
+    for a in range(3):
+        S[3 * a + 1, 0] = y[3 * a + 2]
+        S[3 * a + 2, 0] = -y[3 * a + 1]
+        S[3 * a, 1] = -y[3 * a + 2]
+        S[3 * a + 2, 1] = y[3 * a]
+    mbx = y[0] * Mtip[0] + y[3] * Mtip[1] + y[6] * Mtip[2]
+    mby = y[1] * Mtip[0] + y[4] * Mtip[1] + y[7] * Mtip[2]
+    S[IPSI + n, 0] = -mby / GJ[0]
+    S[IPSI + n, 1] = mbx / GJ[0]
+    dmin = np.inf
+    for k in range(M, -1, -1):
+        while started < n and tip_index[started] >= k:
+            i = started
+            y[IPSI + i] = Y[k, IPSI + i]
+            y[IPSI + n + i] = Y[k, IPSI + n + i]
+            for j in range(ny):
+                S[j, 2 + i] = 0.0
+            S[IPSI + i, 2 + i] = 1.0
+            started += 1
+        if k < M:
+            _config_rows(y, S, n, started, C)
+            d = det_lu(C, 2 + started)
+            if not np.isfinite(d):
+                return False, np.nan
+            dmin = min(dmin, d)
+        if k == 0:
+            break
+        h = s[k - 1] - s[k]
+        _rk4(y, S, ncol, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
+             present[k - 1], comp[k - 1], EI, GJ, nn[k], nm[k - 1], nn[k - 1], 1.0, dn[0], False,
+             kk, KK, yt, St, wx, wy)
+    if dmin <= 0.0:
+        return False, dmin
+    last = 0.0
+    for q in range(1, 17):
+        t = q / 16.0
+        _config_rows(y, S, n, started, C)
+        for i in range(n):
+            for c in range(ncol):
+                C[2 + i, c] += t * trans * beta[i] * S[IPSI + n + i, c]
+        last = det_lu(C, ncol)
+        if not last > 0.0:
+            return False, last
+    return True, last
+
+
+@njit
+def stored(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index):
+    """States at the nodes (M+1, ny) of the solution x, its residual and dr/dx."""
+    n = EI.size
+    ny = 15 + 2 * n
+    nx = n + 2
+    Y = np.empty((s.size, ny))
+    r, J, _, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                       tip_index, nx, np.zeros((ny, nx)), np.zeros((1, nx, 3)), False,
+                       np.zeros((1, nx)), False, True, True, Y)
+    return Y, r, J
+
+
+@njit
+def curvature_at_nodes(Y, s, present, ustar, EI):
+    """Bishop curvature (M+1, 3) [1/m] at the nodes (step k's coefficients at node k)."""
+    n = EI.size
+    M = s.size - 1
+    out = np.zeros((M + 1, 3))
+    for k in range(M + 1):
+        kk = k if k < M else M - 1
+        j = 0 if k < M else 2
+        eis = 0.0
+        sx = 0.0
+        sy = 0.0
+        y = Y[k]
+        for i in range(n):
+            if present[kk, i] > 0.5:
+                c = math.cos(y[IPSI + i])
+                sn = math.sin(y[IPSI + i])
+                sx += EI[i] * (c * ustar[kk, j, i, 0] - sn * ustar[kk, j, i, 1])
+                sy += EI[i] * (sn * ustar[kk, j, i, 0] + c * ustar[kk, j, i, 1])
+                eis += EI[i]
+        mbx = y[0] * y[9] + y[3] * y[10] + y[6] * y[11]
+        mby = y[1] * y[9] + y[4] * y[10] + y[7] * y[11]
+        out[k, 0] = (sx + mbx) / eis
+        out[k, 1] = (sy + mby) / eis
+    return out
+
+
+@njit
+def _energy_density(y, u, pres, cmp, EI, GJ):
+    n = EI.size
+    eis = 0.0
+    sx = 0.0
+    sy = 0.0
+    for i in range(n):
+        if pres[i] > 0.5:
+            c = math.cos(y[IPSI + i])
+            sn = math.sin(y[IPSI + i])
+            sx += EI[i] * (c * u[i, 0] - sn * u[i, 1])
+            sy += EI[i] * (sn * u[i, 0] + c * u[i, 1])
+            eis += EI[i]
+    mbx = y[0] * y[9] + y[3] * y[10] + y[6] * y[11]
+    mby = y[1] * y[9] + y[4] * y[10] + y[7] * y[11]
+    ux = (sx + mbx) / eis
+    uy = (sy + mby) / eis
+    e = 0.0
+    for i in range(n):
+        if pres[i] > 0.5:
+            c = math.cos(y[IPSI + i])
+            sn = math.sin(y[IPSI + i])
+            wx = c * u[i, 0] - sn * u[i, 1]
+            wy = sn * u[i, 0] + c * u[i, 1]
+            t = y[IPSI + n + i]
+            e += 0.5 * EI[i] * ((ux - wx) ** 2 + (uy - wy) ** 2) + 0.5 * cmp[i] * GJ[i] * t * t
+    return e
+
+
+@njit
+def energy(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, weights, fd, has_fd, F):
+    """Potential energy [J]: elastic (eq. 6) + transmissions - work of the dead forces.
+
+    Simpson per step with the midpoint state by cubic Hermite interpolation (fourth order). The
+    forces' potential is -F . p(L) - int f . p ds; a tip moment has none (a moment fixed in
+    space is not conservative in 3D) and is left out.
+    """
+    n = EI.size
+    M = s.size - 1
+    ny = 15 + 2 * n
+    ym = np.zeros(ny)
+    f0 = np.zeros(ny)
+    f1 = np.zeros(ny)
+    wx = np.zeros(n)
+    wy = np.zeros(n)
+    dS = np.zeros((ny, 1))
+    S = np.zeros((ny, 1))
+    dnk = np.zeros((1, 3))
+    total = 0.0
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        ya = Y[k]
+        yb = Y[k + 1]
+        _rhs(ya, S, 1, False, ustar[k, 0], present[k], comp[k], EI, GJ, nn[k], 1.0, dnk, False,
+             f0, dS, wx, wy)
+        _rhs(yb, S, 1, False, ustar[k, 2], present[k], comp[k], EI, GJ, nn[k + 1], 1.0, dnk,
+             False, f1, dS, wx, wy)
+        for j in range(ny):
+            ym[j] = 0.5 * (ya[j] + yb[j]) + h / 8.0 * (f0[j] - f1[j])
+        ea = _energy_density(ya, ustar[k, 0], present[k], comp[k], EI, GJ)
+        em = _energy_density(ym, ustar[k, 1], present[k], comp[k], EI, GJ)
+        eb = _energy_density(yb, ustar[k, 2], present[k], comp[k], EI, GJ)
+        # distributed dead force: f . p at the three points
+        for c in range(3):
+            g = 0.0
+            for i in range(n):
+                if present[k, i] > 0.5:
+                    g += weights[i, c]
+            ga = g
+            gm = g
+            gb = g
+            if has_fd:
+                ga += fd[k, 0, c]
+                gm += fd[k, 1, c]
+                gb += fd[k, 2, c]
+            ea -= ga * ya[IP + c]
+            em -= gm * ym[IP + c]
+            eb -= gb * yb[IP + c]
+        total += h / 6.0 * (ea + 4.0 * em + eb)
+    for i in range(n):
+        t = Y[0, IPSI + n + i]
+        total += 0.5 * GJ[i] * t * t * (-beta[i]) * trans
+    for c in range(3):
+        total -= F[c] * Y[M, IP + c]
+    return total
+
+
+@njit
+def tip_state(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index):
+    """End state (ny,) of the solution x (no storage)."""
+    n = EI.size
+    ny = 15 + 2 * n
+    _, _, y, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                       tip_index, 1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False,
+                       np.zeros((1, 1)), False, False, False, np.zeros((1, ny)))
+    return y
+
+
+@njit
+def tip_index_of(s, tips):
+    n = tips.size
+    out = np.empty(n, dtype=np.int64)
+    tol = 1e-12 * max(1.0, s[s.size - 1])
+    for i in range(n):
+        out[i] = np.searchsorted(s, tips[i] - tol)
+    return out
+
+
+@njit
+def base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
+    """Base unknowns (0, 0, tau(0)) of an unloaded solution with distal angles phi."""
+    n = phi.size
+    _, tau, _, _, _ = K.stored_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+    x = np.zeros(n + 2)
+    for i in range(n):
+        x[2 + i] = tau[i, 0]
+    return x
+
+
+@njit_parallel
+def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
+                      trans, tol, maxiter, phi_guess, use_guess, check_stability, weights, fdc,
+                      has_fd, F, Mtip):
+    """Batched loaded solves for constant precurvature and a constant distributed force fdc (3,).
+
+    Each row: the unloaded equilibrium (from the guess or the default strategy), then Newton at
+    full load from it, with load continuation if needed. Returns tip positions, frames, the
+    unloaded distal angles of the branch, status, residual and stability.
+    """
+    B, n = alpha.shape
+    tips = np.zeros((B, 3))
+    frames = np.zeros((B, 3, 3))
+    phis = np.zeros((B, n))
+    status = np.zeros(B, dtype=np.int64)
+    resid = np.zeros(B)
+    stable = np.zeros(B, dtype=np.bool_)
+    for b in prange(B):
+        s, present, comp, ustar, offset = K.grid_and_offset_const(
+            alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps)
+        M = s.size - 1
+        fd = np.zeros((M, 3, 3))
+        if has_fd:
+            for k in range(M):
+                for j in range(3):
+                    for c in range(3):
+                        fd[k, j, c] = fdc[c]
+        nn, nm = internal_force(s, present, weights, fd, has_fd, F)
+        tip_index = tip_index_of(s, beta[b] + lengths)
+        if use_guess:
+            phi, st, res, _ = K.newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ,
+                                       beta[b], offset, trans, tol, maxiter)
+        else:
+            phi, st, res, _, _, _, _, _ = K.solve_default(s, present, comp, ustar, EI, GJ,
+                                                          beta[b], alpha[b], offset, trans, tol,
+                                                          maxiter)
+        phis[b] = phi
+        x = np.zeros(n + 2)
+        if st == K.STATUS_SUCCESS:
+            x0 = base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta[b], offset, trans)
+            x, st, res, _ = solve_from(x0, s, present, comp, ustar, EI, GJ, beta[b], offset,
+                                       trans, nn, nm, Mtip, tip_index, tol, maxiter)
+        status[b] = st
+        resid[b] = res
+        if st == K.STATUS_SUCCESS:
+            if check_stability:
+                Y, _, _ = stored(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
+                                 nm, Mtip, tip_index)
+                stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans, nn, nm,
+                                    Mtip, tip_index)
+                stable[b] = stab
+                y = Y[M]
+            else:
+                y = tip_state(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm,
+                              Mtip, tip_index)
+            for c in range(3):
+                tips[b, c] = y[IP + c]
+                for q in range(3):
+                    frames[b, c, q] = y[3 * c + q]
+        else:
+            for c in range(3):
+                tips[b, c] = np.nan
+                for q in range(3):
+                    frames[b, c, q] = np.nan
+    return tips, frames, phis, status, resid, stable
