@@ -613,7 +613,9 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
     mby = y[1] * Mtip[0] + y[4] * Mtip[1] + y[7] * Mtip[2]
     S[IPSI + n, 0] = -mby / GJ[0]
     S[IPSI + n, 1] = mbx / GJ[0]
-    dmin = np.inf
+    dets = np.full(M + 1, np.inf)
+    Cs = np.zeros((M + 1, ncol, ncol))
+    sizes = np.zeros(M + 1, dtype=np.int64)
     for k in range(M, -1, -1):
         while started < n and tip_index[started] >= k:
             i = started
@@ -628,15 +630,27 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
             d = det_lu(C, 2 + started)
             if not np.isfinite(d):
                 return False, np.nan
-            dmin = min(dmin, d)
+            if d <= 0.0:
+                return False, d
+            dets[k] = d
+            sizes[k] = 2 + started
+            for a in range(2 + started):
+                for c in range(2 + started):
+                    Cs[k, a, c] = C[a, c]
         if k == 0:
             break
         h = s[k - 1] - s[k]
         _rk4(y, S, ncol, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
              present[k - 1], comp[k - 1], EI, GJ, nn[k], nm[k - 1], nn[k - 1], 1.0, dn[0], False,
              kk, KK, yt, St, wx, wy)
-    if dmin <= 0.0:
-        return False, dmin
+    # A positive determinant only says that an even number of eigenvalues crossed zero: two
+    # at once is the rule when two directions are alike (a round tube buckling in any plane).
+    # Where the determinant has a local minimum (a crossing pair dips it) and at the exit the
+    # eigenvalues are checked: a negative real one means a conjugate point was passed.
+    for k in range(M):
+        dip = k == 0 or (dets[k] <= dets[k - 1] and dets[k] <= dets[k + 1])
+        if dip and _negative_real_eigenvalue(Cs[k], sizes[k]):
+            return False, -dets[k]
     last = 0.0
     for q in range(1, 17):
         t = q / 16.0
@@ -647,7 +661,19 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         last = det_lu(C, ncol)
         if not last > 0.0:
             return False, last
+    if trans != 0.0 and _negative_real_eigenvalue(C, ncol):
+        return False, -last
     return True, last
+
+
+@njit
+def _negative_real_eigenvalue(C, m):
+    """Whether the leading m x m block of C has a (mostly) real negative eigenvalue."""
+    lam = np.linalg.eigvals(C[:m, :m].astype(np.complex128))
+    for v in lam:
+        if v.real < 0.0 and abs(v.imag) < abs(v.real):
+            return True
+    return False
 
 
 @njit
@@ -827,8 +853,9 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
     resid = np.zeros(B)
     stable = np.zeros(B, dtype=np.bool_)
     for b in prange(B):
-        s, present, comp, ustar, offset = K.grid_and_offset_const(
+        s0, present0, comp0, ustar0, offset = K.grid_and_offset_const(
             alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps)
+        s, present, comp, ustar = refine_grid(s0, present0, comp0, ustar0, max_step)
         M = s.size - 1
         fd = np.zeros((M, 3, 3))
         if has_fd:
@@ -874,3 +901,38 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                 for q in range(3):
                     frames[b, c, q] = np.nan
     return tips, frames, phis, status, resid, stable
+
+
+@njit
+def refine_grid(s, present, comp, ustar, max_step):
+    """Split the single steps of all-straight sections (exact without loads, not under load)
+    into steps of at most max_step; their precurvature samples are zero."""
+    M = s.size - 1
+    n = present.shape[1]
+    counts = np.ones(M, dtype=np.int64)
+    total = 0
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        if h > max_step * (1.0 + 1e-9):
+            counts[k] = int(math.ceil(h / max_step - 1e-9))
+        total += counts[k]
+    s2 = np.empty(total + 1)
+    p2 = np.empty((total, n))
+    c2 = np.empty((total, n))
+    u2 = np.zeros((total, 3, n, 3))
+    q = 0
+    for k in range(M):
+        c = counts[k]
+        for j in range(c):
+            s2[q] = s[k] + (s[k + 1] - s[k]) * j / c
+            for i in range(n):
+                p2[q, i] = present[k, i]
+                c2[q, i] = comp[k, i]
+            if c == 1:
+                for a in range(3):
+                    for i in range(n):
+                        for b in range(3):
+                            u2[q, a, i, b] = ustar[k, a, i, b]
+            q += 1
+    s2[total] = s[M]
+    return s2, p2, c2, u2

@@ -113,6 +113,10 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     BatchResult
     """
     code = model_code(model)
+    if max_step is None and loads is not None and not loads.is_zero:
+        from .loads import default_step
+
+        max_step = default_step(robot, loads, cap=BATCH_STEP_CAP)
     if max_step is None:
         # tips only: the node spacing does not matter for the output, so the step is set by
         # accuracy alone (h kappa = 0.1 keeps the tip within ~1e-9 m, benchmarks/solver.md)

@@ -81,13 +81,16 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         Each with ``stable`` (local energy minimum) and ``energy`` [J]; stable equilibria are
         the configurations the robot can rest in, unstable ones are saddles between them.
     """
-    prob = build_problem(robot, rotations, translations, model, max_step)
     if loads is not None and not loads.is_zero:
-        from .loads import continue_in_load
+        from .loads import continue_in_load, default_step
 
+        if max_step is None:
+            max_step = default_step(robot, loads)
         unloaded = equilibria(robot, rotations, translations, model=model, max_step=max_step,
                               tol=tol, resolution=resolution)
-        return continue_in_load(prob, loads, unloaded, tol=tol)
+        prob = build_problem(robot, rotations, translations, model, max_step)
+        return continue_in_load(prob, loads, unloaded, tol=tol, max_step=max_step)
+    prob = build_problem(robot, rotations, translations, model, max_step)
     n = robot.n
     if n == 1 or model in ("bending", "planar"):
         return (solve_problem(prob, prob.offset.copy(), tol=tol),)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from . import _loaded_kernels as LK
-from .problem import Problem
+from .problem import Problem, auto_step
 from .solve import _MESSAGES, SolveResult
 from .tubes import Robot
 
@@ -42,7 +42,10 @@ DistributedForce = ArrayLike | Callable[[float], ArrayLike] | None
 
 
 def _vector(name: str, value: ArrayLike, unit: str) -> tuple[float, float, float]:
-    v = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        v = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        v = np.full(1, np.nan)
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ValueError(f"{name} must be 3 finite numbers [{unit}] in the base frame, "
                          f"got {value!r}")
@@ -178,8 +181,18 @@ class LoadedProblem:
         return float(np.max(v)) if np.all(np.isfinite(v)) else float("inf")
 
 
-def loaded_problem(prob: Problem, loads: Loads) -> LoadedProblem:
-    """Sample ``loads`` on the grid of ``prob``."""
+def loaded_problem(prob: Problem, loads: Loads, max_step: float | None = None) -> LoadedProblem:
+    """Sample ``loads`` on the grid of ``prob``.
+
+    With ``max_step`` [m] the single steps the unloaded grid gives all-straight sections (exact
+    there without loads) are first split into steps of at most ``max_step`` (None: ``prob`` is
+    used as it is, e.g. one that is already refined).
+    """
+    if max_step is not None:
+        s2, p2, c2, u2 = LK.refine_grid(prob.s, prob.present, prob.comp, prob.ustar,
+                                        float(max_step))
+        if s2.size != prob.s.size:
+            prob = replace(prob, s=s2, present=p2, comp=c2, ustar=u2)
     robot = prob.robot
     g = np.array(loads.gravity)
     weights = np.array([t.linear_density * g for t in robot.tubes]).reshape(robot.n, 3)
@@ -197,6 +210,29 @@ def loaded_problem(prob: Problem, loads: Loads) -> LoadedProblem:
     return LoadedProblem(base=prob, loads=loads, weights=weights, fd=fd, has_fd=has_fd, F=F,
                          Mtip=np.array(loads.tip_moment), nn=nn, nm=nm,
                          tip_index=prob.tip_index.astype(np.int64))
+
+
+def default_step(robot: Robot, loads: Loads, cap: float | None = None) -> float:
+    """Default largest step [m] under ``loads``: the unloaded default (:func:`auto_step`) and at
+    most 0.1 / kappa_load, with kappa_load = (|F| L + |M| + |f| L^2 / 2) / EI_1 a bound of the
+    curvature the loads can add (L the longest tube, f the total weight and constant
+    distributed force per length, EI_1 the innermost tube's), so that h kappa <= 0.1 as without
+    loads."""
+    from .problem import STEP_CAP
+
+    h = auto_step(robot, cap=STEP_CAP if cap is None else cap)
+    length = float(np.max(robot.lengths))
+    g = float(np.linalg.norm(loads.gravity))
+    f = g * sum(t.linear_density for t in robot.tubes)
+    if loads._fd_const is not None:
+        f += float(np.linalg.norm(loads._fd_const))
+    elif loads.distributed_force is not None:
+        q = np.linspace(0.0, length, 33)
+        f += float(np.max(np.linalg.norm(loads.distributed_at(q), axis=1)))
+    moment = (float(np.linalg.norm(loads.tip_force)) * length
+              + float(np.linalg.norm(loads.tip_moment)) + 0.5 * f * length**2)
+    kappa = moment / robot.tubes[0].bending_stiffness
+    return h if kappa == 0.0 else min(h, 0.1 / kappa)
 
 
 def unknowns_of(result: SolveResult) -> NDArray[np.float64]:
@@ -222,9 +258,13 @@ def _unloaded_start(prob: Problem, phi: NDArray[np.float64] | None, tol: float, 
 
 
 def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol: float = 1e-10,
-                         maxiter: int = 50, check_stability: bool = True) -> SolveResult:
-    """Solve a prepared problem under ``loads`` (see :func:`solver.solve`)."""
-    lp = loaded_problem(prob, loads)
+                         maxiter: int = 50, check_stability: bool = True,
+                         max_step: float | None = None) -> SolveResult:
+    """Solve a prepared problem under ``loads`` (see :func:`solver.solve`); ``max_step`` [m]
+    refines the all-straight sections (default: the robot's default step)."""
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
+                        else max_step)
+    prob = lp.base
     n = prob.robot.n
     args = lp.args()
     x: NDArray[np.float64] | None = None
@@ -383,10 +423,13 @@ def jacobian(result: SolveResult) -> TipJacobian:
     robot: Robot = prob.robot
     n = robot.n
     loads = result.loads if result.loads is not None else Loads()
-    lp = loaded_problem(prob, loads)
+    unloaded = result.loads is None or result.loads.is_zero
+    # an unloaded result's grid has single steps in all-straight sections: refine them
+    lp = loaded_problem(prob, loads, auto_step(robot) if unloaded else None)
+    prob = lp.base
     args = lp.args()
     x = unknowns_of(result)
-    if result.loads is None or result.loads.is_zero:
+    if unloaded:
         # the unloaded path is a different discretisation: polish on the loaded one
         x, st, _, _, _ = LK.newton(x, 1.0, *args, 1e-13, 20, 1.0)
         if st != K.STATUS_SUCCESS:
@@ -452,10 +495,13 @@ def jacobian(result: SolveResult) -> TipJacobian:
 
 
 def continue_in_load(prob: Problem, loads: Loads, unloaded: tuple[SolveResult, ...], *,
-                     tol: float = 1e-10) -> tuple[SolveResult, ...]:
+                     tol: float = 1e-10, max_step: float | None = None
+                     ) -> tuple[SolveResult, ...]:
     """Continue unloaded equilibria of ``prob`` to ``loads``; distinct results, lowest energy
     first (see :func:`solver.equilibria`)."""
-    lp = loaded_problem(prob, loads)
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
+                        else max_step)
+    prob = lp.base
     args = lp.args()
     found: list[SolveResult] = []
     for e in unloaded:
@@ -503,8 +549,9 @@ class _LoadedTracker:
     def problem(self, a, b, frac: float = 1.0) -> LoadedProblem:
         from .problem import build_problem
 
-        return loaded_problem(build_problem(self.robot, a, b, self.model, self.max_step),
-                              self.loads_at(frac))
+        ld = self.loads_at(frac)
+        h = default_step(self.robot, ld) if self.max_step is None else self.max_step
+        return loaded_problem(build_problem(self.robot, a, b, self.model, h), ld, h)
 
     def at(self, a0, b0, a1, b1, frac: float) -> LoadedProblem:
         return self.problem(a0 + frac * (a1 - a0), b0 + frac * (b1 - b0), frac)
@@ -588,8 +635,9 @@ def follow_loaded(robot: Robot, rot: NDArray[np.float64], tr: NDArray[np.float64
     hooks.seg = (seq[0], seq[0])
     if start is not None:
         guess = start
-        first = solve_loaded_problem(build_problem(robot, rot[0], tr[0], model, max_step),
-                                     seq[0], guess, tol=tol)
+        h = default_step(robot, seq[0]) if max_step is None else max_step
+        first = solve_loaded_problem(build_problem(robot, rot[0], tr[0], model, h),
+                                     seq[0], guess, tol=tol, max_step=h)
         unique = True
     else:
         eqs = [e for e in equilibria(robot, rot[0], tr[0], model=model, max_step=max_step,

@@ -230,11 +230,15 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
     SolveResult
         ``success`` False (with NaN shape) if Newton did not converge.
     """
-    prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
     if loads is not None and not loads.is_zero:
-        from .loads import solve_loaded_problem
+        from .loads import default_step, solve_loaded_problem
 
-        return solve_loaded_problem(prob, loads, guess, tol=tol, maxiter=maxiter)
+        if max_step is None:
+            max_step = default_step(robot, loads)
+        prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
+        return solve_loaded_problem(prob, loads, guess, tol=tol, maxiter=maxiter,
+                                    max_step=max_step)
+    prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
     if isinstance(guess, SolveResult):
         guess = guess.distal_angles
     res = solve_problem(prob, guess, tol=tol, maxiter=maxiter)

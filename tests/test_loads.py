@@ -1,0 +1,353 @@
+"""The externally loaded solver (solver.loads): closed forms, zero load, Jacobians, stability."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from solver import (
+    Loads,
+    Robot,
+    Tube,
+    equilibria,
+    follow,
+    jacobian,
+    presets,
+    rotation_sweep,
+    solve,
+    solve_batch,
+)
+from solver.loads import solve_loaded_problem
+from solver.problem import build_problem
+
+L0 = 0.1
+
+
+def _straight(length: float = L0, **kw) -> Robot:
+    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                shear_modulus=22e9, straight_length=length, curved_length=0.0, precurvature=0.0,
+                **kw)
+    return Robot((tube,))
+
+
+# ---- inputs ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kw, match", [
+    ({"tip_force": (1.0, 2.0)}, "tip_force"),
+    ({"tip_moment": (0.0, np.nan, 0.0)}, "tip_moment"),
+    ({"gravity": "down"}, "gravity"),
+    ({"distributed_force": (1.0, 0.0)}, "distributed_force"),
+    ({"distributed_force": lambda s: (1.0, 2.0)}, "distributed_force"),
+    ({"distributed_force": lambda s: 1 / 0}, "distributed_force"),
+])
+def test_loads_validation_names_the_field(kw, match):
+    with pytest.raises(ValueError, match=match):
+        Loads(**kw)
+
+
+def test_loads_are_frozen_and_zero_detection():
+    ld = Loads(tip_force=[0, 0, 1])
+    assert ld.tip_force == (0.0, 0.0, 1.0)
+    with pytest.raises(AttributeError):
+        ld.tip_force = (0, 0, 0)  # type: ignore[misc]
+    assert Loads().is_zero and Loads(distributed_force=(0, 0, 0)).is_zero
+    assert not Loads(distributed_force=lambda s: (0, 0, 0)).is_zero
+    assert not Loads(gravity=(0, 0, -9.81)).is_zero
+    half = Loads(tip_force=(2, 0, 0), distributed_force=lambda s: (s, 0, 0)).scaled(0.5)
+    assert half.tip_force == (1.0, 0.0, 0.0)
+    np.testing.assert_allclose(half.distributed_at([0.2]), [[0.1, 0.0, 0.0]])
+
+
+def test_tube_density():
+    t = _straight().tubes[0]
+    assert t.density == 6450.0
+    assert math.isclose(t.linear_density, 6450.0 * math.pi * (1e-6 - 0.25e-6) / 4)
+    assert t.with_(density=8000.0).density == 8000.0
+    for bad in (0.0, -1.0, np.inf, 2e5):
+        with pytest.raises(ValueError, match="density"):
+            t.with_(density=bad)
+
+
+# ---- closed forms ---------------------------------------------------------------------------
+
+def test_small_tip_force_is_beam_theory():
+    """F L^3 / (3 EI) for a straight cantilever; at w / L = 1.2e-3 the geometric nonlinearity is
+    ~ (w / L)^2 ~ 1e-6 relative, so 1e-5 relative bounds model and discretisation together."""
+    robot = _straight()
+    ei = robot.tubes[0].bending_stiffness
+    F = 1e-3
+    r = solve(robot, [0.0], [0.0], loads=Loads(tip_force=(0.0, F, 0.0)))
+    assert r.success, r.message
+    expect = F * L0**3 / (3 * ei)
+    assert abs(r.tip_position[1] - expect) < 1e-5 * expect
+    assert abs(r.tip_position[0]) < 1e-15
+    # the internal force is the tip force, the moment at the exit F L about -x
+    np.testing.assert_allclose(r.force, np.tile([0.0, F, 0.0], (r.s.size, 1)), atol=1e-15)
+    assert abs(r.moment[0, 0] + F * L0) < 1e-3 * F * L0
+
+
+def _elastica(F: float, ei: float, length: float):
+    """Planar elastica of a cantilever under a dead tip force F across its base tangent:
+    EI phi'' = -F cos(phi), phi(0) = 0, phi'(L) = 0, by shooting on phi'(0) (scipy solve_ivp at
+    rtol 1e-12 and brentq); returns the tip (x, z)."""
+    def run(k0):
+        def rhs(s, y):
+            return [y[1], -F / ei * math.cos(y[0]), math.sin(y[0]), math.cos(y[0])]
+        return solve_ivp(rhs, (0.0, length), [0.0, k0, 0.0, 0.0], rtol=1e-12, atol=1e-15)
+
+    k0 = brentq(lambda k: run(k).y[1, -1], 0.0, 2 * F * length / ei, xtol=1e-15)
+    y = run(k0).y[:, -1]
+    return y[2], y[3]
+
+
+@pytest.mark.parametrize("F", [0.15, 0.4, 2.0])
+def test_large_tip_force_is_the_elastica(F):
+    """Large deflection (tip 17 %, 36 % and 74 % of L sideways) against an independent elastica
+    (scipy shooting); the loaded shooting is fourth order, ~1e-9 m at the default step here."""
+    robot = _straight()
+    ei = robot.tubes[0].bending_stiffness
+    x, z = _elastica(F, ei, L0)
+    r = solve(robot, [0.0], [0.0], loads=Loads(tip_force=(F, 0.0, 0.0)))
+    assert r.success and r.stable, r.message
+    assert x / L0 > 0.15
+    assert abs(r.tip_position[0] - x) < 1e-8 and abs(r.tip_position[2] - z) < 1e-8
+    assert abs(r.tip_position[1]) < 1e-14
+
+
+def test_tip_moment_on_precurved_tube_is_a_circle():
+    """A bending moment M about the precurvature axis: a circle of curvature kappa + M / EI
+    (the moment is constant along s, the bending stays planar). The axial moment twists the
+    tube by M_z L / GJ on a straight tube."""
+    kappa, length = 10.0, 0.08
+    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                shear_modulus=22e9, straight_length=0.0, curved_length=length,
+                precurvature=kappa)
+    robot = Robot((tube,))
+    ei = tube.bending_stiffness
+    M = 0.3 * kappa * ei
+    k = kappa + M / ei
+    expect = np.array([0.0, -(1 - math.cos(k * length)) / k, math.sin(k * length) / k])
+    errs = []
+    for h in (None, 2e-3):  # default step: h kappa = 0.05
+        r = solve(robot, [0.0], [0.0], loads=Loads(tip_moment=(M, 0.0, 0.0)), max_step=h)
+        assert r.success, r.message
+        errs.append(np.linalg.norm(r.tip_position - expect))
+        np.testing.assert_allclose(r.curvature[:, 0], k, rtol=1e-9)
+    assert errs[0] < 1e-8
+    assert errs[0] / errs[1] > 12  # fourth order: 16
+    straight = _straight()
+    gj = straight.tubes[0].torsional_stiffness
+    mz = 1e-3
+    rz = solve(straight, [0.0], [0.0], loads=Loads(tip_moment=(0.0, 0.0, mz)))
+    assert abs(rz.twist[0, -1] - mz * L0 / gj) < 1e-12
+    np.testing.assert_allclose(rz.torsion[0], mz, rtol=1e-12)
+
+
+def test_gravity_small_deflection_is_beam_theory():
+    """Own weight across the exit axis: w L^4 / (8 EI) with w = rho A g; w / L = 1.7e-3
+    (relative nonlinearity ~1e-6); the weight follows Tube.density."""
+    robot = _straight()
+    tube = robot.tubes[0]
+    g = 9.81
+    for rho in (6450.0, 8000.0):
+        rb = Robot((tube.with_(density=rho),))
+        r = solve(rb, [0.0], [0.0], loads=Loads(gravity=(-g, 0.0, 0.0)))
+        assert r.success, r.message
+        expect = rho * tube.area * g * L0**4 / (8 * tube.bending_stiffness)
+        assert abs(-r.tip_position[0] - expect) < 1e-5 * expect
+
+
+def test_gravity_only_acts_beyond_the_exit():
+    """A retracted tube (translation -40 mm of 100 mm): only the exposed 60 mm weigh."""
+    robot = _straight()
+    tube = robot.tubes[0]
+    r = solve(robot, [0.0], [-0.04], loads=Loads(gravity=(0.0, 9.81, 0.0)))
+    w = tube.linear_density * 9.81
+    exposed = 0.06
+    assert abs(r.tip_position[1] - w * exposed**4 / (8 * tube.bending_stiffness)) < 1e-5 * (
+        w * exposed**4 / (8 * tube.bending_stiffness))
+    assert abs(r.force[0, 1] - w * exposed) < 1e-12
+
+
+def test_distributed_force_constant_and_callable():
+    """A uniform distributed force q equals gravity with rho A g = q; a callable linear
+    q(s) = q0 s / L gives the closed form 11 q0 L^4 / (120 EI)."""
+    robot = _straight()
+    ei = robot.tubes[0].bending_stiffness
+    q = 0.02
+    r = solve(robot, [0.0], [0.0], loads=Loads(distributed_force=(0.0, q, 0.0)))
+    assert abs(r.tip_position[1] - q * L0**4 / (8 * ei)) < 1e-5 * q * L0**4 / (8 * ei)
+    r2 = solve(robot, [0.0], [0.0],
+               loads=Loads(distributed_force=lambda s: (0.0, q * s / L0, 0.0)))
+    expect = 11 * q * L0**4 / (120 * ei)
+    assert abs(r2.tip_position[1] - expect) < 1e-5 * expect
+
+
+# ---- zero load ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name, rot", [("table1", [-np.pi / 3, 0.0]),
+                                       ("table2", [0.0, 1.5]),
+                                       ("three_tube", [0.3, 1.0, -0.5])])
+def test_zero_load_reproduces_the_unloaded_solver(name, rot):
+    """Zero loads take the unloaded path (identical numbers). The loaded kernel itself at zero
+    load agrees with it to 1e-9 m on a 2 mm grid (both are fourth order: 5e-10 / 6e-11 m from a
+    fine reference on Table 1; at the default 4 mm the loaded RK4 of the frame is 6e-9 m off
+    against 1e-9 m for the Magnus pose of the unloaded path), with the same stability."""
+    p = presets.get(name)
+    ref = solve(p.robot, rot, p.beta())
+    same = solve(p.robot, rot, p.beta(), loads=Loads())
+    np.testing.assert_array_equal(same.positions, ref.positions)
+    np.testing.assert_array_equal(same.force, 0.0)
+    prob = build_problem(p.robot, rot, p.beta(), "torsion", 2e-3)
+    unl = solve(p.robot, rot, p.beta(), max_step=2e-3)
+    lo = solve_loaded_problem(prob, Loads())
+    assert lo.success, lo.message
+    assert np.max(np.linalg.norm(lo.positions - unl.positions, axis=1)) < 1e-9
+    assert np.nanmax(np.abs(lo.twist - unl.twist)) < 1e-8
+    assert lo.stable == unl.stable
+    assert abs(lo.energy - unl.energy) < 1e-8 * abs(unl.energy)
+    assert np.max(np.abs(lo.moment)) < 1e-12
+
+
+def test_zero_load_stability_matches_on_all_table1_equilibria():
+    """At theta0 = 180 deg the Table 1 pair has two stable equilibria and an unstable one; the
+    loaded conjugate-point test (tangent rotations and twists as Jacobi fields) agrees."""
+    p = presets.get("table1")
+    eqs = equilibria(p.robot, [-np.pi, 0.0])
+    assert [e.stable for e in eqs].count(True) == 2 and len(eqs) == 3
+    prob = build_problem(p.robot, [-np.pi, 0.0], None)
+    for e in eqs:
+        lo = solve_loaded_problem(prob, Loads(), e.distal_angles)
+        assert lo.success and lo.stable == e.stable
+        assert np.linalg.norm(lo.tip_position - e.tip_position) < 2e-8
+
+
+# ---- stability under load -------------------------------------------------------------------
+
+def test_euler_buckling_is_detected():
+    """A straight cantilever under an axial compressive tip force stays straight, stable below
+    the Euler load pi^2 EI / (4 L^2) and unstable above it (the conjugate point enters)."""
+    robot = _straight()
+    fcr = math.pi**2 * robot.tubes[0].bending_stiffness / (4 * L0**2)
+    for ratio, stable in ((0.95, True), (1.05, False), (3.0, False)):
+        r = solve(robot, [0.0], [0.0], loads=Loads(tip_force=(0.0, 0.0, -ratio * fcr)))
+        assert r.success, r.message
+        assert np.linalg.norm(r.tip_position[:2]) < 1e-12
+        assert r.stable is stable, ratio
+
+
+def test_equilibria_and_follow_under_load():
+    """Under a small tip force the three Table 1 equilibria at 180 deg persist (two stable, one
+    unstable). A load ramp with fixed actuation (continuation in the load magnitude) ends on the
+    direct solve, and the rotation sweep still snaps near the unloaded fold."""
+    p = presets.get("table1")
+    L = Loads(tip_force=(0.02, 0.01, 0.0))
+    eqs = equilibria(p.robot, [-np.pi, 0.0], loads=L)
+    assert [e.stable for e in eqs] == [True, True, False]
+    ramp = follow(p.robot, (np.array([[-1.0, 0.0]] * 2), None), loads=[Loads(), L])
+    assert ramp.success and not ramp.snaps
+    direct = solve(p.robot, [-1.0, 0.0], loads=L)
+    assert np.linalg.norm(ramp.states[-1].tip_position - direct.tip_position) < 1e-10
+    fr = follow(p.robot, rotation_sweep(p.robot, 0, np.radians([-170.0, -200.0])), loads=L)
+    assert fr.success and len(fr.snaps) == 1
+    fold = -math.degrees(fr.snaps[0].rotations[0])
+    assert 190.0 < fold < 195.0
+    assert fr.snaps[0].energy_released > 0
+
+
+def test_solve_batch_with_loads_matches_solve():
+    p = presets.get("three_tube")
+    rng = np.random.default_rng(1)
+    A = rng.uniform(-np.pi, np.pi, (16, 3))
+    B = np.tile(p.beta(), (16, 1))
+    L = Loads(tip_force=(0.05, 0.0, 0.0), gravity=(0.0, -9.81, 0.0), distributed_force=(0, 0.01, 0))
+    br = solve_batch(p.robot, A, B, loads=L, max_step=4e-3)
+    assert br.success.all()
+    for k in range(16):
+        r = solve(p.robot, A[k], B[k], loads=L)
+        assert np.linalg.norm(br.tip_positions[k] - r.tip_position) < 1e-11
+        assert br.stable[k] == r.stable
+    again = solve_batch(p.robot, A, B, loads=L, guess=br.distal_angles)
+    assert np.max(np.linalg.norm(again.tip_positions - br.tip_positions, axis=1)) < 1e-7
+
+
+# ---- Jacobians ------------------------------------------------------------------------------
+
+def _pose(r):
+    c, s = math.cos(r.twist[0, -1]), math.sin(r.twist[0, -1])
+    return r.tip_position, r.frames[-1] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _fd_column(f, h, R0):
+    pp, Rp = _pose(f(h))
+    pm, Rm = _pose(f(-h))
+    W = (Rp - Rm) @ R0.T / (2 * h)
+    theta = 0.5 * np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]])
+    return np.concatenate([(pp - pm) / (2 * h), theta])
+
+
+@pytest.mark.parametrize("name, rot, shift", [
+    ("three_tube", [0.3, 1.0, -0.5], [1.3e-3, 0.7e-3, 0.3e-3]),
+    ("table2", [0.2, 1.4], [0.7e-3, -0.9e-3]),
+])
+def test_jacobian_matches_finite_differences(name, rot, shift):
+    """Actuation Jacobian and compliance from the shooting sensitivities against central finite
+    differences of converged solves (tol 1e-13: noise / h <= 1e-8; h^2 truncation <= 1e-8).
+    The translations are shifted off round section lengths: where a section length is an exact
+    multiple of the step the step count jumps and finite differences see a ~1e-10 m step."""
+    p = presets.get(name)
+    a = np.array(rot)
+    b = p.beta() + np.array(shift)
+    L = Loads(tip_force=(0.05, -0.02, 0.01), tip_moment=(1e-3, 5e-4, 8e-4),
+              gravity=(0.0, -9.81, 0.0))
+    r = solve(p.robot, a, b, loads=L, tol=1e-13)
+    assert r.success
+    jac = jacobian(r)
+    assert jac.success, jac.message
+    n = p.robot.n
+    _, R0 = _pose(r)
+    eye = np.eye(n)
+    cols = []
+    for i in range(n):
+        cols.append((jac.actuation[:, i], _fd_column(
+            lambda h, e=eye[i]: solve(p.robot, a + h * e, b, loads=L, guess=r, tol=1e-13),
+            1e-5, R0)))
+        cols.append((jac.actuation[:, n + i], _fd_column(
+            lambda h, e=eye[i]: solve(p.robot, a, b + h * e, loads=L, guess=r, tol=1e-13),
+            1e-6, R0)))
+    for j in range(3):
+        e = np.eye(3)[j]
+        cols.append((jac.compliance[:, j], _fd_column(
+            lambda h, e=e: solve(p.robot, a, b, guess=r, tol=1e-13, loads=Loads(
+                tip_force=np.add(L.tip_force, h * e), tip_moment=L.tip_moment,
+                gravity=L.gravity)), 1e-4, R0)))
+        cols.append((jac.compliance[:, 3 + j], _fd_column(
+            lambda h, e=e: solve(p.robot, a, b, guess=r, tol=1e-13, loads=Loads(
+                tip_force=L.tip_force, tip_moment=np.add(L.tip_moment, h * e),
+                gravity=L.gravity)), 1e-5, R0)))
+    for k, (an, fd) in enumerate(cols):
+        assert np.linalg.norm(an - fd) <= 1e-6 * np.linalg.norm(fd), (k, an, fd)
+
+
+def test_jacobian_of_an_unloaded_result_is_the_compliance_at_zero_load():
+    """At zero load the compliance of a straight cantilever is beam theory: dp_x / dF_x =
+    L^3 / (3 EI), dtheta_y / dF_x = L^2 / (2 EI), dtheta_z / dM_z = L / GJ."""
+    robot = _straight()
+    t = robot.tubes[0]
+    r = solve(robot, [0.0], [0.0])
+    jac = jacobian(r)
+    assert jac.success
+    C = jac.compliance
+    ei, gj = t.bending_stiffness, t.torsional_stiffness
+    assert math.isclose(C[0, 0], L0**3 / (3 * ei), rel_tol=1e-9)
+    assert math.isclose(C[4, 0], L0**2 / (2 * ei), rel_tol=1e-9)
+    assert math.isclose(C[3, 3], L0 / ei, rel_tol=1e-9)
+    assert math.isclose(C[5, 5], L0 / gj, rel_tol=1e-9)
+    assert abs(C[2, 2]) < 1e-15  # inextensible
+    # actuation: rotating the base turns the tip frame about z; translating moves it along z
+    assert math.isclose(jac.actuation[5, 0], 1.0, rel_tol=1e-12)
+    assert math.isclose(jac.actuation[2, 1], 1.0, rel_tol=1e-12)
