@@ -72,7 +72,7 @@ from . import cable_correction as cc
 from . import frames
 from .base import Backbone, RodModel
 from .grid import Grid, cell_fields, presence, rest_curvature, twist_offset
-from .options import ModelOptions, _check
+from .options import ModelOptions, _check, tube_density
 
 __all__ = ["CableRodModel", "CableOptions", "plugin_available", "MAX_MUJOCO"]
 
@@ -626,7 +626,7 @@ class CableRodModel(RodModel):
             area = np.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4.0
             tip = float(self._translations[i] + tube.length)
             length = np.clip(np.minimum(hi, tip) - lo, 0.0, None)
-            w = self.options.density * area * length  # (N+1,) kg per body
+            w = tube_density(self.options, tube) * area * length  # (N+1,) kg per body
             d.xfrc_applied[self._tubes[i].body, 0:3] += w[:, None] * gvec[None, :]
 
     # ---- read-out -----------------------------------------------------------------------

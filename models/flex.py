@@ -62,7 +62,7 @@ from solver.tubes import ActuationError
 from ._kernels import tube_twist_kernel
 from .base import Backbone, RodModel
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
-from .options import ModelOptions
+from .options import ModelOptions, tube_density
 
 __all__ = ["FlexRodModel", "MIN_MUJOCO"]
 
@@ -241,6 +241,8 @@ class FlexRodModel(RodModel):
         self._rot_eqs = np.array([t.rot_eq for t in self._tubes])
         self._twist0_qpos = np.array([t.twist_qpos[0] for t in self._tubes])
         self._loads_applied = False
+        self._edge_nominal = self._model.flexedge_length0.copy()
+        self._edge_corrected = False
 
     def _set_constraint_weights(self) -> None:
         """Give the tube-to-tube ties the stiffness they are specified with.
@@ -374,6 +376,8 @@ class FlexRodModel(RodModel):
         self._data.eq_active[:] = self._model.eq_active0
         if self._ties.size:
             self._model.eq_data[self._ties, :6] = 0.0
+        self._model.flexedge_length0[:] = self._edge_nominal
+        self._edge_corrected = False
         self._rot_corr[:] = 0.0
         self._apply_actuation(self._rotations, self._translations)
         self._initial_shape(self._rotations, self._translations)
@@ -406,6 +410,11 @@ class FlexRodModel(RodModel):
                 err = self._rotations - d.qpos[self._twist0_qpos]
                 self._rot_corr[on] += gain * err[on]
                 m.eq_data[self._rot_eqs[on], 0] = self._rotations[on] + self._rot_corr[on]
+            if self._loads_applied or self._edge_corrected:
+                # integral correction of the edge lengths: the soft inextensibility constraints
+                # yield a fixed amount per edge under axial force (README, "Loads")
+                m.flexedge_length0[:] += gain * (self._edge_nominal - d.flexedge_length)
+                self._edge_corrected = True
 
     def _after_steps(self) -> None:
         self._update_markers()
@@ -415,7 +424,7 @@ class FlexRodModel(RodModel):
         gvec = np.asarray(self.options.gravity_vector)
         for i, tube in enumerate(self.robot.tubes):
             area = np.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4.0
-            w = self.options.density * area * g.h * self._frac[i]  # (N,) kg per cell
+            w = tube_density(self.options, tube) * area * g.h * self._frac[i]  # (N,) kg per cell
             d.xfrc_applied[self._tubes[i].vbody[1:-1], 0:3] += w[:, None] * gvec[None, :]
         # vertex 1 is static: its share is carried by the exit (reaction), as in a clamp
 
@@ -558,7 +567,9 @@ class FlexRodModel(RodModel):
                 "dof_damping": m.dof_damping.copy(), "rest": self._rest.copy(),
                 "frac": self._frac.copy(), "phi": self._phi.copy(),
                 "rot_corr": self._rot_corr.copy(), "tip1": self._tip1,
-                "coupled_edge": dict(self._coupled_edge)}
+                "coupled_edge": dict(self._coupled_edge),
+                "flexedge_length0": m.flexedge_length0.copy(),
+                "edge_corrected": self._edge_corrected}
 
     def _set_runtime(self, value: Any) -> None:
         m = self._model
@@ -571,3 +582,5 @@ class FlexRodModel(RodModel):
         self._rot_corr = value["rot_corr"].copy()
         self._tip1 = float(value["tip1"])
         self._coupled_edge = dict(value["coupled_edge"])
+        m.flexedge_length0[...] = value["flexedge_length0"]
+        self._edge_corrected = bool(value["edge_corrected"])

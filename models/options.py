@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from solver.tubes import Tube
+
 __all__ = ["ModelOptions", "SettleOptions"]
 
 
@@ -46,9 +48,10 @@ class ModelOptions:
     gravity : bool
         Apply the tubes' weight (``density`` x annulus area x g) as vertex forces. Off by
         default, to match the solver.
-    density : float
-        Tube material density [kg/m^3] used only for gravity, in (0, 1e5]. Default 6450
-        (Nitinol).
+    density : float or None
+        Tube material density [kg/m^3] used only for gravity, in (0, 1e5], for every tube.
+        Default None: each tube's own ``Tube.density`` (the solver's weight under
+        ``solver.Loads(gravity=...)``).
     gravity_vector : tuple of 3 floats
         Gravitational acceleration in the world frame [m/s^2]. Default (0, 0, -9.81).
     eq_solref : float
@@ -65,7 +68,7 @@ class ModelOptions:
     damping: float = 2e-3
     tie_gain: float = 0.5
     gravity: bool = False
-    density: float = 6450.0
+    density: float | None = None
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
     eq_solref: float = 1e-5
     max_exposed_length: float | None = None
@@ -76,7 +79,8 @@ class ModelOptions:
         _check("twist_inertia", self.twist_inertia, 0.0, 1.0, lo_open=True)
         _check("damping", self.damping, 0.0, 1.0)
         _check("tie_gain", self.tie_gain, 0.0, 1.0)
-        _check("density", self.density, 0.0, 1e5, lo_open=True)
+        if self.density is not None:
+            _check("density", self.density, 0.0, 1e5, lo_open=True)
         _check("eq_solref", self.eq_solref, 0.0, 1.0, lo_open=True)
         g = tuple(float(x) for x in self.gravity_vector)
         if len(g) != 3 or not all(math.isfinite(x) for x in g):
@@ -119,3 +123,8 @@ class SettleOptions:
             raise ValueError(f"patience must be an integer >= 1, got {self.patience!r}")
         if int(self.max_steps) < 1 or int(self.max_steps) != self.max_steps:
             raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps!r}")
+
+
+def tube_density(options: ModelOptions, tube: Tube) -> float:
+    """Density [kg/m^3] the weight of ``tube`` uses: ``options.density`` or the tube's own."""
+    return float(tube.density if options.density is None else options.density)

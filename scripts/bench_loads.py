@@ -1,0 +1,188 @@
+"""Loaded-solver benchmark: warm-started single solves and batch throughput under load.
+
+Robot: the ``three_tube`` preset. Loads: a tip force (``--force``, across the exit axis) and the
+tubes' weight under gravity along -y (``--gravity``).
+
+Measures, in one run and interleaved so that both see the same machine load:
+  (i)  single ``solver.solve`` along a random walk of actuations (rotation steps ``--rot-step``,
+       translation steps ``--shift-step``), each started from the previous state on the walk
+       (``guess=``): unloaded and loaded, median / p90 wall time and their ratio;
+  (ii) ``solver.solve_batch`` throughput [solves/s] for B random valid actuations with the loads
+       and without, default strategy (no guess), and the loaded batch warm-started from the
+       previous batch's distal angles.
+
+Writes loads.json and loads.md to ``--out`` (default: a fresh temporary folder) or, with
+``--update``, to benchmarks/; prints the table.
+
+    python scripts/bench_loads.py [--single 400] [--batch 10000] [--update]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from _scipy_reference import sample_translations  # noqa: E402
+from bench_solver import load, machine, other_busy_processes  # noqa: E402
+
+from solver import Loads, presets, solve, solve_batch, validate_actuation  # noqa: E402
+from solver.tubes import ActuationError  # noqa: E402
+
+TARGET_RATIO = 2.0
+TARGET_BATCH = 3000.0
+
+
+def walk(robot, rng, steps: int, rot_step: float, shift_step: float):
+    """A random walk of valid actuations (steps that leave the valid set are redrawn)."""
+    a = rng.uniform(-np.pi, np.pi, robot.n)
+    b = sample_translations(robot, rng, 1)[0]
+    out = [(a, b)]
+    while len(out) < steps:
+        a2 = a + rng.normal(scale=rot_step, size=robot.n)
+        b2 = b + rng.normal(scale=shift_step, size=robot.n)
+        try:
+            validate_actuation(robot, a2, b2)
+        except ActuationError:
+            continue
+        a, b = a2, b2
+        out.append((a, b))
+    return out
+
+
+def bench_single(robot, loads, path):
+    """Interleaved warm-started solves along ``path``: (unloaded times, loaded times) [s]."""
+    a, b = path[0]
+    ru = solve(robot, a, b)
+    rl = solve(robot, a, b, loads=loads)
+    tu, tl = [], []
+    fails = 0
+    for a, b in path[1:]:
+        t0 = time.perf_counter()
+        nu = solve(robot, a, b, guess=ru)
+        t1 = time.perf_counter()
+        nl = solve(robot, a, b, guess=rl, loads=loads)
+        t2 = time.perf_counter()
+        tu.append(t1 - t0)
+        tl.append(t2 - t1)
+        if nu.success:
+            ru = nu
+        if nl.success:
+            rl = nl
+        else:
+            fails += 1
+    return np.array(tu), np.array(tl), fails
+
+
+def bench_batch(robot, loads, A, B):
+    solve_batch(robot, A[:8], B[:8], loads=loads)  # warm-up (numba compile / cache load)
+    solve_batch(robot, A[:8], B[:8])
+    out = {}
+    t0 = time.perf_counter()
+    ru = solve_batch(robot, A, B)
+    out["unloaded"] = (time.perf_counter() - t0, float(ru.success.mean()))
+    t0 = time.perf_counter()
+    rl = solve_batch(robot, A, B, loads=loads)
+    out["loaded"] = (time.perf_counter() - t0, float(rl.success.mean()))
+    t0 = time.perf_counter()
+    rw = solve_batch(robot, A, B, loads=loads, guess=rl.distal_angles)
+    out["loaded, warm"] = (time.perf_counter() - t0, float(rw.success.mean()))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--single", type=int, default=400,
+                    help="number of warm-started solves on the random walk (default 400)")
+    ap.add_argument("--batch", type=int, default=10_000,
+                    help="batch size B of the throughput runs (default 10000)")
+    ap.add_argument("--force", type=float, default=0.05,
+                    help="tip force [N] along +x, across the exit axis (default 0.05)")
+    ap.add_argument("--gravity", type=float, default=9.81,
+                    help="gravitational acceleration [m/s^2] along -y (default 9.81; 0: none)")
+    ap.add_argument("--rot-step", type=float, default=0.02,
+                    help="standard deviation of a rotation step on the walk [rad] (default 0.02)")
+    ap.add_argument("--shift-step", type=float, default=5e-4,
+                    help="standard deviation of a translation step on the walk [m] "
+                    "(default 5e-4)")
+    ap.add_argument("--seed", type=int, default=2010, help="random seed (default 2010)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="output folder for loads.json / loads.md (default: a new temporary "
+                    "folder; ignored with --update)")
+    ap.add_argument("--update", action="store_true",
+                    help="write the results to benchmarks/ (the committed numbers)")
+    args = ap.parse_args(argv)
+    robot = presets.get("three_tube").robot
+    loads = Loads(tip_force=(args.force, 0.0, 0.0), gravity=(0.0, -args.gravity, 0.0))
+    rng = np.random.default_rng(args.seed)
+    load_before = load()
+    path = walk(robot, rng, args.single + 1, args.rot_step, args.shift_step)
+    bench_single(robot, loads, path[:5])  # warm-up (numba compile / cache load)
+    tu, tl, fails = bench_single(robot, loads, path)
+    A = rng.uniform(-np.pi, np.pi, (args.batch, robot.n))
+    B = sample_translations(robot, rng, args.batch)
+    batch = bench_batch(robot, loads, A, B)
+    load_after = load()
+    res = {
+        "machine": machine(), "load_before": load_before, "load_after": load_after,
+        "busy": other_busy_processes(),
+        "loads": {"tip_force_N": args.force, "gravity_m_s2": args.gravity},
+        "single": {"n": int(tu.size), "unloaded_median_s": float(np.median(tu)),
+                   "unloaded_p90_s": float(np.quantile(tu, 0.9)),
+                   "loaded_median_s": float(np.median(tl)),
+                   "loaded_p90_s": float(np.quantile(tl, 0.9)),
+                   "ratio_median": float(np.median(tl) / np.median(tu)), "loaded_failures": fails,
+                   "target_ratio": TARGET_RATIO},
+        "batch": {k: {"B": args.batch, "seconds": v[0], "per_s": args.batch / v[0],
+                      "success": v[1]} for k, v in batch.items()},
+        "target_batch_per_s": TARGET_BATCH,
+    }
+    s = res["single"]
+    bt = res["batch"]
+    md = "\n".join([
+        "# Loaded solver benchmark (scripts/bench_loads.py)",
+        "",
+        f"three_tube preset; tip force {args.force} N along +x, gravity {args.gravity} m/s^2 "
+        f"along -y; {res['machine']['nproc']} cores ({res['machine']['cpu']}), numba threads "
+        f"{res['machine']['numba_threads']}; load average {load_before} -> {load_after}.",
+        "",
+        "| quantity | unloaded | loaded | ratio / target |",
+        "|---|---|---|---|",
+        f"| warm-started `solve`, median [ms] (n = {s['n']}) | {1e3 * s['unloaded_median_s']:.3f} "
+        f"| {1e3 * s['loaded_median_s']:.3f} | {s['ratio_median']:.2f} (<= {TARGET_RATIO}) |",
+        f"| warm-started `solve`, p90 [ms] | {1e3 * s['unloaded_p90_s']:.3f} | "
+        f"{1e3 * s['loaded_p90_s']:.3f} | |",
+        f"| `solve_batch`, B = {args.batch}, default strategy [solves/s] | "
+        f"{bt['unloaded']['per_s']:.0f} | {bt['loaded']['per_s']:.0f} | "
+        f"loaded >= {TARGET_BATCH:.0f} |",
+        f"| `solve_batch` with loads, warm (guess = previous distal angles) [solves/s] | | "
+        f"{bt['loaded, warm']['per_s']:.0f} | |",
+        f"| batch success (unloaded / loaded / warm) | {bt['unloaded']['success']:.4f} | "
+        f"{bt['loaded']['success']:.4f} / {bt['loaded, warm']['success']:.4f} | |",
+        "",
+        f"Other busy processes during the run: {', '.join(res['busy']) or 'none'}.",
+        "",
+    ])
+    out = ROOT / "benchmarks" if args.update else (args.out or Path(tempfile.mkdtemp(
+        prefix="bench_loads_")))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "loads.json").write_text(json.dumps(res, indent=2) + "\n")
+    (out / "loads.md").write_text(md)
+    print(md)
+    print(f"written to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
