@@ -196,28 +196,127 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
     """One RK4 step of length h (negative: backwards) for the state and its sensitivities.
 
     ua, um, ub: precurvature at the step's start, middle and end (in the direction of travel);
-    na, nmid, nb: internal force there. kk (4, ny), KK (4, ny, ncol): stage work arrays.
+    na, nmid, nb: internal force there. kk (4, ny), KK (4, ny, ncol): stage work arrays. The
+    right-hand side (:func:`_rhs`) is written out in the stage loop: a call per stage with a
+    dozen array arguments costs more than the arithmetic.
     """
     ny = y.size
-    _rhs(y, S, ncol, sens, ua, pres, cmp, EI, GJ, na, lam, dnk, has_dn, kk[0], KK[0], wx, wy)
-    for j in range(ny):
-        yt[j] = y[j] + 0.5 * h * kk[0, j]
+    for st in range(4):
+        if st == 0:
+            yin = y
+            Sin = S
+            u = ua
+            nv = na
+        else:
+            c = 1.0 if st == 3 else 0.5
+            for j in range(ny):
+                yt[j] = y[j] + c * h * kk[st - 1, j]
+                if sens:
+                    for q in range(ncol):
+                        St[j, q] = S[j, q] + c * h * KK[st - 1, j, q]
+            yin = yt
+            Sin = St
+            u = ub if st == 3 else um
+            nv = nb if st == 3 else nmid
+        n = EI.size
+        ip = IPSI
+        it = IPSI + n
+        eis = 0.0
+        sx = 0.0
+        sy = 0.0
+        for i in range(n):
+            if pres[i] > 0.5:
+                c = math.cos(yin[ip + i])
+                sn = math.sin(yin[ip + i])
+                wx[i] = c * u[i, 0] - sn * u[i, 1]
+                wy[i] = sn * u[i, 0] + c * u[i, 1]
+                eis += EI[i]
+                sx += EI[i] * wx[i]
+                sy += EI[i] * wy[i]
+            else:
+                wx[i] = 0.0
+                wy[i] = 0.0
+        # Bishop-frame moment R^T m
+        mbx = yin[0] * yin[9] + yin[3] * yin[10] + yin[6] * yin[11]
+        mby = yin[1] * yin[9] + yin[4] * yin[10] + yin[7] * yin[11]
+        ux = (sx + mbx) / eis
+        uy = (sy + mby) / eis
+        n0 = lam * nv[0]
+        n1 = lam * nv[1]
+        n2 = lam * nv[2]
+        for a in range(3):
+            r0 = yin[3 * a]
+            r1 = yin[3 * a + 1]
+            r2 = yin[3 * a + 2]
+            kk[st, 3 * a] = -uy * r2
+            kk[st, 3 * a + 1] = ux * r2
+            kk[st, 3 * a + 2] = uy * r0 - ux * r1
+        t0 = yin[2]
+        t1 = yin[5]
+        t2 = yin[8]
+        kk[st, IM] = -(t1 * n2 - t2 * n1)
+        kk[st, IM + 1] = -(t2 * n0 - t0 * n2)
+        kk[st, IM + 2] = -(t0 * n1 - t1 * n0)
+        kk[st, IP] = t0
+        kk[st, IP + 1] = t1
+        kk[st, IP + 2] = t2
+        for i in range(n):
+            if pres[i] > 0.5:
+                kk[st, ip + i] = cmp[i] * (yin[it + i] + u[i, 2])
+                kk[st, it + i] = EI[i] / GJ[i] * (ux * wy[i] - uy * wx[i])
+            else:
+                kk[st, ip + i] = 0.0
+                kk[st, it + i] = 0.0
         if sens:
             for q in range(ncol):
-                St[j, q] = S[j, q] + 0.5 * h * KK[0, j, q]
-    _rhs(yt, St, ncol, sens, um, pres, cmp, EI, GJ, nmid, lam, dnk, has_dn, kk[1], KK[1], wx, wy)
-    for j in range(ny):
-        yt[j] = y[j] + 0.5 * h * kk[1, j]
-        if sens:
-            for q in range(ncol):
-                St[j, q] = S[j, q] + 0.5 * h * KK[1, j, q]
-    _rhs(yt, St, ncol, sens, um, pres, cmp, EI, GJ, nmid, lam, dnk, has_dn, kk[2], KK[2], wx, wy)
-    for j in range(ny):
-        yt[j] = y[j] + h * kk[2, j]
-        if sens:
-            for q in range(ncol):
-                St[j, q] = S[j, q] + h * KK[2, j, q]
-    _rhs(yt, St, ncol, sens, ub, pres, cmp, EI, GJ, nb, lam, dnk, has_dn, kk[3], KK[3], wx, wy)
+                dmbx = (Sin[0, q] * yin[9] + Sin[3, q] * yin[10] + Sin[6, q] * yin[11]
+                        + yin[0] * Sin[9, q] + yin[3] * Sin[10, q] + yin[6] * Sin[11, q])
+                dmby = (Sin[1, q] * yin[9] + Sin[4, q] * yin[10] + Sin[7, q] * yin[11]
+                        + yin[1] * Sin[9, q] + yin[4] * Sin[10, q] + yin[7] * Sin[11, q])
+                dsx = 0.0
+                dsy = 0.0
+                for i in range(n):
+                    if pres[i] > 0.5:
+                        dp = Sin[ip + i, q]
+                        dsx -= EI[i] * wy[i] * dp
+                        dsy += EI[i] * wx[i] * dp
+                dux = (dsx + dmbx) / eis
+                duy = (dsy + dmby) / eis
+                for a in range(3):
+                    r0 = yin[3 * a]
+                    r1 = yin[3 * a + 1]
+                    r2 = yin[3 * a + 2]
+                    d0 = Sin[3 * a, q]
+                    d1 = Sin[3 * a + 1, q]
+                    d2 = Sin[3 * a + 2, q]
+                    KK[st, 3 * a, q] = -uy * d2 - duy * r2
+                    KK[st, 3 * a + 1, q] = ux * d2 + dux * r2
+                    KK[st, 3 * a + 2, q] = uy * d0 + duy * r0 - ux * d1 - dux * r1
+                e0 = Sin[2, q]
+                e1 = Sin[5, q]
+                e2 = Sin[8, q]
+                KK[st, IM, q] = -(e1 * n2 - e2 * n1)
+                KK[st, IM + 1, q] = -(e2 * n0 - e0 * n2)
+                KK[st, IM + 2, q] = -(e0 * n1 - e1 * n0)
+                if has_dn:
+                    g0 = dnk[q, 0]
+                    g1 = dnk[q, 1]
+                    g2 = dnk[q, 2]
+                    KK[st, IM, q] -= t1 * g2 - t2 * g1
+                    KK[st, IM + 1, q] -= t2 * g0 - t0 * g2
+                    KK[st, IM + 2, q] -= t0 * g1 - t1 * g0
+                KK[st, IP, q] = e0
+                KK[st, IP + 1, q] = e1
+                KK[st, IP + 2, q] = e2
+                for i in range(n):
+                    if pres[i] > 0.5:
+                        dp = Sin[ip + i, q]
+                        KK[st, ip + i, q] = cmp[i] * Sin[it + i, q]
+                        KK[st, it + i, q] = EI[i] / GJ[i] * (dux * wy[i] + ux * wx[i] * dp
+                                                         - duy * wx[i] + uy * wy[i] * dp)
+                    else:
+                        KK[st, ip + i, q] = 0.0
+                        KK[st, it + i, q] = 0.0
     for j in range(ny):
         y[j] += h / 6.0 * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
         if sens:

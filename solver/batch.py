@@ -148,7 +148,14 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
             0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
             bool(check_stability), weights, fdc, loads.distributed_force is not None,
             np.array(loads.tip_force), np.array(loads.tip_moment))
-    elif loaded:  # variable precurvature or a callable distributed force: one row at a time
+    elif robot.all_constant and not loaded:
+        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        tips, frames, phis, status, resid, stable = K.solve_batch_const(
+            a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
+            robot.torsional_stiffness, code, float(max_step), int(min_steps),
+            0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
+            bool(check_stability))
+    else:  # callables (precurvature, distributed force) run in Python, one actuation at a time
         tips = np.full((B, 3), np.nan)
         frames = np.full((B, 3, 3), np.nan)
         phis = np.zeros((B, n))
@@ -159,25 +166,6 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
             r = solve(robot, a[row], b[row], model=model, guess=g[row] if use_guess else None,
                       max_step=max_step, tol=tol, maxiter=maxiter, min_steps=min_steps,
                       loads=loads)
-            tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
-            status[row], resid[row], stable[row] = r.status, r.residual, r.stable
-    elif robot.all_constant:
-        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
-        tips, frames, phis, status, resid, stable = K.solve_batch_const(
-            a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
-            robot.torsional_stiffness, code, float(max_step), int(min_steps),
-            0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
-            bool(check_stability))
-    else:  # variable precurvature: the callables run in Python, one actuation at a time
-        tips = np.full((B, 3), np.nan)
-        frames = np.full((B, 3, 3), np.nan)
-        phis = np.zeros((B, n))
-        status = np.zeros(B, dtype=np.int64)
-        resid = np.zeros(B)
-        stable = np.zeros(B, dtype=bool)
-        for row in range(B):
-            r = solve(robot, a[row], b[row], model=model, guess=g[row] if use_guess else None,
-                      max_step=max_step, tol=tol, maxiter=maxiter, min_steps=min_steps)
             tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
             status[row], resid[row], stable[row] = r.status, r.residual, r.stable
     return BatchResult(tip_positions=tips, tip_frames=frames, distal_angles=phis,

@@ -16,9 +16,9 @@ import math
 
 import numpy as np
 import pytest
+from _load_cases import ACTUATIONS, case
 
 import models
-from _load_cases import ACTUATIONS, case
 from solver import Loads, Robot, Tube, solve
 
 STRICT = models.SettleOptions(tip_speed_tol=1e-7, residual_tol=1e-10, max_steps=40000)
