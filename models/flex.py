@@ -58,7 +58,7 @@ from solver import Robot
 from ._kernels import tube_twist_kernel
 from .base import RodModel, TubeIndex
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
-from .options import ModelOptions
+from .options import ModelOptions, tube_density
 
 __all__ = ["FlexRodModel", "MIN_MUJOCO"]
 
@@ -97,8 +97,8 @@ class FlexRodModel(RodModel):
 
     backend = "flex"
     _RUNTIME_MODEL_FIELDS = ("body_pos", "body_mass", "flex_bending", "eq_data", "eq_active0",
-                             "jnt_stiffness", "qpos_spring", "dof_damping")
-    _RUNTIME_ATTRS = ("_rest", "_frac", "_phi", "_coupled_edge")
+                             "jnt_stiffness", "qpos_spring", "dof_damping", "flexedge_length0")
+    _RUNTIME_ATTRS = ("_rest", "_frac", "_phi", "_coupled_edge", "_edge_corrected")
 
     def __init__(self, robot: Robot, grid: Grid, options: ModelOptions,
                  rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> None:
@@ -209,6 +209,9 @@ class FlexRodModel(RodModel):
         self._set_constraint_weights()
         # the ties hold vertex centres on each other: zero anchors
         self._index_shared(np.zeros((sum(t.tie_eq.size for t in self._tubes), 3)))
+        # nominal edge lengths, for the edge-length correction under load (_after_step)
+        self._edge_nominal = self._model.flexedge_length0.copy()
+        self._edge_corrected = False
 
     def _set_constraint_weights(self) -> None:
         """Give the tube-to-tube ties the stiffness they are specified with.
@@ -312,18 +315,33 @@ class FlexRodModel(RodModel):
         mujoco.mj_forward(m, d)
         self._update_markers()
 
+    def reset(self) -> None:
+        self._model.flexedge_length0[:] = self._edge_nominal
+        self._edge_corrected = False
+        super().reset()
+
     # ---- stepping hooks -----------------------------------------------------------------
     def _correct_ties(self, gain: float) -> None:
         # integral correction of the soft constraints' steady-state gap (models/README.md)
         m, d = self._model, self._data
         m.eq_data[self._ties, 0:3] += gain * (d.xpos[self._tie_b1] - d.xpos[self._tie_b2])
 
+    def _after_step(self) -> None:
+        super()._after_step()
+        gain = self.options.tie_gain
+        if gain > 0.0 and (self._loads_applied or self._edge_corrected):
+            # integral correction of the edge lengths: the soft inextensibility constraints
+            # yield a fixed amount per edge under axial force (README, "Loads")
+            m, d = self._model, self._data
+            m.flexedge_length0[:] += gain * (self._edge_nominal - d.flexedge_length)
+            self._edge_corrected = True
+
     def _apply_gravity(self) -> None:
         d, g = self._data, self.grid
         gvec = np.asarray(self.options.gravity_vector)
         for i, tube in enumerate(self.robot.tubes):
             area = np.pi * (tube.outer_diameter ** 2 - tube.inner_diameter ** 2) / 4.0
-            w = self.options.density * area * g.h * self._frac[i]  # (N,) kg per cell
+            w = tube_density(self.options, tube) * area * g.h * self._frac[i]  # (N,) kg per cell
             d.xfrc_applied[self._tubes[i].vbody[1:-1], 0:3] += w[:, None] * gvec[None, :]
         # vertex 1 is static: its share is carried by the exit (reaction), as in a clamp
 

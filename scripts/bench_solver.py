@@ -23,9 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -35,49 +32,13 @@ import numpy as np
 from solver import presets, solve, solve_batch
 from solver.batch import BATCH_STEP_CAP  # (default steps, for the labels only)
 from solver.problem import auto_step
-from workbench.machine import cpu_name
+from workbench.machine import load, machine, other_busy_processes
 from workbench.scipy_reference import reference_solve, sample_translations
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET_SINGLE_S = 1e-3
 TARGET_BATCH = 10_000.0
 TIP_TARGET = 1e-6
-
-
-def machine() -> dict:
-    cpu = cpu_name()
-    try:
-        nproc = int(subprocess.run(["nproc"], capture_output=True, text=True).stdout.strip())
-    except (OSError, ValueError):
-        nproc = os.cpu_count() or 0
-    threads = None
-    try:
-        import numba
-
-        threads = int(numba.get_num_threads())
-    except ImportError:
-        pass
-    return {"nproc": nproc, "cpu": cpu, "python": platform.python_version(),
-            "numpy": np.__version__, "numba_threads": threads, "platform": platform.platform()}
-
-
-def load() -> list[float]:
-    return [round(x, 2) for x in os.getloadavg()]
-
-
-def other_busy_processes() -> list[str]:
-    """Processes other than this one using > 20 % CPU (a snapshot, ps)."""
-    try:
-        out = subprocess.run(["ps", "-eo", "pid,pcpu,comm", "--sort=-pcpu"], capture_output=True,
-                             text=True).stdout.splitlines()[1:]
-    except OSError:
-        return []
-    busy = []
-    for line in out:
-        parts = line.split(None, 2)
-        if len(parts) == 3 and int(parts[0]) != os.getpid() and float(parts[1]) > 20.0:
-            busy.append(f"{parts[2]} ({parts[1]} %)")
-    return busy[:8]
 
 
 def actuations(robot, rng, size):

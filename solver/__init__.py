@@ -9,6 +9,7 @@ from .batch import BatchResult, solve_batch
 from .closed_form import two_tube_closed_form
 from .continuation import FollowResult, SnapEvent, follow, rotation_sweep, track
 from .equilibria import equilibria
+from .loads import Loads, TipJacobian, jacobian
 from .solve import SolveResult, solve
 from .tracker import BatchStep, BatchTracker, BranchTracker, TrackerOptions, TrackStep
 from .tubes import ActuationError, Robot, RotationUnitsWarning, Tube, validate_actuation
@@ -17,4 +18,4 @@ __all__ = ["Tube", "Robot", "ActuationError", "validate_actuation", "presets", "
            "SolveResult", "equilibria", "follow", "track", "rotation_sweep", "FollowResult",
            "SnapEvent", "solve_batch", "BatchResult", "two_tube_closed_form",
            "RotationUnitsWarning", "BranchTracker", "BatchTracker", "TrackerOptions", "TrackStep",
-           "BatchStep"]
+           "BatchStep", "Loads", "jacobian", "TipJacobian"]

@@ -88,6 +88,9 @@ class Tube:
         curved part (``0 <= t <= curved_length``). ``uz`` is a built-in twist rate [rad/m].
     name : str
         Optional label (used in model element names and reports).
+    density : float
+        Material density [kg/m^3], in (0, 1e5]; default 6450 (Nitinol). Only the weight under
+        gravity (:class:`solver.Loads`) depends on it.
     """
 
     outer_diameter: float
@@ -99,6 +102,7 @@ class Tube:
     curved_length: float
     precurvature: Precurvature
     name: str = ""
+    density: float = 6450.0
     _const_u: tuple[float, float, float] | None = field(
         init=False, repr=False, compare=False, default=None
     )
@@ -121,6 +125,7 @@ class Tube:
             check_number("poisson_ratio", self.poisson_ratio, -1.0, 0.5, lo_open=True)
         for fname in ("straight_length", "curved_length"):
             check_number(fname, getattr(self, fname), 0.0, unit=" [m]")
+        check_number("density", self.density, 0.0, 1e5, lo_open=True, unit=" [kg/m^3]")
         if self.straight_length + self.curved_length <= 0.0:
             raise ValueError("straight_length + curved_length must be > 0 [m]")
         object.__setattr__(self, "_const_u", self._constant_precurvature())
@@ -191,6 +196,16 @@ class Tube:
         return self.shear * self.polar_moment
 
     @property
+    def area(self) -> float:
+        """Cross-section area of the annulus pi (OD^2 - ID^2) / 4 [m^2]."""
+        return math.pi * (self.outer_diameter**2 - self.inner_diameter**2) / 4.0
+
+    @property
+    def linear_density(self) -> float:
+        """Mass per length density x area [kg/m] (its weight per length is this times g)."""
+        return float(self.density) * self.area
+
+    @property
     def constant_precurvature(self) -> tuple[float, float, float] | None:
         """The precurvature (ux, uy, uz) [1/m] if it is constant, else None."""
         return self._const_u
@@ -232,6 +247,7 @@ class Tube:
             "curved_length": self.curved_length,
             "precurvature": self.precurvature,
             "name": self.name,
+            "density": self.density,
         }
         if "shear_modulus" in changes and changes["shear_modulus"] is not None:
             fields["poisson_ratio"] = None
