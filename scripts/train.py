@@ -423,6 +423,10 @@ def main(argv: list[str] | None = None) -> Path:
             ekw.update(parse_literal(args.eval_env_kwargs))
         eval_env = make_vec_env(cfg, 10_000 + args.seed, None, n_envs=1, env_kwargs=ekw,
                                 kind="dummy")
+        if cfg.get("vec_env") == "native":  # the same wrapper layers as the training env
+            from stable_baselines3.common.vec_env import VecMonitor
+
+            eval_env = VecMonitor(eval_env)
         eval_env = wrap_normalize(eval_env, cfg, training=False)
 
     algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))

@@ -28,8 +28,9 @@ TINY = ["--hyperparams", "max_episode_steps=25", "learning_starts=60", "batch_si
 
 
 def test_sac_her_train_resume_evaluate(tmp_path):
+    # the default config on 2 native vector envs (checkpoints every 50 vector steps)
     run = train.main(["-n", "200", "--checkpoint-freq", "100", "--eval-freq", "100",
-                      "--log-folder", str(tmp_path), "--run-name", "sac", *TINY])
+                      "--n-envs", "2", "--log-folder", str(tmp_path), "--run-name", "sac", *TINY])
     for name in ("config.yml", "args.yml", "command.txt", "versions.yml", "progress.csv",
                  "model.zip", "vecnormalize.pkl", "evaluations.npz"):
         assert (run / name).exists(), name
