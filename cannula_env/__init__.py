@@ -20,12 +20,22 @@ import gymnasium as gym
 
 from .actuation import ActuationLimits, LimitReport
 from .config import Curriculum, EnvConfig
-from .dynamics import Dynamics, DynamicsError, MujocoDynamics, SolverDynamics, StepResult
+from .dynamics import (
+    Dynamics,
+    DynamicsError,
+    MujocoDynamics,
+    MujocoOptions,
+    SolverDynamics,
+    StepResult,
+    dynamics_options,
+)
 from .reach import CannulaReachEnv, CannulaReachGoalEnv
+from .snaps import SnapOptions
 
 __all__ = ["CannulaReachEnv", "CannulaReachGoalEnv", "EnvConfig", "Curriculum",
            "ActuationLimits", "LimitReport", "Dynamics", "DynamicsError", "SolverDynamics",
-           "MujocoDynamics", "StepResult", "ENV_IDS", "MAX_EPISODE_STEPS"]
+           "MujocoDynamics", "StepResult", "MujocoOptions", "SnapOptions", "dynamics_options",
+           "ENV_IDS", "MAX_EPISODE_STEPS"]
 
 #: Default time limit of the registered envs (``gym.make(..., max_episode_steps=...)``).
 MAX_EPISODE_STEPS = 100
