@@ -23,8 +23,18 @@ def parse_literal(text: str) -> Any:
             return text  # a bare string
 
 
-def algo_class(name: str):
-    """The stable-baselines3 class of ``name`` (one of :data:`ALGOS`)."""
+def algo_class(name: str, backend: str = "sb3"):
+    """The algorithm class of ``name`` (one of :data:`ALGOS`): stable-baselines3's (torch) or
+    sbx's (JAX; ``pip install sbx-rl``, the ``jax`` extra), which take the same arguments, HER
+    included."""
+    if backend == "sbx":
+        try:
+            import sbx
+        except ImportError as exc:
+            raise SystemExit(f"--backend sbx needs the sbx-rl package (JAX): {exc}") from exc
+        if name not in ("sac", "ppo", "td3"):
+            raise SystemExit(f"sbx has no {name!r}")
+        return {"sac": sbx.SAC, "ppo": sbx.PPO, "td3": sbx.TD3}[name]
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"sac": SAC, "ppo": PPO, "td3": TD3}[name]
