@@ -9,9 +9,11 @@ from .batch import BatchResult, solve_batch
 from .closed_form import two_tube_closed_form
 from .continuation import FollowResult, SnapEvent, follow, rotation_sweep, track
 from .equilibria import equilibria
+from .precurvature import PiecewisePrecurvature, piecewise_precurvature
 from .solve import SolveResult, solve
 from .tubes import ActuationError, Robot, Tube, validate_actuation
 
 __all__ = ["Tube", "Robot", "ActuationError", "validate_actuation", "presets", "solve",
            "SolveResult", "equilibria", "follow", "track", "rotation_sweep", "FollowResult",
-           "SnapEvent", "solve_batch", "BatchResult", "two_tube_closed_form"]
+           "SnapEvent", "solve_batch", "BatchResult", "two_tube_closed_form",
+           "piecewise_precurvature", "PiecewisePrecurvature"]

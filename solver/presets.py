@@ -28,9 +28,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .precurvature import piecewise_precurvature
 from .tubes import Robot, Tube
 
-__all__ = ["Preset", "get", "NAMES", "DEFAULT", "load_file", "from_dict", "TUBE_KEYS"]
+__all__ = ["Preset", "get", "NAMES", "DEFAULT", "load_file", "from_dict", "TUBE_KEYS",
+           "S_CURVE_DENSITIES", "S_CURVE_MARKERS"]
 
 MM = 1e-3
 GPA = 1e9
@@ -139,7 +141,46 @@ def _three_tube() -> Preset:
     )
 
 
-_BUILDERS = {"table1": _table1, "table2": _table2, "three_tube": _three_tube}
+#: Densities [kg/m^3] of the ``s_curve`` tubes (Nitinol wire, steel tube), innermost first,
+#: and the masses [kg], outer radii [m] and thicknesses [m] of the tracking markers at the
+#: wire's tip and at the tube's tip in the source's dynamic experiment.
+S_CURVE_DENSITIES = (6493.0, 8000.0)
+S_CURVE_MARKERS = ((0.0478e-3, 2.73 * MM, 1.13 * MM), (0.0914e-3, 4.46 * MM, 1.09 * MM))
+
+
+def _s_curve() -> Preset:
+    # J. Till et al., "A Dynamic Model for Concentric Tube Robots" (IEEE T-RO 2020; public code
+    # JohnDTill/ConcentricTubeDynamics): a Nitinol wire in a steel tube that snaps. The wire is
+    # rotated at its base 112 mm behind the exit (the baseplate, s = 0, where the steel tube is
+    # clamped); its precurvature (37.12 1/m) starts at s = 7.97 mm and stops 11.5 mm before its
+    # tip, which is 2 mm beyond the tube's tip at s = 53.1 mm. The tube is straight for 13.2 mm,
+    # then curved at 8.72 1/m. G = E / (2 (1 + 0.3)) for both.
+    l_tube, l_tip, beta_wire = 53.1 * MM, 2.0 * MM, -112.0 * MM
+    wire_curved = 47.13 * MM
+    wire_straight = -beta_wire + (l_tube + l_tip - wire_curved)
+    wire = Tube(
+        outer_diameter=2 * 0.508 * MM, inner_diameter=0.0, youngs_modulus=81.97 * GPA,
+        poisson_ratio=0.3, straight_length=wire_straight, curved_length=wire_curved,
+        precurvature=piecewise_precurvature((wire_curved - 11.5 * MM, 37.12), (11.5 * MM, 0.0)),
+        name="wire",
+    )
+    tube = Tube(
+        outer_diameter=2 * 1.055 * MM, inner_diameter=2 * 0.62 * MM, youngs_modulus=210 * GPA,
+        poisson_ratio=0.3, straight_length=l_tube - 39.9 * MM, curved_length=39.9 * MM,
+        precurvature=8.72, name="tube",
+    )
+    return Preset(
+        name="s_curve",
+        robot=Robot((wire, tube), name="s_curve"),
+        description="Till et al. (T-RO 2020) Nitinol wire in a steel tube: the wire's "
+        "precurvature stops 11.5 mm before its tip (a precurvature break), 2 mm tip piece, "
+        "112 mm transmission; it snaps when the wire is turned past the fold",
+        translations={"default": (beta_wire, 0.0)},
+    )
+
+
+_BUILDERS = {"table1": _table1, "table2": _table2, "three_tube": _three_tube,
+             "s_curve": _s_curve}
 NAMES: tuple[str, ...] = tuple(_BUILDERS)
 DEFAULT = "table1"
 

@@ -116,7 +116,7 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
     straight = robot.straight_lengths
     tips = beta + lengths
     cst = beta + straight
-    s, present, curved = K.build_grid(tips, cst, float(max_step), int(min_steps))
+    s, present, curved = _grid(robot, tips, cst, float(max_step), int(min_steps))
     if robot.all_constant:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
         ustar = K.constant_ustar(curved, ucon)
@@ -127,18 +127,25 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
         frac = np.array([0.0, 0.5, 1.0])
         pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
         offset = alpha.copy()
+        # with breaks, the step ends are sampled just inside the step: a break is a node, and
+        # each step must see the precurvature of its own side of it (one-sided limits)
+        inward = np.array([1e-9, 0.5, 1.0 - 1e-9])
+        pts_in = s[:-1, None] + np.diff(s)[:, None] * inward[None, :]
         for i, tube in enumerate(robot.tubes):
             rows = curved[:, i] > 0.5
             if np.any(rows):
-                t = (pts[rows] - cst[i]).ravel()
+                t = ((pts_in if tube.precurvature_breaks else pts)[rows] - cst[i]).ravel()
                 u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
                 ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
             held = float(np.clip(min(0.0, float(tips[i])) - float(cst[i]), 0.0, None))
             if held > 0.0:
                 # built-in twist rate of the curved part held straight behind the exit
+                # (Gauss-Legendre on each smooth piece)
                 xg, wg = np.polynomial.legendre.leggauss(16)
-                tq = 0.5 * held * (xg + 1.0)
-                offset[i] += 0.5 * held * float(wg @ tube.precurvature_at(tq)[:, 2])
+                knots = [0.0, *(b for b in tube.precurvature_breaks if 0.0 < b < held), held]
+                for lo, hi in zip(knots[:-1], knots[1:], strict=True):
+                    tq = lo + 0.5 * (hi - lo) * (xg + 1.0)
+                    offset[i] += 0.5 * (hi - lo) * float(wg @ tube.precurvature_at(tq)[:, 2])
     M = s.size - 1
     if code == K.MODEL_TORSION:
         comp = np.ones((M, n))
@@ -151,6 +158,30 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
         comp=comp, ustar=ustar, offset=offset, EI=robot.bending_stiffness,
         GJ=robot.torsional_stiffness, trans=0.0 if code == K.MODEL_BENDING else 1.0,
     )
+
+
+def _grid(robot: Robot, tips: NDArray[np.float64], cst: NDArray[np.float64], max_step: float,
+          min_steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Grid nodes and per-step flags (``K.build_grid``), with every precurvature break a node.
+
+    A break at backbone arc length s_b enters ``K.build_grid`` as an extra zero-length "tube"
+    (tip = curved start = s_b): the kernel makes every tip a node, and such a tube is never
+    present in front of its tip nor curved, so it changes nothing else; its columns are dropped.
+    """
+    extra = []
+    s_end = float(np.max(tips))
+    for i, tube in enumerate(robot.tubes):
+        for b in tube.precurvature_breaks:
+            sb = float(cst[i]) + b
+            if 0.0 < sb < min(float(tips[i]), s_end):
+                extra.append(sb)
+    if not extra:
+        return K.build_grid(tips, cst, max_step, min_steps)
+    pts = np.array(extra)
+    s, present, curved = K.build_grid(np.concatenate([tips, pts]), np.concatenate([cst, pts]),
+                                      max_step, min_steps)
+    n = robot.n
+    return s, np.ascontiguousarray(present[:, :n]), np.ascontiguousarray(curved[:, :n])
 
 
 def _check_planar(robot: Robot, alpha: NDArray[np.float64]) -> None:

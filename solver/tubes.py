@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .precurvature import PiecewisePrecurvature
+
 Precurvature = float | Sequence[float] | Callable[[float], Sequence[float]]
 
 __all__ = ["Tube", "Robot", "validate_actuation", "ActuationError"]
@@ -65,6 +67,14 @@ class Tube:
         material x), a constant vector ``(ux, uy)`` or ``(ux, uy, uz)``, or a callable
         ``t -> (ux, uy)`` / ``(ux, uy, uz)`` with ``t`` [m] measured from the start of the
         curved part (``0 <= t <= curved_length``). ``uz`` is a built-in twist rate [rad/m].
+        A :func:`solver.piecewise_precurvature` declares its own breakpoints (below).
+    precurvature_breaks : tuple of float
+        Arc lengths ``t`` [m] from the start of the curved part where a callable precurvature is
+        not smooth (a jump or a kink), sorted, each in ``[0, curved_length]``. Every break is a
+        grid node of the solver and a cell boundary of the MuJoCo models: a step that straddles
+        a jump is first order. The breaks a callable declares itself (its ``breaks`` attribute,
+        as :func:`solver.piecewise_precurvature` has) are merged in, so this field holds all of
+        them. Only for a callable precurvature. Default none.
     name : str
         Optional label (used in model element names and reports).
     """
@@ -77,6 +87,7 @@ class Tube:
     straight_length: float
     curved_length: float
     precurvature: Precurvature
+    precurvature_breaks: tuple[float, ...] = ()
     name: str = ""
     _const_u: tuple[float, float, float] | None = field(
         init=False, repr=False, compare=False, default=None
@@ -108,6 +119,42 @@ class Tube:
         if self.straight_length + self.curved_length <= 0.0:
             raise ValueError("straight_length + curved_length must be > 0 [m]")
         object.__setattr__(self, "_const_u", self._constant_precurvature())
+        object.__setattr__(self, "precurvature_breaks", self._breaks())
+
+    def _breaks(self) -> tuple[float, ...]:
+        given = self.precurvature_breaks
+        if isinstance(given, str) or not isinstance(given, Sequence | np.ndarray):
+            raise ValueError("precurvature_breaks must be a sequence of arc lengths [m], got "
+                             f"{given!r}")
+        try:
+            declared = [float(x) for x in given]
+        except (TypeError, ValueError):
+            raise ValueError("precurvature_breaks must hold numbers (arc lengths [m] from the "
+                             f"start of the curved part), got {given!r}") from None
+        lc = float(self.curved_length)
+        if any(not math.isfinite(x) for x in declared):
+            raise ValueError(f"precurvature_breaks must be finite [m], got {declared!r}")
+        if any(b <= a for a, b in zip(declared[:-1], declared[1:], strict=True)):
+            raise ValueError(f"precurvature_breaks must be sorted and distinct [m], got "
+                             f"{declared!r}")
+        for x in declared:
+            if x < 0.0 or x > lc:
+                raise ValueError(f"precurvature_breaks must lie in [0, curved_length] = "
+                                 f"[0, {lc!r}] m, got {x!r}")
+        pc = self.precurvature
+        if declared and not callable(pc):
+            raise ValueError("precurvature_breaks are only for a callable precurvature (a "
+                             f"constant one is smooth), got precurvature={pc!r}")
+        if isinstance(pc, PiecewisePrecurvature) and abs(pc.length - lc) > 1e-9 * max(1.0, lc):
+            raise ValueError(f"the pieces of precurvature add up to {pc.length!r} m but "
+                             f"curved_length is {lc!r} m")
+        own = [float(x) for x in getattr(pc, "breaks", ())] if callable(pc) else []
+        for x in own:
+            if not (math.isfinite(x) and 0.0 <= x <= lc):
+                raise ValueError(f"precurvature.breaks must lie in [0, curved_length] = "
+                                 f"[0, {lc!r}] m, got {x!r}")
+        merged = sorted(set(declared) | set(own))
+        return tuple(merged)
 
     def _constant_precurvature(self) -> tuple[float, float, float] | None:
         pc = self.precurvature
@@ -194,9 +241,11 @@ class Tube:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         if self._const_u is not None:
             return np.broadcast_to(np.array(self._const_u), (t.size, 3)).copy()
-        out = np.zeros((t.size, 3))
         pc = self.precurvature
         assert callable(pc)
+        if isinstance(pc, PiecewisePrecurvature):
+            return pc.evaluate(t)
+        out = np.zeros((t.size, 3))
         for k, tk in enumerate(t):
             v = np.asarray(pc(float(tk)), dtype=float).ravel()
             out[k, : v.size] = v
@@ -215,8 +264,15 @@ class Tube:
             "straight_length": self.straight_length,
             "curved_length": self.curved_length,
             "precurvature": self.precurvature,
+            "precurvature_breaks": self.precurvature_breaks,
             "name": self.name,
         }
+        if "precurvature" in changes and "precurvature_breaks" not in changes:
+            # a new callable keeps the old breaks (a scaled or wrapped precurvature is not smooth
+            # where the original was not; a spare node costs only a step) plus its own; a
+            # constant one has none
+            fields["precurvature_breaks"] = (
+                self.precurvature_breaks if callable(changes["precurvature"]) else ())
         if "shear_modulus" in changes and changes["shear_modulus"] is not None:
             fields["poisson_ratio"] = None
         if "poisson_ratio" in changes and changes["poisson_ratio"] is not None:
