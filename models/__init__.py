@@ -120,8 +120,9 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
     ActuationError
         Invalid actuation (the solver's validation).
     DiscretisationError
-        Fewer than :data:`MIN_SEGMENTS` segments, or a section of the exposed backbone at the
-        build actuation (between tips and straight/curved transitions) shorter than one segment.
+        Fewer than :data:`MIN_SEGMENTS` segments. Sections shorter than one segment (a short tip
+        piece, close transitions) are fine: a cell holding several of them is a series of
+        bending springs (:func:`models.grid.cell_fields`).
     """
     from solver import validate_actuation
 
@@ -161,16 +162,14 @@ def build(robot: Robot, *, segments_per_tube: int | None = None,
         nseg = int(math.ceil(s_max / h - 1e-9))
     if nseg < MIN_SEGMENTS:
         raise DiscretisationError(f"segments_per_tube must be >= {MIN_SEGMENTS}, got {nseg}")
-    h = s_max / nseg
-    cuts = sections(robot, b)
-    short = np.diff(cuts)
-    if short.size and np.min(short) < h * (1 - 1e-9):
-        k = int(np.argmin(short))
-        nmin = int(math.ceil(s_max / float(short[k]) - 1e-9))
-        raise DiscretisationError(
-            f"too few segments: the section [{cuts[k]:.6g}, {cuts[k + 1]:.6g}] m is shorter than "
-            f"one segment (h = {h:.6g} m); use segments_per_tube >= {nmin}")
     grid = make_grid(s_max, nseg)
+    if opt.dynamics == "physical":
+        if backend != "flex":
+            raise BackendUnavailableError("dynamics='physical' is implemented for the flex "
+                                          f"backend (MuJoCo >= 4), not {backend!r}")
+        from .dynamics import PhysicalFlexRodModel
+
+        return PhysicalFlexRodModel(robot, grid, opt, a, b)
     if backend == "cable":
         from .cable import CableRodModel
 

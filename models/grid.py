@@ -121,23 +121,36 @@ def twist_offset(tube: Tube, beta: float, s: NDArray[np.float64]) -> NDArray[np.
     out = np.zeros_like(s)
     for k, sk in enumerate(s):
         b = float(np.clip(sk - beta, lo, hi))
-        if b > lo:
-            x = lo + 0.5 * (b - lo) * (_XG + 1.0)
-            out[k] = 0.5 * (b - lo) * float(_WG @ _ustar_material(tube, x)[:, 2])
+        knots = _smooth_pieces(tube, lo, b, 0.0)
+        for p, q in zip(knots[:-1], knots[1:], strict=True):
+            x = p + 0.5 * (q - p) * (_XG + 1.0)
+            out[k] += 0.5 * (q - p) * float(_WG @ _ustar_material(tube, x)[:, 2])
     return out
+
+
+def _smooth_pieces(tube: Tube, a: float, b: float, origin: float) -> list[float]:
+    """Sorted knots ``[a, ..., b]`` splitting ``[a, b]`` at the tube's straight/curved transition
+    and its precurvature breaks, in a coordinate whose tube base lies at ``origin`` [m]; empty if
+    b <= a. Gauss-Legendre on each piece is then exact to its order (a step in the
+    precurvature inside a cell would make the cell average first order)."""
+    if b <= a:
+        return []
+    start = origin + tube.straight_length
+    inner = [start] + [start + t for t in tube.precurvature_breaks]
+    return [a, *sorted(x for x in set(inner) if a < x < b), b]
 
 
 def _mean_curvature(tube: Tube, beta: float, a: float, b: float) -> NDArray[np.float64]:
     """(2,) mean bending precurvature over backbone arc lengths [a, b] (a < b) in the model
-    material frame [1/m] (split at the straight/curved transition, Gauss-Legendre on each piece,
-    rotated by the built-in twist ``Phi``)."""
+    material frame [1/m] (split at the straight/curved transition and the precurvature breaks,
+    Gauss-Legendre on each piece, rotated by the built-in twist ``Phi``)."""
     trans = beta + tube.straight_length
     const = tube.constant_precurvature
     if const is not None and const[2] == 0.0:
         # constant, twist-free precurvature (the common case): the mean is the curved share
         curved = max(0.0, min(b, beta + tube.length) - max(a, trans))
         return np.array([const[0], const[1]]) * (curved / (b - a))
-    knots = [a] + ([trans] if a < trans < b else []) + [b]
+    knots = _smooth_pieces(tube, a, b, beta)
     acc = np.zeros(2)
     for lo, hi in zip(knots[:-1], knots[1:], strict=True):
         x = lo + 0.5 * (hi - lo) * (_XG + 1.0)
@@ -165,9 +178,9 @@ def _mean_curvature_cells(tube: Tube, beta: float,
 def rest_curvature(grid: Grid, tube: Tube, beta: float) -> NDArray[np.float64]:
     """(N, 2) cell averages of the bending precurvature in the model material frame [1/m].
 
-    Averages over the present part of each vertex cell (split at the straight/curved transition
-    and at the tip, Gauss-Legendre on each piece), rotated by the built-in twist ``Phi``; zero
-    where the tube is absent.
+    Averages over the present part of each vertex cell (split at the straight/curved transition,
+    the precurvature breaks and the tip, Gauss-Legendre on each piece), rotated by the built-in
+    twist ``Phi``; zero where the tube is absent.
 
     Parameters
     ----------

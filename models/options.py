@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["ModelOptions", "SettleOptions"]
+__all__ = ["ModelOptions", "SettleOptions", "DYNAMICS"]
+
+#: Time models of the rod model (``ModelOptions.dynamics``).
+DYNAMICS = ("quasi-static", "physical")
 
 
 def _check(name: str, value: float, lo: float, hi: float = math.inf, *,
@@ -57,6 +61,15 @@ class ModelOptions:
     max_exposed_length : float or None
         Grid end s_max [m]: the longest exposed innermost tube the model can represent while it
         runs. None: the innermost tip at the build actuation.
+    dynamics : {"quasi-static", "physical"}
+        "quasi-static" (default, the environments' model): mass-scaled vertices that relax to
+        equilibrium in a few steps. "physical" (flex backend): real mass and rotary inertia,
+        transmissions as torsion chains, Kelvin-Voigt damping, optional inter-tube friction,
+        MuJoCo gravity, driven bases (:mod:`models.dynamics`); ``vertex_mass``,
+        ``twist_inertia``, ``damping`` and ``tie_gain`` are then unused and ``timestep`` must
+        resolve the motion (1e-6..1e-5 s).
+    physical : models.dynamics.PhysicalOptions or None
+        Parameters of the physical mode (None: its defaults). Only with dynamics="physical".
     """
 
     timestep: float = 1e-3
@@ -69,8 +82,20 @@ class ModelOptions:
     gravity_vector: tuple[float, float, float] = (0.0, 0.0, -9.81)
     eq_solref: float = 1e-5
     max_exposed_length: float | None = None
+    dynamics: str = "quasi-static"
+    physical: Any = None
 
     def __post_init__(self) -> None:
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
+        if self.physical is not None:
+            from .dynamics import PhysicalOptions
+
+            if self.dynamics != "physical":
+                raise ValueError("physical options need dynamics='physical'")
+            if not isinstance(self.physical, PhysicalOptions):
+                raise ValueError(f"physical must be a models.dynamics.PhysicalOptions, got "
+                                 f"{self.physical!r}")
         _check("timestep", self.timestep, 0.0, 0.1, lo_open=True)
         _check("vertex_mass", self.vertex_mass, 0.0, 1.0, lo_open=True)
         _check("twist_inertia", self.twist_inertia, 0.0, 1.0, lo_open=True)

@@ -355,9 +355,6 @@ def test_bad_input(table1):
         models.build(robot, segments_per_tube=2)
     with pytest.raises(models.DiscretisationError, match="exactly one"):
         models.build(robot)
-    with pytest.raises(models.DiscretisationError, match="too few segments"):
-        models.build(presets.get("table2").robot, segments_per_tube=10,
-                     translations=presets.get("table2").beta("full"))
     with pytest.raises(ActuationError):
         models.build(robot, segments_per_tube=10, translations=[0.01, 0.0])
     with pytest.raises(models.BackendUnavailableError, match="cable"):
