@@ -170,14 +170,14 @@ class PhysicalOptions:
                              f"{self.transmission_elements!r}")
         if self.tip_masses is not None:
             tm = tuple(self.tip_masses)
-            for k, x in enumerate(tm):
-                if x is not None and not isinstance(x, TipMass):
-                    raise ValueError(f"tip_masses[{k}] must be a TipMass or None, got {x!r}")
+            for k, body in enumerate(tm):
+                if body is not None and not isinstance(body, TipMass):
+                    raise ValueError(f"tip_masses[{k}] must be a TipMass or None, got {body!r}")
             object.__setattr__(self, "tip_masses", tm)
         fp = tuple(self.friction_points)
-        for k, x in enumerate(fp):
-            if not isinstance(x, FrictionPoint):
-                raise ValueError(f"friction_points[{k}] must be a FrictionPoint, got {x!r}")
+        for k, pt in enumerate(fp):
+            if not isinstance(pt, FrictionPoint):
+                raise ValueError(f"friction_points[{k}] must be a FrictionPoint, got {pt!r}")
         object.__setattr__(self, "friction_points", fp)
 
     def density(self, robot: Robot, default: float) -> NDArray[np.float64]:
@@ -193,6 +193,9 @@ class PhysicalOptions:
 #: inertia of an actuated dof relative to the tubes' total polar inertia (see
 #: PhysicalFlexRodModel._set_physical_fields)
 _ACTUATOR_INERTIA = 1e4
+
+#: solimp d0 = dwidth of every equality in physical mode (MuJoCo's largest)
+_EQ_IMPEDANCE = 0.9999
 
 #: compiled inertia [kg m^2] of the twist and transmission bodies (their armature carries it)
 _NULL_INERTIA = 1e-14
@@ -377,6 +380,11 @@ class PhysicalFlexRodModel(FlexRodModel):
         # the compiled one)
         m.dof_invweight0[:] = np.where(m.dof_armature > 0.0, 1.0 / np.maximum(
             m.dof_armature, 1e-300), m.dof_invweight0)
+        # hard equality rows: the regulariser R = (1 - d) / d x A sets the steady gap of a tie
+        # under load, and with physical masses MuJoCo's default impedance left the tubes up to
+        # 86 um apart during the S-curve snap (the quasi-static model stiffens its ties through
+        # the h^2 K of its large time step instead)
+        m.eq_solimp[:, 0:2] = _EQ_IMPEDANCE
         self._write_drive(self._rotations)
 
     # ---- actuation ----------------------------------------------------------------------
@@ -470,6 +478,9 @@ def start_from_static(model: PhysicalFlexRodModel, static: FlexRodModel) -> None
         name = ms.joint(j).name
         a, b = ms.jnt_qposadr[j], mp.joint(name).qposadr[0]
         dp.qpos[b] = ds.qpos[a]
+    if dp.plastic.shape != ds.plastic.shape:
+        raise ValueError("the static model's rods differ from this model's (plastic state "
+                         f"{ds.plastic.shape} vs {dp.plastic.shape})")
     dp.plastic[:] = ds.plastic
     dp.qvel[:] = 0.0
     rot = static.rotations

@@ -41,11 +41,16 @@ from solver import Robot, Tube, follow, presets
 DEG = math.pi / 180.0
 #: Till et al.'s friction law (dynamic friction coefficient mu', smoothing eps [rad/s])
 MU_PRIME, EPS = 0.008, 300.0
-#: Till et al.'s dynamic model at 10 rad/s, as measured with the public code (shared notes):
-#: lag of the snap behind the static fold (total, inertia only, friction share) and the range
-#: of theta at the tube's tip after the snap [deg]
+#: Till et al.'s dynamic model at 10 rad/s, as measured with the public code (the project's
+#: shared notes): lag of the snap behind the static fold (total, inertia only, friction share)
+#: and the range theta at the tube's tip rings in after the snap [deg]
 TILL = {"lag_deg": 3.06, "lag_inertia_deg": 0.8, "lag_friction_deg": 2.3,
         "ringing_deg": (297.4, 301.7)}
+#: :func:`snap_metrics` of Till et al.'s published trajectory (``till_run``; his model with
+#: friction, theta_f.dat / theta_b.dat of JohnDTill/ConcentricTubeDynamics, 02_Blender)
+TILL_PUBLISHED = {"lag_deg": 3.110, "overshoot_deg": 355.27, "first_trough_deg": 237.91,
+                  "ringing_hz": 1943.2, "ringing_damping_ratio": 0.111, "late_min_deg": 298.47,
+                  "late_max_deg": 301.74}
 
 
 # ---- free vibration --------------------------------------------------------------------------
@@ -168,30 +173,63 @@ def snap_run(*, friction: bool, segments: int = 40, rate: float = 10.0, start_de
     wall = time.perf_counter() - t0
     base = (traj.rotations[:, 1] - traj.rotations[:, 0]) / DEG
     theta = np.unwrap(traj.theta_at(1)) / DEG
+    out = {"friction": friction, "segments": segments, "rate_rad_s": rate,
+           "timestep_s": timestep, "kelvin_voigt_s": kelvin_voigt, "wall_s": wall,
+           "static_fold_deg": fold["fold_deg"], "t_s": traj.t.tolist(), "base_deg": base.tolist(),
+           "theta_deg": theta.tolist(), "tip_m": traj.tip_positions[:, 0].tolist()}
+    out.update(snap_metrics(traj.t, base, theta, fold))
+    return out
+
+
+def snap_metrics(t: np.ndarray, base: np.ndarray, theta: np.ndarray,
+                 fold: dict[str, Any]) -> dict[str, float]:
+    """Numbers of one snap from theta at the tube's tip [deg] against time [s] and base angle
+    [deg] (the same definitions for the model and for Till et al.'s published trajectory).
+
+    * snap: theta crosses the middle of the static pre- and post-snap values at the fold; the
+      lag is the base angle there minus the static fold;
+    * first overshoot and first trough after the snap;
+    * ringing: frequency and damping ratio of theta over [0.5, 5.5] ms after the snap (matrix
+      pencil, one mode); late range: min / max of theta over [3.5, 5.5] ms after the snap.
+    """
     mid = 0.5 * (fold["theta_before_deg"] + fold["theta_after_deg"])
     k = int(np.argmax(theta > mid))
     if theta[k] <= mid:
-        raise RuntimeError(f"no snap within {duration} s (theta reached {theta.max():.1f} deg)")
-    # linear interpolation of the crossing
+        raise RuntimeError(f"no snap in the run (theta reached {theta.max():.1f} deg)")
     w = (mid - theta[k - 1]) / (theta[k] - theta[k - 1])
     base_snap = float(base[k - 1] + w * (base[k] - base[k - 1]))
-    t_snap = float(traj.t[k - 1] + w * (traj.t[k] - traj.t[k - 1]))
-    after = (traj.t > t_snap + 0.5e-3) & (traj.t < t_snap + 5.5e-3)
-    ring = theta[after]
-    dt_rec = float(traj.t[1] - traj.t[0])
+    t_snap = float(t[k - 1] + w * (t[k] - t[k - 1]))
+    dt_rec = float(t[1] - t[0])
+    after = t > t_snap
+    peak = int(np.argmax(np.where(after, theta, -np.inf)))
+    trough = peak + int(np.argmin(theta[peak:peak + int(round(1e-3 / dt_rec))]))
+    win = (t > t_snap + 0.5e-3) & (t < t_snap + 5.5e-3)
+    late = (t > t_snap + 3.5e-3) & (t < t_snap + 5.5e-3)
     try:
-        f_ring, z_ring = modal_frequencies(ring, dt_rec, 1)
+        f_ring, z_ring = modal_frequencies(theta[win], dt_rec, 1)
         ring_hz, ring_zeta = float(f_ring[0]), float(z_ring[0])
     except ValueError:
         ring_hz = ring_zeta = float("nan")
-    return {"friction": friction, "segments": segments, "rate_rad_s": rate,
-            "timestep_s": timestep, "kelvin_voigt_s": kelvin_voigt, "wall_s": wall,
-            "static_fold_deg": fold["fold_deg"], "snap_base_deg": base_snap,
-            "lag_deg": base_snap - fold["fold_deg"], "t_snap_s": t_snap,
-            "ringing_min_deg": float(ring.min()), "ringing_max_deg": float(ring.max()),
+    return {"snap_base_deg": base_snap, "lag_deg": base_snap - fold["fold_deg"],
+            "t_snap_s": t_snap, "overshoot_deg": float(theta[peak]),
+            "first_trough_deg": float(theta[trough]),
+            "ringing_min_deg": float(theta[win].min()), "ringing_max_deg": float(theta[win].max()),
             "ringing_hz": ring_hz, "ringing_damping_ratio": ring_zeta,
-            "t_s": traj.t.tolist(), "base_deg": base.tolist(), "theta_deg": theta.tolist(),
-            "tip_m": traj.tip_positions[:, 0].tolist()}
+            "late_min_deg": float(theta[late].min()) if late.any() else float("nan"),
+            "late_max_deg": float(theta[late].max()) if late.any() else float("nan")}
+
+
+def till_run(directory: Path, fold: dict[str, Any]) -> dict[str, Any]:
+    """Till et al.'s published snap (``theta_f.dat``, ``theta_b.dat`` of
+    JohnDTill/ConcentricTubeDynamics, folder 02_Blender: his model with friction, dt = 1e-5 s;
+    not shipped here) through :func:`snap_metrics`."""
+    theta = np.degrees(np.unwrap(np.loadtxt(directory / "theta_f.dat")))
+    base = np.degrees(np.loadtxt(directory / "theta_b.dat"))
+    t = np.arange(1, theta.size + 1) * 1e-5
+    out = {"source": "Till et al., published trajectory (with friction)", "t_s": t.tolist(),
+           "base_deg": base.tolist(), "theta_deg": theta.tolist()}
+    out.update(snap_metrics(t, base, theta, fold))
+    return out
 
 
 def figure(data: dict[str, Any], path: Path) -> None:
@@ -206,6 +244,9 @@ def figure(data: dict[str, Any], path: Path) -> None:
     for run in data["snap"]:
         label = "with friction" if run["friction"] else "frictionless"
         ax[0].plot(run["base_deg"], run["theta_deg"], label=f"MuJoCo, {label}")
+    if data.get("till_run"):
+        ax[0].plot(data["till_run"]["base_deg"], data["till_run"]["theta_deg"], "k:",
+                   lw=1.0, label="Till et al. (published, with friction)")
     fold = data["snap"][0]["static_fold_deg"]
     ax[0].axvline(fold, color="k", ls="--", lw=0.8, label=f"static fold {fold:.2f} deg")
     lo, hi = TILL["ringing_deg"]
@@ -229,20 +270,27 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True, help="output directory")
     ap.add_argument("--segments", type=int, default=40)
-    ap.add_argument("--timestep", type=float, default=1e-5, help="snap runs' time step [s]")
+    ap.add_argument("--timestep", type=float, default=2e-6, help="snap runs' time step [s]")
+    ap.add_argument("--till", type=Path, default=None,
+                    help="folder with Till et al.'s theta_f.dat and theta_b.dat (optional)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     fold = static_fold()
     data = {"till": TILL, "fold": fold, "free_vibration": free_vibration(args.segments),
             "snap": [snap_run(friction=f, segments=args.segments, timestep=args.timestep,
-                              fold=fold) for f in (False, True)]}
+                              start_deg=202.0, duration=0.016, fold=fold)
+                     for f in (False, True)]}
+    if args.till is not None:
+        data["till_run"] = till_run(args.till, fold)
     (args.out / "dynamics.json").write_text(json.dumps(data))
     figure(data, args.out / "dynamics.png")
     for run in data["snap"]:
         print(f"friction={run['friction']}: snap at {run['snap_base_deg']:.2f} deg, lag "
-              f"{run['lag_deg']:.2f} deg, ringing {run['ringing_min_deg']:.1f}-"
-              f"{run['ringing_max_deg']:.1f} deg at {run['ringing_hz']:.0f} Hz "
-              f"({run['wall_s']:.0f} s)")
+              f"{run['lag_deg']:.2f} deg, overshoot {run['overshoot_deg']:.1f} / trough "
+              f"{run['first_trough_deg']:.1f} deg, ringing {run['ringing_min_deg']:.1f}-"
+              f"{run['ringing_max_deg']:.1f} deg at {run['ringing_hz']:.0f} Hz (zeta "
+              f"{run['ringing_damping_ratio']:.3f}), late {run['late_min_deg']:.1f}-"
+              f"{run['late_max_deg']:.1f} deg ({run['wall_s']:.0f} s)")
 
 
 if __name__ == "__main__":

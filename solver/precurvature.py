@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +55,8 @@ class PiecewisePrecurvature:
 
     lengths: tuple[float, ...]
     values: tuple[PieceValue, ...]
+    _starts: NDArray[np.float64] = field(init=False, repr=False)
+    _consts: tuple[tuple[float, float, float] | None, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         lengths = tuple(float(x) for x in self.lengths)
@@ -74,17 +76,17 @@ class PiecewisePrecurvature:
     @property
     def length(self) -> float:
         """Total length of the pieces [m] (the tube's curved length)."""
-        return float(self._starts[-1])  # type: ignore[attr-defined]
+        return float(self._starts[-1])
 
     @property
     def breaks(self) -> tuple[float, ...]:
         """Arc lengths [m] where one piece ends and the next begins (interior boundaries)."""
-        return tuple(float(x) for x in self._starts[1:-1])  # type: ignore[attr-defined]
+        return tuple(float(x) for x in self._starts[1:-1])
 
     def _piece(self, t: float) -> int:
         # the piece a boundary point belongs to is the one that starts there; the solver samples
         # its steps strictly inside, so this choice never enters a result
-        k = int(np.searchsorted(self._starts, t, side="right")) - 1  # type: ignore[attr-defined]
+        k = int(np.searchsorted(self._starts, t, side="right")) - 1
         return min(max(k, 0), len(self.lengths) - 1)
 
     def __call__(self, t: float) -> tuple[float, float, float]:
@@ -95,11 +97,12 @@ class PiecewisePrecurvature:
             raise ValueError(f"precurvature evaluated at t = {t!r} m, outside its pieces "
                              f"[0, {self.length!r}] m")
         k = self._piece(t)
-        const = self._consts[k]  # type: ignore[attr-defined]
+        const = self._consts[k]
         if const is not None:
             return const
-        v = np.asarray(self.values[k](t - float(self._starts[k])),  # type: ignore[operator, attr-defined]
-                       dtype=float).ravel()
+        fn = self.values[k]
+        assert callable(fn)
+        v = np.asarray(fn(t - float(self._starts[k])), dtype=float).ravel()
         if v.shape not in ((2,), (3,)):
             raise ValueError(f"piece {k}: precurvature(t) must return 2 or 3 numbers [1/m], got "
                              f"{v.tolist()!r}")
@@ -109,10 +112,10 @@ class PiecewisePrecurvature:
         """(k, 3) precurvature at the arc lengths ``t`` (k,) [m] (vectorised over constant
         pieces)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        idx = np.clip(np.searchsorted(self._starts, t, side="right") - 1,  # type: ignore[attr-defined]
+        idx = np.clip(np.searchsorted(self._starts, t, side="right") - 1,
                       0, len(self.lengths) - 1)
         out = np.zeros((t.size, 3))
-        for k, const in enumerate(self._consts):  # type: ignore[attr-defined]
+        for k, const in enumerate(self._consts):
             sel = idx == k
             if not np.any(sel):
                 continue

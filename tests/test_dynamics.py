@@ -188,3 +188,63 @@ def test_friction_torque_twists_the_driven_wire(kind):
     lag = traj.rotations[-1, 0] - traj.psi_tips[-1, 0]
     assert lag == pytest.approx(expect / gj[0], rel=0.01), (lag, expect / gj[0])
     assert traj.psi_tips[-1, 1] == pytest.approx(dragged / gj[1], rel=0.01)
+
+
+@pytest.mark.slow
+def test_s_curve_dynamic_snap_against_till():
+    """The S-curve robot driven at 10 rad/s through its fold (N = 40, dt = 2e-6 s, Till et al.'s
+    densities, tip markers, gravity and friction law), against his published trajectory put
+    through the same definitions (scripts/dynamics_snap.py::TILL_PUBLISHED). Measured: lag
+    0.89 deg frictionless / 3.24 deg with friction (Till: ~0.8 / 3.11), first overshoot 355.1
+    (355.3) deg, ringing 1969 (1943) Hz, late ringing 298.8-301.4 (298.5-301.7) deg. Tolerances:
+    0.3 deg on the lags and 3 deg on the angles (the integrator's first-order numerical damping
+    and the base friction point's moment frozen at the fold), 5 % on the frequency."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    import dynamics_snap as ds
+
+    fold = ds.static_fold()
+    free = ds.snap_run(friction=False, timestep=2e-6, start_deg=203.0, duration=0.0145,
+                       fold=fold)
+    fric = ds.snap_run(friction=True, timestep=2e-6, start_deg=203.0, duration=0.0145,
+                       fold=fold)
+    till = ds.TILL_PUBLISHED
+    assert abs(free["lag_deg"] - ds.TILL["lag_inertia_deg"]) < 0.3, free["lag_deg"]
+    assert abs(fric["lag_deg"] - till["lag_deg"]) < 0.3, fric["lag_deg"]
+    assert abs(fric["overshoot_deg"] - till["overshoot_deg"]) < 3.0, fric["overshoot_deg"]
+    assert fric["ringing_hz"] == pytest.approx(till["ringing_hz"], rel=0.05)
+    assert abs(fric["late_min_deg"] - till["late_min_deg"]) < 3.0
+    assert abs(fric["late_max_deg"] - till["late_max_deg"]) < 3.0
+    # friction is what damps the ringing: nearly undamped without it
+    assert free["ringing_damping_ratio"] < 0.3 * fric["ringing_damping_ratio"]
+
+
+def test_physical_model_shares_the_static_equilibrium():
+    """Started from a settled quasi-static model (S-curve robot, theta0 = 120 deg, N = 12), the
+    physical model is at rest: the statics do not depend on the time model (gravity off). Over
+    2 ms (a period of the first bending mode) the tip stays within 0.5 um and theta within
+    0.002 deg (the quasi-static settle's own tolerance is ~0.1-0.2 um; theta measured 0.0002 deg
+    with hard ties, 0.035 deg with MuJoCo's default equality impedance)."""
+    from models.dynamics import start_from_static
+
+    p = presets.get("s_curve")
+    static = models.build(p.robot, segments_per_tube=12, translations=p.beta())
+    for a in (40.0, 80.0, 120.0):
+        static.set_actuation([-a * math.pi / 180, 0.0])
+        assert static.settle(models.SettleOptions(tip_speed_tol=1e-7, residual_tol=1e-10,
+                                                  patience=20)).converged
+    opt = models.ModelOptions(dynamics="physical", timestep=1e-5, physical=PhysicalOptions(
+        densities=presets.S_CURVE_DENSITIES))
+    m = models.build(p.robot, segments_per_tube=12, translations=p.beta(),
+                     rotations=static.rotations, options=opt)
+    start_from_static(m, static)
+    tip0, psi0 = m.tip_positions()[0], m.psi_at_tips()
+    # (the static model's xpos is one settle step behind its qpos: ~1 nm)
+    np.testing.assert_allclose(tip0, static.tip_positions()[0], rtol=0, atol=1e-8)
+    traj = drive(m, [0.0, 0.0], 2e-3, record_every=20)
+    drift = np.max(np.linalg.norm(traj.tip_positions[:, 0] - tip0, axis=1))
+    assert drift < 5e-7, drift
+    theta = traj.theta_at(1) - (psi0[1] - psi0[0])
+    assert np.max(np.abs(theta)) < 0.002 * math.pi / 180, np.max(np.abs(theta))

@@ -106,3 +106,37 @@ def test_second_order_restored_by_splitting_at_breaks(backend):
     old = _settled(_without_breaks(p.robot), p.beta(), 40, 120.0, step=20.0, backend=backend)
     e_old = models.compare(old.backbone(), ref).theta_tip_error
     assert e_old > 5 * errs[-1], (e_old / DEG, errs / DEG)
+
+
+def _model_fold_deg(robot, beta, n, backend):
+    """theta0 at which the quasi-static model snaps (bisection on settled states; 0.002 deg)."""
+    m = models.build(robot, segments_per_tube=n, translations=beta, backend=backend)
+    for x in np.arange(10.0, 200.0 + 1e-9, 10.0):
+        m.set_actuation([-x * DEG, 0.0])
+        m.settle()
+    lo, hi = 200.0, 209.0
+    state = m.get_state()
+    while hi - lo > 2e-3:
+        mid = 0.5 * (lo + hi)
+        m.set_state(state)
+        m.set_actuation([-mid * DEG, 0.0])
+        m.settle(models.SettleOptions(max_steps=6000))
+        psi = m.psi_at_tips()
+        if psi[1] - psi[0] > 210 * DEG:  # landed on the upper branch (theta ~ 297 deg): snapped
+            hi = mid
+        else:
+            lo, state = mid, m.get_state()
+    return 0.5 * (lo + hi)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_s_curve_model_fold_with_breaks(backend):
+    """Driven quasi-statically, the 40-segment model snaps within 0.05 deg of the solver's fold
+    (204.708 deg; flex measured 204.716) with the cells split at the break, and > 0.3 deg early
+    without (flex: 204.14)."""
+    p = presets.get("s_curve")
+    fold = _model_fold_deg(p.robot, p.beta(), 40, backend)
+    assert abs(fold - 204.708) < 0.05, fold
+    old = _model_fold_deg(_without_breaks(p.robot), p.beta(), 40, backend)
+    assert old < 204.708 - 0.3, old
