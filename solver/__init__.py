@@ -10,6 +10,7 @@ from .closed_form import two_tube_closed_form
 from .continuation import FollowResult, SnapEvent, follow, rotation_sweep, track
 from .equilibria import equilibria
 from .loads import Loads, TipJacobian, jacobian
+from .precurvature import PiecewisePrecurvature, piecewise_precurvature
 from .solve import SolveResult, solve
 from .tracker import BatchStep, BatchTracker, BranchTracker, TrackerOptions, TrackStep
 from .tubes import ActuationError, Robot, RotationUnitsWarning, Tube, validate_actuation
@@ -18,4 +19,5 @@ __all__ = ["Tube", "Robot", "ActuationError", "validate_actuation", "presets", "
            "SolveResult", "equilibria", "follow", "track", "rotation_sweep", "FollowResult",
            "SnapEvent", "solve_batch", "BatchResult", "two_tube_closed_form",
            "RotationUnitsWarning", "BranchTracker", "BatchTracker", "TrackerOptions", "TrackStep",
-           "BatchStep", "Loads", "jacobian", "TipJacobian"]
+           "BatchStep", "Loads", "jacobian", "TipJacobian", "piecewise_precurvature",
+           "PiecewisePrecurvature"]

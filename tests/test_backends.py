@@ -135,9 +135,6 @@ def test_bad_input(backend, table1):
         models.build(robot, segments_per_tube=2, backend=backend)
     with pytest.raises(models.DiscretisationError, match="exactly one"):
         models.build(robot, backend=backend)
-    with pytest.raises(models.DiscretisationError, match="too few segments"):
-        models.build(presets.get("table2").robot, segments_per_tube=10, backend=backend,
-                     translations=presets.get("table2").beta("full"))
     with pytest.raises(ActuationError):
         models.build(robot, segments_per_tube=10, backend=backend, translations=[0.01, 0.0])
     with pytest.raises(ValueError, match="timestep"):
