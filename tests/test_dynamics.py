@@ -194,9 +194,10 @@ def test_friction_torque_twists_the_driven_wire(kind):
 def test_s_curve_dynamic_snap_against_till():
     """The S-curve robot driven at 10 rad/s through its fold (N = 40, dt = 2e-6 s, Till et al.'s
     densities, tip markers, gravity and friction law), against his published trajectory put
-    through the same definitions (scripts/dynamics_snap.py::TILL_PUBLISHED). Measured: lag
-    0.89 deg frictionless / 3.24 deg with friction (Till: ~0.8 / 3.11), first overshoot 355.1
-    (355.3) deg, ringing 1969 (1943) Hz, late ringing 298.8-301.4 (298.5-301.7) deg. Tolerances:
+    through the same definitions (scripts/dynamics_snap.py::TILL_PUBLISHED). Measured (start at
+    202 deg): lag 0.84 deg frictionless / 3.20 deg with friction (Till: ~0.8 / 3.11), first
+    overshoot 355.4 (355.3) deg, ringing 1950 (1943) Hz, late ringing 298.8-301.4
+    (298.5-301.7) deg. Tolerances:
     0.3 deg on the lags and 3 deg on the angles (the integrator's first-order numerical damping
     and the base friction point's moment frozen at the fold), 5 % on the frequency."""
     import sys
