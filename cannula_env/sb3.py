@@ -70,7 +70,10 @@ class SB3VecEnv(VecEnv):
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
         N = self.num_envs
-        cols = {k: info[k] for k in INFO_KEYS}
+        # the step's own entries: for the envs that ended (and were reset) its final info
+        src = info["final_info"] if np.any(dones) else info
+        cols = {k: np.where(dones, src[k], info[k]) if np.any(dones) else info[k]
+                for k in INFO_KEYS}
         infos: list[dict[str, Any]] = [{k: v[i].item() for k, v in cols.items()}
                                        for i in range(N)]
         if np.any(dones):

@@ -16,8 +16,10 @@ envs seeded ``seed, seed + 1, ...`` give the observations and rewards of N singl
 the same way (``tests/test_env_vector.py`` checks it against Gymnasium's ``SyncVectorEnv``).
 
 Autoreset: ``AutoresetMode.NEXT_STEP`` (Gymnasium's default: an env that ended is reset by the
-next ``step``, whose action it ignores) or ``SAME_STEP`` (reset at once; the last observation is
-in ``info["final_obs"]``, as stable-baselines3 expects: :mod:`cannula_env.sb3`).
+next ``step``, whose action it ignores) or ``SAME_STEP`` (reset at once; the rows of the envs
+that ended hold their reset's entries, the last observation and step info are in
+``info["final_obs"]`` and ``info["final_info"]``, as Gymnasium's vector envs do; what
+stable-baselines3 expects: :mod:`cannula_env.sb3`).
 
 Infos are dicts of arrays (one row per env, with the ``_key`` masks of Gymnasium's vector envs):
 ``is_success``, ``tip_error``, ``measured_error``, ``tolerance``, ``tip_position``, ``goal``,
@@ -291,13 +293,18 @@ class CannulaReachVectorEnv(VectorEnv):
             for i in np.flatnonzero(~stepping):
                 self._reset_into(i, obs, infos)
             self._autoreset = done
-        elif np.any(done):  # SAME_STEP: reset now, the final observation in the info
+        elif np.any(done):  # SAME_STEP: reset now, the final observation and info in the info
             final = np.empty(N, dtype=object)
+            final_info = {k: v.copy() for k, v in info.items()}
+            for k in info:
+                final_info["_" + k] = done.copy()
             for i in np.flatnonzero(done):
                 final[i] = self._row_obs(obs, i)
                 self._reset_into(i, obs, infos)
             infos["final_obs"] = final
             infos["_final_obs"] = done.copy()
+            infos["final_info"] = final_info
+            infos["_final_info"] = done.copy()
         return obs, reward, terminated, truncated, infos
 
     def _reset_into(self, i: int, obs, infos: dict) -> None:

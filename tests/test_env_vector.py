@@ -81,7 +81,8 @@ def test_same_step_autoreset_puts_the_last_observation_in_the_info():
     for _ in range(3):
         obs, _, term, trunc, info = v.step(np.zeros((2, 6), np.float32))
     assert trunc.all() and not term.any()
-    assert info["_final_obs"].all()
+    assert info["_final_obs"].all() and info["_final_info"].all()
+    assert np.allclose(info["final_info"]["goal"][0], info["final_obs"][0]["desired_goal"])
     final = info["final_obs"][0]
     assert not np.array_equal(final["desired_goal"], obs["desired_goal"][0])  # a new goal
     np.testing.assert_array_equal(obs["desired_goal"][0], v.unwrapped.goal[0].astype(np.float32))
@@ -118,6 +119,13 @@ def test_sb3_adapter_steps_and_relabels():
     assert dones.all() and all(i["TimeLimit.truncated"] for i in infos)
     assert all("terminal_observation" in i for i in infos)
     term = infos[0]["terminal_observation"]
+    # the episode's last step info (what VecMonitor logs), not the next episode's reset
+    tip = np.asarray(term["achieved_goal"], np.float64)
+    goal = np.asarray(term["desired_goal"], np.float64)
+    assert infos[0]["is_success"] == bool(np.linalg.norm(tip - goal) <= 1e-3)
+    assert infos[0]["tip_error"] == pytest.approx(np.linalg.norm(tip - goal), abs=1e-6)
+    assert rew[0] == pytest.approx(-100 * np.linalg.norm(tip - goal)
+                                   + float(infos[0]["is_success"]), abs=1e-4)
     # HER's relabelling call: the env's own reward for the stored goals
     r = venv.env_method("compute_reward", term["achieved_goal"], term["desired_goal"],
                         infos[0], indices=[0])[0]
