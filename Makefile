@@ -36,7 +36,7 @@ report: install venv317
 		--cable-python $(VENV317)/bin/python
 
 # the backend suite again under MuJoCo 3.17.0 (the cable cases; the flex ones skip there)
-CABLE_TESTS = tests/test_backends.py tests/test_backend_cable.py
+CABLE_TESTS = tests/test_backends.py tests/test_backend_cable.py tests/test_models_cable_loads.py
 
 # Default test run (slow tests deselected; the cable backend's cases under MuJoCo 3.17.0 in
 # $(VENV317)), then lint.
