@@ -31,6 +31,16 @@ def _solver() -> None:
     follow(t.robot, (np.array([[0.0, 0.0], [-0.2, 0.0]]), None))
 
 
+def _solver_loads() -> None:
+    from solver import Loads, jacobian, presets, solve
+
+    p = presets.get("three_tube")
+    loads = Loads(tip_force=(0.05, 0.0, 0.0), gravity=(0.0, 0.0, -9.81))
+    r = solve(p.robot, [0.3, -0.4, 0.2], p.beta(), loads=loads)
+    solve(p.robot, [0.35, -0.4, 0.2], p.beta(), loads=loads, guess=r)
+    jacobian(r)
+
+
 def _solver_batch() -> None:
     from solver import presets, solve_batch
 
@@ -59,6 +69,7 @@ def _env(dynamics: str) -> Callable[[], None]:
 #: (name, what it compiles, function) in the order they run.
 STAGES: tuple[tuple[str, str, Callable[[], None]], ...] = (
     ("solver", "solve, equilibria, follow", _solver),
+    ("solver under load", "loaded solve and its Jacobian", _solver_loads),
     ("solver batch", "solve_batch (parallel kernels)", _solver_batch),
     ("env solver dynamics", "reset and step of both envs", _env("solver")),
     ("env MuJoCo dynamics", "model build, reset and step of both envs", _env("mujoco")),
