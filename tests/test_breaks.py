@@ -139,8 +139,8 @@ def _fold_deg(robot, beta, **kw):
 
 
 def test_s_curve_fold_at_default_settings():
-    """The fold of the S-curve robot at default settings lies within 0.05 deg (the issue's
-    requirement) of a fine-step reference, and the reference within 0.01 deg of the source's
+    """The fold of the S-curve robot at default settings lies within 0.05 deg (the accuracy
+    target) of a fine-step reference, and the reference within 0.01 deg of the source's
     static model (204.708 deg, Till et al.'s code at fine steps)."""
     p = presets.get("s_curve")
     default = _fold_deg(p.robot, p.beta())
