@@ -37,8 +37,8 @@ from models.dynamics import (
     start_from_static,
 )
 from solver import Robot, Tube, follow, presets
+from solver.units import DEG
 
-DEG = math.pi / 180.0
 #: Till et al.'s friction law (dynamic friction coefficient mu', smoothing eps [rad/s])
 MU_PRIME, EPS = 0.008, 300.0
 #: Till et al.'s dynamic model at 10 rad/s, as measured with the public code (the project's

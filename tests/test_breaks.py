@@ -9,8 +9,6 @@ order with and without the break node.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
@@ -24,8 +22,7 @@ from solver import (
     solve,
 )
 from solver.problem import build_problem
-
-DEG = math.pi / 180.0
+from solver.units import DEG
 
 
 def _tube(**kw):

@@ -15,16 +15,14 @@ N = 40 (C = 1.05-1.12 m^-1; 2.0 asserted).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 
 import models
 from models import grid
 from solver import Robot, presets, solve
+from solver.units import DEG
 
-DEG = math.pi / 180.0
 BACKENDS = models.available_backends()
 pytestmark = pytest.mark.skipif(not BACKENDS, reason="no MuJoCo rod backend installed")
 
