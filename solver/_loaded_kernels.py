@@ -626,33 +626,9 @@ def solve_from(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
 
 @njit
 def det_lu(A, m):
-    """Determinant of the leading m x m block of A (LU with partial pivoting, A unchanged)."""
-    if m <= 3:
-        return K.det_small(A, m)
-    B = np.empty((m, m))
-    for i in range(m):
-        for j in range(m):
-            B[i, j] = A[i, j]
-    d = 1.0
-    for c in range(m):
-        p = c
-        for i in range(c + 1, m):
-            if abs(B[i, c]) > abs(B[p, c]):
-                p = i
-        if B[p, c] == 0.0:
-            return 0.0
-        if p != c:
-            for j in range(m):
-                tmp = B[c, j]
-                B[c, j] = B[p, j]
-                B[p, j] = tmp
-            d = -d
-        d *= B[c, c]
-        for i in range(c + 1, m):
-            f = B[i, c] / B[c, c]
-            for j in range(c, m):
-                B[i, j] -= f * B[c, j]
-    return d
+    """Determinant of the leading m x m block of A (closed form up to 3 x 3, else LU with
+    partial pivoting; A unchanged): the unloaded solver's :func:`_kernels.det_small`."""
+    return K.det_small(A, m)
 
 
 @njit

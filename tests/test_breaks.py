@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _breaks import without_breaks
 
 from solver import (
     PiecewisePrecurvature,
-    Robot,
     Tube,
     follow,
     piecewise_precurvature,
@@ -30,17 +30,6 @@ def _tube(**kw):
                 straight_length=0.05, curved_length=0.1, precurvature=lambda t: (10.0, 0.0))
     base.update(kw)
     return Tube(**base)
-
-
-def _without_breaks(robot: Robot) -> Robot:
-    """The same robot with its callables wrapped so that no break is declared (the old grid)."""
-    tubes = []
-    for t in robot.tubes:
-        if callable(t.precurvature):
-            fn = t.precurvature
-            t = t.with_(precurvature=lambda x, fn=fn: fn(x), precurvature_breaks=())
-        tubes.append(t)
-    return Robot(tuple(tubes), name=robot.name)
 
 
 # ---- validation ------------------------------------------------------------------------------
@@ -91,7 +80,7 @@ def test_every_break_is_a_grid_node():
     wire = p.robot.tubes[0]
     s_break = p.beta()[0] + wire.straight_length + wire.precurvature_breaks[0]
     assert np.min(np.abs(prob.s - s_break)) < 1e-15
-    plain = build_problem(_without_breaks(p.robot), [0.3, 0.0], p.beta())
+    plain = build_problem(without_breaks(p.robot), [0.3, 0.0], p.beta())
     assert np.min(np.abs(plain.s - s_break)) > 1e-5
     # the steps on either side see their own side of the jump (one-sided samples)
     k = int(np.argmin(np.abs(prob.s - s_break)))
@@ -120,7 +109,7 @@ def test_fourth_order_restored_by_the_break_node():
     assert ref.success, ref.message
     steps = (4e-3, 2e-3, 1e-3)
     e_brk = _tip_errors(p.robot, rot, beta, steps, ref)
-    e_old = _tip_errors(_without_breaks(p.robot), rot, beta, steps, ref)
+    e_old = _tip_errors(without_breaks(p.robot), rot, beta, steps, ref)
     order_brk = np.log2(e_brk[:-1] / e_brk[1:])
     assert np.all(order_brk > 3.5), (e_brk, order_brk)
     assert np.all(e_old > 1e3 * e_brk), (e_old, e_brk)

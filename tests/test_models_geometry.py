@@ -17,24 +17,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _breaks import without_breaks
 
 import models
 from models import grid
-from solver import Robot, presets, solve
+from solver import presets, solve
 from solver.units import DEG
 
 BACKENDS = models.available_backends()
 pytestmark = pytest.mark.skipif(not BACKENDS, reason="no MuJoCo rod backend installed")
-
-
-def _without_breaks(robot: Robot) -> Robot:
-    tubes = []
-    for t in robot.tubes:
-        if callable(t.precurvature):
-            fn = t.precurvature
-            t = t.with_(precurvature=lambda x, fn=fn: fn(x), precurvature_breaks=())
-        tubes.append(t)
-    return Robot(tuple(tubes), name=robot.name)
 
 
 def _settled(robot, beta, n, theta0, step=30.0, backend=None):
@@ -58,7 +49,7 @@ def test_cell_average_is_exact_across_a_break():
     u = grid.rest_curvature(g, wire, beta)
     exact = 37.12 * (s_break - j * g.h) / g.h
     assert abs(u[j, 0] - exact) < 1e-12 * 37.12
-    plain = grid.rest_curvature(g, _without_breaks(p.robot).tubes[0], beta)
+    plain = grid.rest_curvature(g, without_breaks(p.robot).tubes[0], beta)
     assert abs(plain[j, 0] - exact) > 1e-2 * 37.12  # what the unsplit average gets wrong
 
 
@@ -101,7 +92,7 @@ def test_second_order_restored_by_splitting_at_breaks(backend):
     errs = np.array(errs)
     order = np.log2(errs[:-1] / errs[1:])
     assert np.all(order >= 1.7), (errs / DEG, order)
-    old = _settled(_without_breaks(p.robot), p.beta(), 40, 120.0, step=20.0, backend=backend)
+    old = _settled(without_breaks(p.robot), p.beta(), 40, 120.0, step=20.0, backend=backend)
     e_old = models.compare(old.backbone(), ref).theta_tip_error
     assert e_old > 5 * errs[-1], (e_old / DEG, errs / DEG)
 
@@ -136,5 +127,5 @@ def test_s_curve_model_fold_with_breaks(backend):
     p = presets.get("s_curve")
     fold = _model_fold_deg(p.robot, p.beta(), 40, backend)
     assert abs(fold - 204.708) < 0.05, fold
-    old = _model_fold_deg(_without_breaks(p.robot), p.beta(), 40, backend)
+    old = _model_fold_deg(without_breaks(p.robot), p.beta(), 40, backend)
     assert old < 204.708 - 0.3, old
