@@ -18,9 +18,7 @@ The measurement file format (JSON or CSV, units required) is documented in
 from __future__ import annotations
 
 import argparse
-import html
 import json
-import re
 import sys
 import time
 from pathlib import Path
@@ -49,6 +47,7 @@ from calibration.measurements import (
 )
 from solver import ActuationError, presets
 from solver.units import DEG
+from workbench.report.html import markdown_page
 
 _T0 = time.perf_counter()
 
@@ -247,46 +246,6 @@ def _plots(out: Path, mset: MeasurementSet, robot, results: dict[str, Calibratio
     return ["shapes.png", "tip_errors.png"]
 
 
-def _md_to_html(md: str, title: str) -> str:
-    """The report's small markdown subset (headings, tables, images, paragraphs) as HTML."""
-    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}"
-           "</title><style>body{font-family:sans-serif;max-width:1100px;margin:2em auto}"
-           "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;"
-           "padding:3px 8px;font-size:90%}th{background:#eee}img{max-width:100%}</style>"
-           "</head><body>"]
-    lines = md.splitlines()
-    i = 0
-
-    def inline(t: str) -> str:
-        t = html.escape(t)
-        return re.sub(r"`([^`]*)`", r"<code>\1</code>", t)
-
-    while i < len(lines):
-        ln = lines[i]
-        if ln.startswith("#"):
-            level = len(ln) - len(ln.lstrip("#"))
-            out.append(f"<h{level}>{inline(ln[level:].strip())}</h{level}>")
-        elif ln.startswith("|"):
-            tbl = []
-            while i < len(lines) and lines[i].startswith("|"):
-                tbl.append([c.strip() for c in lines[i].strip().strip("|").split("|")])
-                i += 1
-            out.append("<table><tr>" + "".join(f"<th>{inline(c)}</th>" for c in tbl[0])
-                       + "</tr>")
-            for row in tbl[2:]:
-                out.append("<tr>" + "".join(f"<td>{inline(c)}</td>" for c in row) + "</tr>")
-            out.append("</table>")
-            continue
-        elif ln.startswith("!["):
-            src = ln[ln.index("(") + 1: ln.rindex(")")]
-            out.append(f"<p><img src='{html.escape(src)}'></p>")
-        elif ln.strip():
-            out.append(f"<p>{inline(ln)}</p>")
-        i += 1
-    out.append("</body></html>")
-    return "\n".join(out)
-
-
 def run(args) -> int:
     p = presets.get(args.preset)
     robot = p.robot
@@ -320,7 +279,7 @@ def run(args) -> int:
                          "Paper columns: the prototype's numbers (Tables 3-5), for the layout, "
                          "not for comparison with synthetic data.")
     (out / "report.md").write_text(md, encoding="utf-8")
-    (out / "report.html").write_text(_md_to_html(md, "Calibration report"), encoding="utf-8")
+    (out / "report.html").write_text(markdown_page(md, "Calibration report"), encoding="utf-8")
     numbers = {m: {"parameters": {q.name: {"value": q.value, "std": q.std, "nominal": q.nominal,
                                             "lower": q.lower, "upper": q.upper,
                                             "at_bound": q.at_bound, "fitted": q.fitted,

@@ -7,7 +7,9 @@ needs, or what tests and benchmarks use, lives here:
   ``evaluate.py``;
 * :mod:`workbench.model_rows`: the settled rod model against the solver as JSON rows (runs
   under either MuJoCo: ``python -m workbench.model_rows``);
-* :mod:`workbench.report_paper`, :mod:`workbench.report_mujoco`: sections of the report;
+* :mod:`workbench.report`: the report (``python -m workbench.report``): its typed section
+  interface, the section registry, the runner and the one HTML writer (shared with
+  ``calibrate.py``);
 * :mod:`workbench.scipy_reference`: an independent scipy implementation of the equilibrium
   problem, for cross-checks (tests) and the solver benchmark.
 """

@@ -44,7 +44,7 @@ from solver.units import DEG
 FINE = 2.5e-4  # solver step [m] for reference shapes compared along the arc
 SEED = 5  # random three_tube actuations
 N_RANDOM = 3
-MIN_SEGMENTS_RANDOM = 10  # the random actuations are representable with >= 10 segments
+MIN_SEGMENTS_RANDOM = 10  # fewest segments the random actuations are built with
 
 
 @dataclass(frozen=True)
@@ -86,19 +86,19 @@ def rotation_cases(preset_name: str) -> list[Case]:
 
 
 def _representable(robot, beta: np.ndarray, segments: int) -> bool:
-    """True if the actuation is valid and every section is at least one segment long."""
+    """True if the actuation is valid and the models can be built for it with ``segments``
+    segments per tube (>= 10). A section shorter than one segment is fine: the models split
+    cells at every section boundary (tests/test_models_geometry.py)."""
     try:
         validate_actuation(robot, np.zeros(robot.n), beta)
     except ActuationError:
         return False
-    s_max = float(beta[0] + robot.lengths[0])
-    return bool(np.min(np.diff(models.sections(robot, beta))) >= s_max / segments)
+    return segments >= 10
 
 
 def random_cases(count: int = N_RANDOM, seed: int = SEED) -> list[Case]:
     """``count`` random three_tube actuations: rotations uniform in [-pi, pi), translations
-    uniform per tube between the preset's retracted and default sets (rejected unless valid and
-    representable with :data:`MIN_SEGMENTS_RANDOM` segments)."""
+    uniform per tube between the preset's retracted and default sets (rejected unless valid)."""
     p = presets.get("three_tube")
     lo, hi = p.beta("retracted"), p.beta("default")
     rng = np.random.default_rng(seed)
