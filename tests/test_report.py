@@ -126,7 +126,7 @@ def test_failed_check_shows_as_failed():
     assert sec.passed is False
     page = html.section_html(sec)
     assert page.count("badge fail") == 2  # the section's badge and the failed check's
-    assert "badge pass" in page and ">= 1.5" in page and "1.2" in page
+    assert "badge pass" in page and "&gt;= 1.5" in page and "1.2" in page
     assert SectionResult(key="x", title="X", purpose="p").passed is None
     assert "not measured" in html.check_table((nan,))
 
@@ -180,13 +180,20 @@ def test_robot_table_has_units_and_breaks(tmp_path):
 
 
 def test_paper_sections_say_which_robot(tmp_path):
-    """The paper-figure sections keep the paper's robot and say so on the page; the hysteresis
-    section follows the report's robot (here the S-curve, whose fold is not Table 1's)."""
+    """The paper-figure sections keep the paper's robot and say so on the page."""
     from workbench.report import paper
 
-    ctx = _ctx(tmp_path, quick=True)
-    sec = paper.fig3_4_5(ctx)
+    sec = paper.fig3_4_5(_ctx(tmp_path, quick=True))
     assert "Table 1" in sec.robot_note and sec.passed
+    assert "Table 1" in paper.fig13(_ctx(tmp_path, quick=True)).robot_note
+
+
+@pytest.mark.slow
+def test_hysteresis_follows_the_report_robot(tmp_path):
+    """The hysteresis section follows the report's robot (here the S-curve, whose fold is not
+    Table 1's) and has no fixed-robot note."""
+    from workbench.report import paper
+
     s_ctx = ReportContext(out=tmp_path, preset=presets.get("s_curve"), robot_name="s_curve",
                           quick=True)
     h = paper.hysteresis(s_ctx)

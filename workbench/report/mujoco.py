@@ -16,7 +16,7 @@ import numpy as np
 import models
 from solver import ActuationError, follow, solve, validate_actuation
 from solver.units import DEG
-from workbench import model_rows
+from workbench import machine, model_rows
 from workbench.report import paper
 from workbench.report.core import Check, Figure, ReportContext, SectionResult, Table
 from workbench.report.sim import FINE, build, ctx_key, memo, move, progress, settle
@@ -34,6 +34,20 @@ ORDER = {"flex": 1.5, "cable": 1.8}
 #: Fold lag of the slow sweep [deg]: measured 1.2 deg at 0.25 deg and
 #: 30 steps per increment, < 5 deg at 1 deg and 40 steps (``--quick``).
 SNAP_LAG_DEG = 5.0
+
+
+#: The three per-step costs a reader meets, and what each measures.
+COSTS_NOTE = (
+    "Three per-step costs appear in this project, and they measure different things: (1) the "
+    "README's and benchmarks/models.md's \"us / mj_step (CPU)\" (e.g. 176 us for the Table 1 "
+    "pair at 20 segments, flex) is the CPU time of one raw mujoco.mj_step, best of 5 "
+    "(scripts/bench_models.py), unaffected by other jobs; (2) \"mj_step [us]\" in section "
+    "\"Solver vs flex vs cable\" is the median wall time of one raw mj_step during this "
+    "report, so on a shared machine it grows with the load; (3) \"RodModel.step\" in section "
+    "\"MuJoCo convergence and cost\" is the wall time of the model's step as the "
+    "environments call it: mj_step plus the Python around it (actuation targets, the tie "
+    "correction, the warning check), the largest of the three. Load average at this section's "
+    "end: {load}.")
 
 
 def _h2(tol: float, n_ref: int, n: int) -> float:
@@ -256,16 +270,21 @@ def _side_figure(out: Path, res: dict[str, dict]) -> str | None:
     x = np.arange(len(labels))
     width = 0.8 / len(have)
     fig, axs = plt.subplots(1, 3, figsize=(14, 4.6))
-    keys = (("tip_error_mm", "tip error [mm]", True),
-            ("theta_error_deg", "theta(L) error [deg]", True),
-            ("us_per_mj_step", "wall time per mj_step [us]", False))
-    for ax, (key, ylabel, log) in zip(axs, keys, strict=True):
+    # log axes: values below the floor (theta(L) is exactly 0 at theta0 = 0 by symmetry) are
+    # drawn at the floor
+    keys = (("tip_error_mm", "tip error [mm]", 1e-4),
+            ("theta_error_deg", "theta(L) error [deg] (floor 1e-4)", 1e-4),
+            ("us_per_mj_step", "wall time per mj_step [us]", None))
+    for ax, (key, ylabel, floor) in zip(axs, keys, strict=True):
         for k, b in enumerate(have):
             vals = [rows[b].get(lab, {}).get(key) for lab in labels]
             y = np.array([np.nan if v is None else v for v in vals], dtype=float)
+            if floor is not None:
+                y = np.maximum(y, floor)
             ax.bar(x + (k - (len(have) - 1) / 2) * width, y, width, label=b, color=COLORS[b])
-        if log:
+        if floor is not None:
             ax.set_yscale("log")
+            ax.set_ylim(bottom=floor)
             log_ticks(ax, "y")
         ax.set_xticks(x, labels, rotation=35, ha="right", fontsize=7)
         ax.set_ylabel(ylabel)
@@ -295,6 +314,7 @@ def compare(ctx: ReportContext) -> SectionResult:
             f"`mujoco.mj_step` over {200 if ctx.quick else 500} steps (cable: with its torque "
             "correction's callback, i.e. its physics), measured during this run. ")
     text += " ".join(x for x in notes if x)
+    text += "\n\n" + COSTS_NOTE.format(load=" / ".join(map(str, machine.load())))
     fig = _side_figure(ctx.out, res)
     checks = []
     for b in SIDE_BACKENDS:
@@ -455,9 +475,9 @@ def convergence(ctx: ReportContext) -> SectionResult:
                             unit="", at_least=True,
                             why="second-order layout (tests/test_backends.py asserts "
                             f">= {ORDER[b]}, measured 2.0)"))
-        e0 = errs[0] * 1e3
+        e0 = errs[0] * 1e3 * 1.6  # offset so that the guide does not hide the data
         axs[0].loglog(segs, e0 * (segs[0] / np.array(segs)) ** 2, ":", color="0.4",
-                      label="slope of order 2")
+                      label="guide: order 2")
     for ax in axs:
         ax.set_xlabel("segments per tube N")
         ax.set_xticks(segs, [str(s) for s in segs])
@@ -483,10 +503,8 @@ def convergence(ctx: ReportContext) -> SectionResult:
                               "RodModel.step [us]"), rows=tuple(rows)),),
         checks=tuple(checks),
         text=f"Backends available with this MuJoCo ({models.mujoco.__version__}): {backends} "
-        "(flex needs MuJoCo >= 4, cable 3.x). RodModel.step is the model's step as an "
-        "environment calls it: mj_step plus the Python around it (actuation targets, the "
-        "warning check); it is larger than the raw mj_step of the section \"Solver vs flex vs "
-        "cable\", which times mujoco.mj_step alone (median).",
+        "(flex needs MuJoCo >= 4, cable 3.x).\n\n"
+        + COSTS_NOTE.format(load=" / ".join(map(str, machine.load()))),
         numbers=numbers)
 
 
@@ -660,12 +678,14 @@ def snapping(ctx: ReportContext) -> SectionResult:
     text = (f"The sweep turns the inner tube in increments of {inc:g} deg within "
             f"{FOLD_MARGIN_DEG:g} deg of the solver's folds ({COARSE_DEG:g} deg elsewhere) and "
             f"runs {steps} MuJoCo steps per increment, so a snap is located to within one "
-            "increment and is reported at the first increment after it. The model snaps after the solver's fold "
-            "(on the way up; before it on the way down): near a fold the stable branch's "
-            "stiffness against the snapping mode tends to zero, so the quasi-static relaxation "
-            "of each increment slows down and the model trails the quasi-static equilibrium by a "
-            "few increments until the branch is gone. A finer increment or more steps per "
-            "increment shrink the lag.")
+            "increment and is reported at the first increment after it. The model snaps after "
+            "the solver's fold (on the way up; before it on the way down): near a fold the "
+            "stable branch's stiffness against the snapping mode tends to zero, so the "
+            "quasi-static relaxation of each increment slows down and the model trails the "
+            "quasi-static equilibrium by a few increments until the branch is gone. A finer "
+            "increment or more steps per increment shrink the lag (at 0.25 deg and 30 steps it "
+            "is about 1 deg; README: a 40-segment model driven slowly enough snaps at 192.30 "
+            "deg against the fold's 192.29).")
     if not folds:
         text = "The solver finds no fold on 0 -> 360 -> 0 deg for this robot. " + text
     return SectionResult(
@@ -738,7 +758,7 @@ def table2_inputs(ctx: ReportContext) -> SectionResult:
                       tolerance=_h2(TABLE2_TIP_MM, 40, ctx.segments), unit="mm",
                       why="tests/test_backends.py (Table 2 transmissions, 40 segments: "
                       "0.05 mm, measured <= 0.018 mm), scaled as (40 / N)^2"),),
-        text="Each overlap's inputs are visited in order in one simulation (driven in 1 deg "
+        text="Each overlap's inputs are visited in order in one simulation (driven in 2 deg "
         "increments, settled at each input); the solver follows the same path.",
         numbers={"tip_diff_mm": errs})
 

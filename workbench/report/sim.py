@@ -43,7 +43,7 @@ def build(ctx: ReportContext, robot, **kw):
 settle = model_rows.settle
 
 
-def move(m, a0, b0, a1, b1, max_angle: float = 1.0 * DEG, max_shift: float = 1e-3,
+def move(m, a0, b0, a1, b1, max_angle: float = 2.0 * DEG, max_shift: float = 1e-3,
          steps: int = 20) -> None:
     """Drive the model continuously (increments of at most ``max_angle`` [rad] and
     ``max_shift`` [m], ``steps`` steps each) from one actuation to another."""

@@ -54,11 +54,28 @@ def label_3d(ax, unit: str = "mm") -> None:
 
 
 def log_ticks(ax, axis: str = "both") -> None:
-    """Decade ticks only on a log axis (minor ones unlabelled): no overlapping labels."""
-    for a in ((ax.xaxis, ax.yaxis) if axis == "both" else
-              (ax.xaxis,) if axis == "x" else (ax.yaxis,)):
+    """Readable ticks on a log axis: 1-2-5 steps labelled with plain numbers when the range
+    spans few decades, decades only otherwise, minor ticks unlabelled (no overlapping labels).
+    Call after plotting (uses the current limits)."""
+    import math
+
+    for name in ("x", "y") if axis == "both" else (axis,):
+        a = ax.xaxis if name == "x" else ax.yaxis
+        lo, hi = ax.get_xlim() if name == "x" else ax.get_ylim()
+        if lo <= 0 or hi <= lo:
+            continue
+        k0, k1 = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
+        ticks = [m * 10.0 ** k for k in range(k0, k1 + 1) for m in (1, 2, 5)]
+        ticks = [t for t in ticks if lo <= t <= hi]
+        if len(ticks) > 7 or len(ticks) < 2:
+            ticks = [10.0 ** k for k in range(k0, k1 + 1) if lo <= 10.0 ** k <= hi]
+        if len(ticks) < 2:
+            a.set_major_locator(LogLocator(base=10.0, numticks=6))
+            a.set_minor_formatter(NullFormatter())
+            continue
+        a.set_ticks(ticks, [f"{t:g}" for t in ticks])
         a.set_minor_formatter(NullFormatter())
-        a.set_major_locator(LogLocator(base=10.0, numticks=6))
+        (ax.set_xlim if name == "x" else ax.set_ylim)(lo, hi)
 
 
 def savefig(fig, path) -> None:
