@@ -84,10 +84,11 @@ def test_registry_keys_and_select():
 
 def test_only_runs_one_section(tmp_path):
     """``--only`` writes a page and numbers.json with exactly that section, timed, and prints
-    the section's progress and time."""
+    the section's progress and time; ``--robot-file`` names the robot on the page."""
     out = tmp_path / "r"
     proc = subprocess.run([sys.executable, "-m", "workbench.report", "--quick", "--no-mujoco",
-                           "--only", "paper_fig3_5", "--out", str(out)], capture_output=True,
+                           "--only", "paper_fig3_5", "--out", str(out), "--robot-file",
+                           str(ROOT / "examples" / "robot_table1.json")], capture_output=True,
                           text=True, timeout=300, env={**ENV, "HOME": str(tmp_path)}, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "[report] paper_fig3_5:" in proc.stdout and "PASS" in proc.stdout
@@ -104,6 +105,7 @@ def test_only_runs_one_section(tmp_path):
     assert not {"hysteresis", "paper_fig6"} & set(p.ids)
     text = " ".join(p.text)
     assert "took" in text and "numpy" in text and "Commit" in text
+    assert "table1_from_file" in text and numbers["robot"] == "table1_from_file"
     assert (out / "paper_fig3_4_5.png").stat().st_size > 10_000
 
 

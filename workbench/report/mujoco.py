@@ -383,8 +383,8 @@ def telescoping(ctx: ReportContext) -> SectionResult:
     rows, rel, allp, shapes_ = [], [], [], []
     prev = waypoints[0]
     for k, (a, bt) in enumerate(waypoints):
-        if k:
-            move(m, prev[0], prev[1], a, bt)
+        if k:  # --quick: coarser increments between waypoints (each is settled anyway)
+            move(m, prev[0], prev[1], a, bt, max_angle=(4.0 if ctx.quick else 2.0) * DEG)
         prev = (a, bt)
         sr = settle(m, ctx.quick)
         ref = solve(robot, a, bt, max_step=FINE)
@@ -516,8 +516,8 @@ def snap_increment(quick: bool) -> tuple[float, int]:
 
 
 #: Increment [deg] of the sweep away from the folds (one stable equilibrium there: the model
-#: follows it at any small increment).
-COARSE_DEG = 3.0
+#: follows it at any small increment), default and ``--quick``.
+COARSE_DEG = {False: 3.0, True: 6.0}
 #: The sweep is fine (``snap_increment``) this far [deg] around the solver's folds.
 FOLD_MARGIN_DEG = 12.0
 
@@ -527,16 +527,16 @@ def snap_window(folds: list[float]) -> tuple[float, float] | None:
     return None if not folds else (folds[0] - 6.0, folds[0] + 8.0)
 
 
-def sweep_path(folds: list[float], inc: float) -> np.ndarray:
+def sweep_path(folds: list[float], inc: float, coarse: float) -> np.ndarray:
     """theta0 [deg] of the 0 -> 360 -> 0 deg sweep: ``inc`` within :data:`FOLD_MARGIN_DEG` of
-    the folds, :data:`COARSE_DEG` elsewhere (everywhere ``inc`` without folds)."""
+    the folds, ``coarse`` elsewhere (everywhere ``inc`` without folds)."""
     if not folds:
         up = np.arange(0.0, 360.0 + 1e-9, inc)
     else:
         lo = max(0.0, min(folds) - FOLD_MARGIN_DEG)
         hi = min(360.0, max(folds) + FOLD_MARGIN_DEG)
-        up = np.unique(np.r_[np.arange(0.0, lo, COARSE_DEG), np.arange(lo, hi, inc),
-                             np.arange(hi, 360.0, COARSE_DEG), 360.0])
+        up = np.unique(np.r_[np.arange(0.0, lo, coarse), np.arange(lo, hi, inc),
+                             np.arange(hi, 360.0, coarse), 360.0])
     return np.r_[up, up[::-1][1:]]
 
 
@@ -552,7 +552,7 @@ def snap_trace(ctx: ReportContext, folds: list[float]) -> dict:
         robot = ctx.preset.robot
         beta = ctx.preset.beta()
         inc, steps = snap_increment(ctx.quick)
-        path = sweep_path(folds, inc)
+        path = sweep_path(folds, inc, COARSE_DEG[ctx.quick])
         m = build(ctx, robot, segments_per_tube=ctx.snap_segments, rotations=np.zeros(robot.n),
                   translations=beta)
         settle(m, ctx.quick)
@@ -676,7 +676,8 @@ def snapping(ctx: ReportContext) -> SectionResult:
                             why="the model lags the quasi-static fold by a few increments "
                             "(see text); measured 1-3 deg"))
     text = (f"The sweep turns the inner tube in increments of {inc:g} deg within "
-            f"{FOLD_MARGIN_DEG:g} deg of the solver's folds ({COARSE_DEG:g} deg elsewhere) and "
+            f"{FOLD_MARGIN_DEG:g} deg of the solver's folds ({COARSE_DEG[ctx.quick]:g} deg "
+            "elsewhere) and "
             f"runs {steps} MuJoCo steps per increment, so a snap is located to within one "
             "increment and is reported at the first increment after it. The model snaps after "
             "the solver's fold (on the way up; before it on the way down): near a fold the "

@@ -55,13 +55,14 @@ def hysteresis_run(ctx: ReportContext) -> dict:
     tube (two-tube robots), memoised per run."""
     def run() -> dict:
         robot, beta = ctx.preset.robot, ctx.preset.beta()
-        up = np.arange(0.0, 360.0 + 1e-9, 2.0)
+        # the continuation locates folds by bisection, so its step only sets the plot's detail
+        up = np.arange(0.0, 360.0 + 1e-9, 3.0 if ctx.quick else 2.0)
         ang = -np.r_[up, up[::-1][1:]] * DEG
         fr = follow(robot, rotation_sweep(robot, 0, ang, beta))
         folds = [float((s.rotations[1] - s.rotations[0]) / DEG) for s in fr.snaps]
         # every equilibrium: coarse where there is one, dense between the folds (where the
         # unstable branch lives)
-        coarse, dense = (15.0, 2.0) if ctx.quick else (10.0, 1.0)
+        coarse, dense = (30.0, 4.0) if ctx.quick else (10.0, 1.0)
         th0 = np.arange(0.0, 360.0 + 1e-9, coarse)
         if folds:
             lo, hi = min(folds) - 2 * dense, max(folds) + 2 * dense
@@ -111,7 +112,8 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
                     arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.2})
     numbers: dict = {"snaps_deg": h["snaps_deg"],
                      "energy_released_mJ": [s.energy_released * 1e3 for s in fr.snaps]}
-    text = f"Solver continuation (2 deg steps, folds located by bisection): {fr.message}."
+    text = (f"Solver continuation ({3 if ctx.quick else 2} deg steps, folds located by "
+            f"bisection): {fr.message}.")
     if ctx.use_mujoco:
         from workbench.report import mujoco
 
