@@ -667,7 +667,7 @@ def snapping(ctx: ReportContext) -> SectionResult:
         rows.append(("increasing" if up else "decreasing", f"{f:.2f}", f"{ms:.2f}",
                      f"{lag:+.2f}"))
     if folds:
-        checks.append(Check(name="MuJoCo snaps as often as the solver folds (0 -> 360 -> 0 deg)",
+        checks.append(Check(name="|MuJoCo snaps - solver folds| on 0 -> 360 -> 0 deg",
                             value=float(abs(len(msnaps) - len(folds))), tolerance=0.0,
                             unit="snaps", why="the same hysteresis loop: one snap per fold"))
         worst = max((abs(x) for x in lags), default=float("nan"))

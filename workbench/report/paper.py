@@ -140,7 +140,8 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
     rows = tuple((f"snap {i + 1}", f"{t:.2f}", f"{theta_tip(s.before):.2f}",
                   f"{theta_tip(s.after):.2f}", f"{s.energy_released * 1e3:.3f}")
                  for i, (t, s) in enumerate(zip(h["snaps_deg"], fr.snaps, strict=True)))
-    checks: tuple[Check, ...] = (Check(name="the followed 0 -> 360 -> 0 deg path completes",
+    checks: tuple[Check, ...] = (Check(name="the followed 0 -> 360 -> 0 deg path completes "
+                                       "(1 = yes)",
                                        value=float(fr.success), tolerance=1.0, unit="",
                                        at_least=True, why="continuation must not fail"),)
     if ctx.robot_name == "table1" and h["snaps_deg"]:
@@ -296,7 +297,7 @@ def fig6(ctx: ReportContext) -> SectionResult:
                         "and 350 deg (followed quasi-statically from 0 deg; equal scales; dot: "
                         "tip)."),),
         tables=(Table(header=("alpha_1 [deg]", "tip x, y, z [mm]"), rows=tuple(rows)),),
-        checks=(Check(name="the followed path completes", value=float(fr.success),
+        checks=(Check(name="the followed path completes (1 = yes)", value=float(fr.success),
                       tolerance=1.0, unit="", at_least=True, why="continuation must not fail"),),
         text=f"Followed quasi-statically from 0 deg: {fr.message}. {snap_txt}",
         numbers=numbers)
