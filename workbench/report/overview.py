@@ -121,7 +121,8 @@ def footer_text(env: dict, elapsed_s: float) -> str:
             f"{env['nproc']} cores, {env['platform']}. Load average (1 / 5 / 15 min) "
             f"{' / '.join(map(str, env['load_start']))} at the start, "
             f"{' / '.join(map(str, env['load_end']))} at the end. The whole report took "
-            f"{elapsed_s:.0f} s.")
+            f"{elapsed_s:.0f} s wall"
+            + (f", {env['cpu_s']:.0f} s CPU." if "cpu_s" in env else "."))
 
 
 __all__ = ["INTRO", "environment", "footer_text", "git_commit", "robot_table",

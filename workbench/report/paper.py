@@ -154,7 +154,7 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
         figures=(Figure(file="hysteresis.png",
                         caption=f"{ctx.robot_name}: theta(L) against theta0 for the inner tube "
                         "turned 0 -> 360 -> 0 deg. Dots: every equilibrium at each theta0 "
-                        "(blue stable, orange unstable); black: the branch followed "
+                        "(green stable, orange unstable); black: the branch followed "
                         "quasi-statically; arrows: snaps."),),
         tables=(Table(header=("event", "theta0 at the fold [deg]", "theta(L) before [deg]",
                               "theta(L) after [deg]", "energy released [mJ]"), rows=rows),),
@@ -401,10 +401,11 @@ def section5(ctx: ReportContext) -> SectionResult:
         text += " FAILED: " + "; ".join(failed)
     checks = []
     if "torsion" in stats and mujoco_tips:
-        checks.append(Check(name="torsion model vs MuJoCo, largest tip difference",
-                            value=stats["torsion"]["max_mm"], tolerance=0.05, unit="mm",
-                            why="the same physics; tests/test_backends.py's Table 2 bound at "
-                            "40 segments"))
+        checks.append(Check(name=f"torsion model vs MuJoCo ({ctx.segments} segments), "
+                            "largest tip difference", value=stats["torsion"]["max_mm"],
+                            tolerance=0.05 * (40 / ctx.segments) ** 2, unit="mm",
+                            why="the same physics; tests/test_backends.py's Table 2 bound, "
+                            "0.05 mm at 40 segments, scaled as (40 / N)^2"))
     if "bending" in stats and "transmission" in stats:
         checks.append(Check(name="bending-only mean error / transmissional mean error",
                             value=stats["bending"]["mean_mm"]

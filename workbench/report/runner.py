@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
 import threading
 import time
 import traceback
@@ -60,6 +61,18 @@ def jsonable(x: Any) -> Any:
     return x
 
 
+#: CPU time [s] of each section run in this process (its own and its child processes'): on a
+#: shared machine the wall time grows with the load, the CPU time much less.
+CPU_S: dict[str, float] = {}
+
+
+def cpu_seconds() -> float:
+    """CPU time [s] of this process and its finished children (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 class _Heartbeat:
     """Prints "still running" every :data:`HEARTBEAT_S` seconds while a section runs."""
 
@@ -86,7 +99,7 @@ def run_section(sec: Section, ctx: ReportContext) -> tuple[SectionResult, bool]:
     """Run one section, timed; a section that raises becomes a failed result showing the error.
     Returns (result, raised)."""
     print(f"[report] {sec.key}: {sec.title} ...", flush=True)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu_seconds()
     raised = False
     try:
         with _Heartbeat(sec.key):
@@ -100,11 +113,12 @@ def run_section(sec: Section, ctx: ReportContext) -> tuple[SectionResult, bool]:
                                           unit="", why=f"{type(exc).__name__}: {exc}"),),
                             text=tb)
     dt = time.perf_counter() - t0
+    CPU_S[sec.key] = cpu_seconds() - c0
     if res.key != sec.key:
         raise ValueError(f"section {sec.key!r} returned a result keyed {res.key!r}")
     res = SectionResult(**{**res.__dict__, "elapsed_s": dt})
     state = {True: "PASS", False: "FAIL", None: "no checks"}[res.passed]
-    print(f"[report] {sec.key}: {state}, {dt:.1f} s", flush=True)
+    print(f"[report] {sec.key}: {state}, {dt:.1f} s (CPU {CPU_S[sec.key]:.1f} s)", flush=True)
     return res, raised
 
 
@@ -126,11 +140,13 @@ def write_page(out: Path, ctx: ReportContext, results: list[SectionResult],
     n_ok = sum(c.passed for r in results for c in r.checks)
     body.append(html.paragraphs(f"{n_ok} of {n_chk} checks passed in {len(results)} sections "
                                 f"({elapsed_s:.0f} s)."))
-    timing = Table(header=("section", "key", "result", "time [s]"),
+    timing = Table(header=("section", "key", "result", "wall time [s]", "CPU time [s]"),
                    rows=tuple((r.title, r.key, {True: "PASS", False: "FAIL",
                                                 None: "no checks"}[r.passed],
-                               f"{r.elapsed_s:.1f}") for r in results)
-                   + tuple((s.title, s.key, "skipped (--no-mujoco)", "-") for s in skipped))
+                               f"{r.elapsed_s:.1f}", f"{CPU_S.get(r.key, math.nan):.1f}")
+                              for r in results)
+                   + tuple((s.title, s.key, "skipped (--no-mujoco)", "-", "-")
+                           for s in skipped))
     body.append(html.table_html(timing))
     body.append(html.table_html(overview.summary_table(results)))
     body.append("</section>")
@@ -151,8 +167,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quick", action="store_true", help="coarser sweeps (under 2 minutes)")
     ap.add_argument("--only", default=None,
                     help=f"comma-separated section keys to run: {', '.join(KEYS)}")
-    ap.add_argument("--segments", type=int, default=40,
-                    help="MuJoCo segments per tube for the shape comparisons (default 40)")
+    ap.add_argument("--segments", type=int, default=None,
+                    help="MuJoCo segments per tube for the shape comparisons (default 40, 20 "
+                    "with --quick; the checks' tolerances scale as (40 / N)^2)")
     ap.add_argument("--snap-segments", type=int, default=20,
                     help="MuJoCo segments per tube for the slow snapping sweep (default 20)")
     ap.add_argument("--compare-segments", type=int, default=20,
@@ -197,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     ctx = ReportContext(out=out, preset=preset, robot_name=name, quick=args.quick,
-                        backend=backend, segments=args.segments,
+                        backend=backend,
+                        segments=args.segments or (20 if args.quick else 40),
                         compare_segments=args.compare_segments,
                         snap_segments=args.snap_segments, cable_python=cable_py)
     results, skipped, raised = [], [], False
@@ -211,9 +229,12 @@ def main(argv: list[str] | None = None) -> int:
         raised |= bad
     elapsed = time.perf_counter() - t0
     env = overview.environment(load_start)
+    env["cpu_s"] = cpu_seconds()
     numbers = {"robot": name, "quick": args.quick, "backend": backend, "elapsed_s": elapsed,
                "environment": env, "skipped": [s.key for s in skipped],
+               "cpu_s": cpu_seconds(),
                "sections": {r.key: {"title": r.title, "elapsed_s": r.elapsed_s,
+                                    "cpu_s": CPU_S.get(r.key),
                                     "passed": r.passed,
                                     "checks": [{"name": c.name, "value": c.value,
                                                 "tolerance": c.tolerance, "unit": c.unit,
@@ -222,12 +243,14 @@ def main(argv: list[str] | None = None) -> int:
                                     "numbers": r.numbers} for r in results}}
     (out / "numbers.json").write_text(json.dumps(jsonable(numbers), indent=1))
     write_page(out, ctx, results, skipped, env, elapsed)
-    print(f"\nreport written to {out.resolve() / 'index.html'} ({elapsed:.0f} s, load "
-          f"{' / '.join(map(str, env['load_end']))})")
+    print(f"\nreport written to {out.resolve() / 'index.html'} ({elapsed:.0f} s wall, "
+          f"{cpu_seconds():.0f} s CPU; load {' / '.join(map(str, load_start))} at the start, "
+          f"{' / '.join(map(str, env['load_end']))} at the end)")
     width = max((len(r.key) for r in results), default=4)
     for r in results:
         state = {True: "PASS", False: "FAIL", None: "-"}[r.passed]
-        print(f"  {r.key:<{width}}  {r.elapsed_s:7.1f} s  {state}")
+        print(f"  {r.key:<{width}}  {r.elapsed_s:7.1f} s  (CPU {CPU_S.get(r.key, 0.0):6.1f} s)"
+              f"  {state}")
         for c in r.checks:
             rel = ">=" if c.at_least else "<="
             print(f"  {'':<{width}}    {'ok  ' if c.passed else 'FAIL'} {c.name}: "

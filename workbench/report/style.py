@@ -20,7 +20,7 @@ __all__ = ["COLORS", "SERIES", "STABLE", "UNSTABLE", "label_3d", "log_ticks", "p
 #: The solver (reference) and the two MuJoCo backends, in every figure.
 COLORS = {"solver": "#222222", "flex": "#1f77b4", "cable": "#d62728"}
 #: Stable / unstable equilibrium branches.
-STABLE, UNSTABLE = "#2a7ab9", "#e07b39"
+STABLE, UNSTABLE = "#2ca02c", "#e07b39"
 #: Colours of a series of configurations (waypoints, input angles); none of them is one of
 #: :data:`COLORS`, so a configuration colour never reads as a backend.
 SERIES = ("#4c9a2a", "#8e44ad", "#e69f00", "#17becf", "#7f7f7f", "#bcbd22")
