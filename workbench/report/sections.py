@@ -6,6 +6,12 @@ SectionResult`` is registered as, for example,
 the module only when the section runs, so ``--only`` of a cheap section never pays for the
 imports of the others. ``needs_mujoco`` sections are skipped with ``--no-mujoco`` (the page
 says so).
+
+The sections of ``workbench.report.renders`` / ``loads`` / ``dynamics`` / ``workspace`` (keys
+"renders", "loads", "dynamics", "workspace") are one line each: the new renders entry replaces
+the current ``renders`` line (``workbench.report.mujoco.renders``, kept until then), the others
+go where they belong in the page order, e.g. ``Section(key="workspace", title="Workspace",
+fn=_lazy("workbench.report.workspace"), needs_mujoco=False)`` after ``hysteresis``.
 """
 
 from __future__ import annotations
