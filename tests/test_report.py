@@ -187,7 +187,7 @@ def test_paper_sections_say_which_robot(tmp_path):
 
     sec = paper.fig3_4_5(_ctx(tmp_path, quick=True))
     assert "Table 1" in sec.robot_note and sec.passed
-    assert "Table 1" in paper.fig13(_ctx(tmp_path, quick=True)).robot_note
+    assert "Table 2" in paper.fig13(_ctx(tmp_path, quick=True)).robot_note
 
 
 @pytest.mark.slow
