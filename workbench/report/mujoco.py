@@ -106,12 +106,12 @@ def shapes(ctx: ReportContext) -> SectionResult:
     xyz = "xyz"
     for k, (ref, bb) in enumerate(refs):
         P, Q = ref.positions * 1e3, bb.positions * 1e3
-        kw = {"label": "solver"} if k == 0 else {}
-        kq = {"label": f"MuJoCo {b}"} if k == 0 else {}
         ax3.plot(P[:, 0], P[:, 1], P[:, 2], "-", color=COLORS["solver"], lw=1.0)
         ax3.plot(Q[:, 0], Q[:, 1], Q[:, 2], "o", color=COLORS[b], ms=2)
-        axp.plot(P[:, i], P[:, j], "-", color=COLORS["solver"], lw=1.0, **kw)
-        axp.plot(Q[:, i], Q[:, j], "o", color=COLORS[b], ms=2.2, **kq)
+        axp.plot(P[:, i], P[:, j], "-", color=COLORS["solver"], lw=1.0,
+                 label="solver" if k == 0 else None)
+        axp.plot(Q[:, i], Q[:, j], "o", color=COLORS[b], ms=2.2,
+                 label=f"MuJoCo {b}" if k == 0 else None)
         axp.annotate(f"{angles[k]:.0f} deg", (P[-1, i], P[-1, j]), fontsize=7,
                      xytext=(4, 2), textcoords="offset points", color=SERIES[k])
     set_equal_3d(ax3, pts)
@@ -133,8 +133,9 @@ def shapes(ctx: ReportContext) -> SectionResult:
     tol_tip, tol_th = _h2(TIP40_MM, 40, ctx.segments), _h2(THETA40_DEG, 40, ctx.segments)
     why = (f"tests/test_backends.py at 40 segments: {TIP40_MM} mm / {THETA40_DEG} deg (measured "
            "< half of it); the layout is second order, so the bound scales as (40 / N)^2")
-    checks = (Check(name=f"largest tip error over the inputs, {ctx.segments} segments",
-                    value=max(tips), tolerance=tol_tip, unit="mm", why=why),)
+    checks: tuple[Check, ...] = (
+        Check(name=f"largest tip error over the inputs, {ctx.segments} segments",
+              value=max(tips), tolerance=tol_tip, unit="mm", why=why),)
     if robot.n >= 2:
         checks += (Check(name=f"largest theta(L) error, {ctx.segments} segments",
                          value=max(thetas), tolerance=tol_th, unit="deg", why=why),)
@@ -449,7 +450,8 @@ def convergence(ctx: ReportContext) -> SectionResult:
     ref = solve(robot, rot, beta, max_step=FINE)
     segs = [10, 20, 40] if ctx.quick else [10, 20, 40, 80]
     fig, axs = plt.subplots(1, 2, figsize=(10, 3.9))
-    rows, numbers = [], {"segments": segs}
+    rows: list[tuple[str, ...]] = []
+    numbers: dict[str, object] = {"segments": segs}
     checks = []
     for b in models.available_backends():
         errs, costs = [], []
@@ -600,7 +602,7 @@ def snap_trace(ctx: ReportContext, folds: list[float]) -> dict:
         for j in jumps:
             if j - last > 1:
                 snaps.append(float(th0a[j + 1]))
-            last = j
+            last = int(j)
         return {"theta0_deg": th0a, "theta_L_deg": thla, "snaps_deg": snaps, "frames": frames,
                 "frame_theta0_deg": frame_th0, "increment_deg": inc, "steps": steps,
                 "increments": len(path)}
@@ -647,7 +649,7 @@ def snapping(ctx: ReportContext) -> SectionResult:
     inc, steps = tr["increment_deg"], tr["steps"]
     msnaps = tr["snaps_deg"]
     figs = []
-    if tr["frames"]:
+    if tr["frames"] and window is not None:
         import imageio.v2 as imageio
 
         frames = _caption_frames(tr["frames"], tr["frame_theta0_deg"],

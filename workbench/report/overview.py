@@ -55,7 +55,7 @@ def robot_table(ctx: ReportContext) -> Table:
     rows = []
     for i, t in enumerate(robot.tubes):
         g = t.shear_modulus if t.shear_modulus is not None else (
-            t.youngs_modulus / (2 * (1 + t.poisson_ratio)))
+            t.youngs_modulus / (2 * (1 + float(t.poisson_ratio or 0.0))))
         breaks = ", ".join(f"{b * 1e3:.2f}" for b in t.precurvature_breaks) or "-"
         rows.append((f"{i + 1} ({t.name or '-'})", f"{t.outer_diameter * 1e3:.3f}",
                      f"{t.inner_diameter * 1e3:.3f}", f"{t.youngs_modulus / 1e9:.2f}",
