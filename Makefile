@@ -2,7 +2,9 @@
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
-EXTRAS ?= dev
+# the Ray tests (tests/test_sweep.py, tests/test_dataset.py) run by default: ~1-2 min
+# of installs and about a minute of tests on 2 cores
+EXTRAS ?= dev,distributed
 # second environment: MuJoCo 3.17.0, the last release with the cable plugin (backend="cable")
 VENV317 ?= .venv317
 

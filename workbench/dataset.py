@@ -15,8 +15,10 @@ more with :func:`solver.solve` from the batch's distal angles (Newton starts at 
 stops after at most one iteration on the denser grid; the two tips agree to ~1e-8 m, the
 discretisation error of either), which gives the elastic energy (eq. 6 plus the transmissions)
 and the backbone, resampled at ``backbone_points`` equally spaced arc lengths from the exit to
-the innermost tip by cubic Hermite interpolation with the backbone tangents (error O(h^4
-kappa^3), below 1e-10 m at the solver's 4 mm node spacing and kappa <= 25 1/m).
+the innermost tip by cubic Hermite interpolation with the backbone tangents (error at most
+h^4 kappa^3 / 384 for a curve of curvature kappa and node spacing h: 4e-10 m at the solver's
+4 mm spacing and kappa = 8.3 1/m, the three-tube preset's largest precurvature; 2e-9 m at
+14 1/m, table2's).
 """
 
 from __future__ import annotations
@@ -332,10 +334,9 @@ def build_dataset(spec: DatasetSpec, out: str | Path, *, workers: int | None = N
         rot, trans = shard_actuations(DatasetSpec(**{**asdict(spec), "samples": 1,
                                                      "shard_size": 1}), 0)
         solve_batch(_robot(spec), rot, trans, model=spec.model)
-        if not ray.is_initialized():
-            ray.init(address=address, num_cpus=None if address else workers,
-                     include_dashboard=False, runtime_env={"env_vars": {
-                         "NUMBA_THREADING_LAYER": "workqueue"}})
+        from .distributed import ray_init
+
+        ray_init(address=address, num_cpus=workers)
         task = ray.remote(num_cpus=1, max_retries=3)(write_shard)
         spec_d = asdict(spec)
         pending = [task.remote(spec_d, str(out), i, 1) for i in todo]

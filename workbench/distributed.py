@@ -48,7 +48,7 @@ import numpy as np
 from .stats import summarize
 from .training import latest_checkpoint, parse_literal, train, training_args
 
-__all__ = ["SweepSpec", "aggregate", "load_sweep", "results_table", "run_sweep",
+__all__ = ["SweepSpec", "aggregate", "load_sweep", "ray_init", "results_table", "run_sweep",
            "sample_points", "sweep_trial", "trial_args", "trial_metric_names",
            "update_markdown_block"]
 
@@ -394,6 +394,21 @@ def _same_fs(a: Path, b: str) -> bool:
 
 
 # ---------------------------------------------------------------------- the driver
+def ray_init(address: str | None = None, num_cpus: int | None = None) -> None:
+    """Connect to Ray unless this process already is: a cluster at ``address``, else a new
+    local Ray with ``num_cpus`` CPUs (default all), without the dashboard. The workers get this
+    checkout on their path and numba's workqueue threading layer (as ``scripts/train.py``)."""
+    import ray
+
+    if ray.is_initialized():
+        return
+    env = {"NUMBA_THREADING_LAYER": "workqueue",
+           "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", ""))
+                                         if p)}
+    ray.init(address=address, num_cpus=None if address else num_cpus, include_dashboard=False,
+             runtime_env={"env_vars": env})
+
+
 def _progress_callback(spec: SweepSpec, every_s: float = 10.0):
     from ray.tune import Callback
 
@@ -462,13 +477,7 @@ def run_sweep(spec: SweepSpec, *, storage: str | Path = "sweeps", address: str |
     from ray import tune
 
     storage = Path(storage).resolve() if "://" not in str(storage) else storage
-    if not ray.is_initialized():
-        env = {"NUMBA_THREADING_LAYER": "workqueue",
-               "PYTHONPATH": os.pathsep.join(p for p in (str(ROOT), os.environ.get(
-                   "PYTHONPATH", "")) if p)}
-        ray.init(address=address, num_cpus=None if address else num_cpus,
-                 include_dashboard=False, runtime_env={"env_vars": env},
-                 log_to_driver=True)
+    ray_init(address=address, num_cpus=num_cpus)
     if runs is None:
         runs = Path(storage) / spec.name / "runs" if isinstance(storage, Path) else \
             Path("runs") / spec.name
