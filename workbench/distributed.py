@@ -65,7 +65,7 @@ TRIAL_FILE = "sweep_trial.yml"
 
 def trial_metric_names() -> tuple[str, ...]:
     """Names of the numeric metrics a trial reports (the table and scheduler choose from)."""
-    return REPORTED + ("resumed_from_steps",)
+    return REPORTED + ("resumed_from_steps", "cpu_s", "wall_s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -354,12 +354,16 @@ def sweep_trial(config: dict[str, Any]) -> None:
     log["attempts"].append({"host": host, "pid": os.getpid(), "resumed_from_steps": resumed,
                             "started": time.strftime("%Y-%m-%d %H:%M:%S")})
     replay = bool(config.get("checkpoint_replay_buffer", True))
+    t_start = time.perf_counter()
 
     def report(run_dir: Path, steps: int, metrics: dict[str, float]) -> None:
         # the trial log first: a test (or a user) reading it knows this attempt is reporting
         trial_log.write_text(yaml.safe_dump(log, sort_keys=False))
+        # CPU seconds of this attempt's process (all its threads) and its wall time: the cost
+        # of a trial, for projections to other machines
         out = {**metrics, "resumed_from_steps": float(resumed), "host": host,
-               "run": str(run_dir)}
+               "run": str(run_dir), "cpu_s": time.process_time(),
+               "wall_s": time.perf_counter() - t_start}
         with tempfile.TemporaryDirectory(prefix="sweep_ck_") as tmp:
             for p in _checkpoint_files(run_dir, steps, replay):
                 if _same_fs(p, tmp):  # a hard link: the replay buffer can be large
