@@ -413,41 +413,49 @@ def ray_init(address: str | None = None, num_cpus: int | None = None) -> None:
              runtime_env={"env_vars": env})
 
 
-def _progress_callback(spec: SweepSpec, every_s: float = 10.0):
+def _progress_callback(spec: SweepSpec, state: dict[str, Any]):
+    """A Tune callback printing one line per trial event; it keeps the time of its last line
+    and the trials' status in ``state`` for :func:`_heartbeat` (plain values: Tune pickles its
+    callbacks with the experiment)."""
     from ray.tune import Callback
 
     class Progress(Callback):
-        """One line per trial event and a status line at least every ``every_s`` seconds."""
-
-        def __init__(self) -> None:
-            self.last = 0.0
-            self.t0 = time.perf_counter()
-
         def on_step_end(self, iteration, trials, **info):
-            now = time.perf_counter()
-            if now - self.last >= every_s:
-                self.last = now
-                states: dict[str, int] = {}
-                for t in trials:
-                    states[t.status] = states.get(t.status, 0) + 1
-                s = ", ".join(f"{v} {k.lower()}" for k, v in sorted(states.items()))
-                print(f"[sweep {spec.name}] {now - self.t0:6.0f} s: {len(trials)}/"
-                      f"{spec.n_trials} trials: {s}", flush=True)
+            states: dict[str, int] = {}
+            for t in trials:
+                states[t.status] = states.get(t.status, 0) + 1
+            s = ", ".join(f"{v} {k.lower()}" for k, v in sorted(states.items()))
+            state["status"] = f"{len(trials)}/{spec.n_trials} trials: {s}"
+
+        def line(self, text: str) -> None:
+            state["last"] = time.perf_counter()
+            print(text, flush=True)
 
         def on_trial_result(self, iteration, trials, trial, result, **info):
             m = result.get(spec.metric, float("nan"))
-            print(f"[sweep {spec.name}] {trial.trial_id} {point_label(trial.config['point'])} "
-                  f"seed {trial.config['seed']}: {int(result.get('timesteps', 0))} steps, "
-                  f"{spec.metric} {m:.3g} ({result.get('host', '?')})", flush=True)
+            self.line(f"[sweep {spec.name}] {trial.trial_id} {point_label(trial.config['point'])} "
+                      f"seed {trial.config['seed']}: {int(result.get('timesteps', 0))} steps, "
+                      f"{spec.metric} {m:.3g} ({result.get('host', '?')})")
 
         def on_trial_error(self, iteration, trials, trial, **info):
-            print(f"[sweep {spec.name}] {trial.trial_id} failed (restarts from its last "
-                  f"checkpoint while failures <= {spec.max_failures})", flush=True)
+            self.line(f"[sweep {spec.name}] {trial.trial_id} failed (restarts from its last "
+                      f"checkpoint while failures <= {spec.max_failures})")
 
         def on_trial_complete(self, iteration, trials, trial, **info):
-            print(f"[sweep {spec.name}] {trial.trial_id} done", flush=True)
+            self.line(f"[sweep {spec.name}] {trial.trial_id} done")
 
     return Progress()
+
+
+def _heartbeat(spec: SweepSpec, state: dict[str, Any], stop, every_s: float = 10.0) -> None:
+    """A status line whenever ``every_s`` seconds passed without a line (Tune's loop can wait
+    longer than that, e.g. while the trials' workers start)."""
+    while not stop.wait(1.0):
+        now = time.perf_counter()
+        if now - state["last"] >= every_s:
+            state["last"] = now
+            print(f"[sweep {spec.name}] {now - state['t0']:6.0f} s: {state['status']}",
+                  flush=True)
 
 
 def run_sweep(spec: SweepSpec, *, storage: str | Path = "sweeps", address: str | None = None,
@@ -506,9 +514,16 @@ def run_sweep(spec: SweepSpec, *, storage: str | Path = "sweeps", address: str |
     print(f"[sweep {spec.name}] {spec.n_configurations} configurations x {len(spec.seeds)} seeds "
           f"= {spec.n_trials} trials on Ray ({ray.cluster_resources().get('CPU', 0):.0f} CPUs); "
           f"results in {exp}", flush=True)
+    if resume and not tune.Tuner.can_restore(exp):
+        raise SystemExit(f"--resume: no sweep to continue in {exp}")
+    import threading
+
+    state: dict[str, Any] = {"t0": time.perf_counter(), "last": time.perf_counter(),
+                             "status": "starting"}
+    progress = _progress_callback(spec, state)
+    stop = threading.Event()
+    threading.Thread(target=_heartbeat, args=(spec, state, stop), daemon=True).start()
     if resume:
-        if not tune.Tuner.can_restore(exp):
-            raise SystemExit(f"--resume: no sweep to continue in {exp}")
         tuner = tune.Tuner.restore(exp, trainable, resume_errored=True)
     else:
         tuner = tune.Tuner(
@@ -519,8 +534,11 @@ def run_sweep(spec: SweepSpec, *, storage: str | Path = "sweeps", address: str |
                 name=spec.name, storage_path=str(storage), verbose=0,
                 failure_config=tune.FailureConfig(max_failures=spec.max_failures),
                 checkpoint_config=tune.CheckpointConfig(num_to_keep=2),
-                callbacks=[_progress_callback(spec)]))
-    grid = tuner.fit()
+                callbacks=[progress]))
+    try:
+        grid = tuner.fit()
+    finally:
+        stop.set()
     rows = []
     for res in grid:
         cfg = res.config or {}
