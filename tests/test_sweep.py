@@ -129,16 +129,21 @@ def test_table_and_markdown_block(tmp_path):
 
 # ---------------------------------------------------------------------- on Ray
 def _kill_after_first_checkpoint(storage: Path, killed: dict, stop: threading.Event) -> None:
-    """Kill (SIGKILL) the worker of the first trial whose Ray checkpoint is stored."""
+    """Kill (SIGKILL) the worker of the first trial whose first report with a checkpoint the
+    driver has recorded (a line of the trial's result.json: the checkpoint is stored)."""
+    import json
+
     while not stop.is_set():
-        for meta in sorted(storage.rglob("checkpoint_*/sweep_checkpoint.json")):
+        for res in sorted(storage.rglob("result.json")):
             try:
-                run = Path(yaml.safe_load(meta.read_text())["run"])
+                first = json.loads(res.read_text().splitlines()[0])
+                run = Path(first["run"])
                 log = yaml.safe_load((run / "sweep_trial.yml").read_text())
-            except (OSError, ValueError, KeyError, TypeError, yaml.YAMLError):
-                continue  # still being written
+            except (OSError, ValueError, KeyError, IndexError, TypeError, yaml.YAMLError):
+                continue  # not written yet
+            if not first.get("checkpoint_dir_name"):
+                continue
             pid = int(log["attempts"][-1]["pid"])
-            time.sleep(0.5)  # let Ray finish storing the checkpoint's other files
             os.kill(pid, signal.SIGKILL)
             killed.update(pid=pid, run=run, at=time.perf_counter())
             return
