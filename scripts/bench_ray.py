@@ -32,7 +32,13 @@ from pathlib import Path
 os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")  # as scripts/train.py
 
 from workbench.dataset import DatasetSpec, build_dataset  # noqa: E402
-from workbench.distributed import load_sweep, ray_init, run_sweep  # noqa: E402
+from workbench.distributed import (  # noqa: E402
+    aggregate,
+    load_sweep,
+    ray_init,
+    results_table,
+    run_sweep,
+)
 from workbench.machine import load, machine, other_busy_processes  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,7 +98,9 @@ def bench_sweep(args, tmp: Path) -> list[dict]:
         t0 = time.perf_counter()
         trials = run_sweep(spec, storage=tmp / f"sweep_w{w}")
         wall = time.perf_counter() - t0
+        groups = aggregate(trials, spec.table_metrics)
         rows.append({"workers": w, "trials": len(trials), "seconds": wall,
+                     "table": results_table(groups, spec.table_metrics),
                      "failed": sum(t["error"] is not None for t in trials),
                      "trial_cpu_s": [t["metrics"].get("cpu_s") for t in trials],
                      "trial_wall_s": [t["metrics"].get("wall_s") for t in trials],
