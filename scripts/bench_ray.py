@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2],
-                    help="Ray CPU counts to compare")
+                    help="Ray CPU counts to compare (0 in the dataset: no Ray, the shards in "
+                    "this process with numba's threads)")
     ap.add_argument("--robot", default="three_tube", help="dataset robot (solver preset)")
     ap.add_argument("--dataset-samples", type=int, default=2000, help="dataset rows")
     ap.add_argument("--shard-size", type=int, default=250, help="dataset rows per shard")
@@ -76,12 +77,16 @@ def _fresh_ray(cpus: int) -> None:
 def bench_dataset(args, tmp: Path) -> list[dict]:
     spec = DatasetSpec(robot=args.robot, samples=args.dataset_samples,
                        shard_size=args.shard_size, seed=0)
-    build_dataset(spec, tmp / "warm", workers=0, progress=False)  # kernels compiled, cached
+    # the kernels compiled (or loaded from the cache) once, before any timing
+    build_dataset(DatasetSpec(robot=args.robot, samples=1, shard_size=1), tmp / "warm",
+                  workers=0, progress=False)
     rows = []
     for w in args.workers:
-        _fresh_ray(w)
+        if w > 0:
+            _fresh_ray(w)
         before = load()
-        res = build_dataset(spec, tmp / f"dataset_w{w}", progress=True)
+        res = build_dataset(spec, tmp / f"dataset_w{w}", workers=0 if w == 0 else None,
+                            progress=True)
         rows.append({"workers": w, "rows": spec.samples, "shards": spec.n_shards,
                      "seconds": res["seconds"], "rows_per_s": spec.samples / res["seconds"],
                      "load_before": before, "load_after": load()})
@@ -92,7 +97,7 @@ def bench_dataset(args, tmp: Path) -> list[dict]:
 def bench_sweep(args, tmp: Path) -> list[dict]:
     spec = load_sweep(args.sweep)
     rows = []
-    for w in args.workers:
+    for w in (w for w in args.workers if w > 0):
         _fresh_ray(w)
         before = load()
         t0 = time.perf_counter()
@@ -123,10 +128,10 @@ def bench_cost(args, tmp: Path) -> dict:
     spec1 = dataclasses.replace(spec, name="cost", seeds=(0,), train_args=spec.train_args + extra,
                                 grid={k: (v,) for k, v in point.items()}, search={},
                                 num_samples=1, scheduler={"type": "none"})
-    cfg_args = trial_args(spec1.train_args, point, 0)
     from workbench.training import resolve_config
 
-    cfg = resolve_config(cfg_args)
+    # the full trial's configuration: the sweep's own options, without the short run's
+    cfg = resolve_config(trial_args(spec.train_args, point, 0))
     _fresh_ray(1)
     before = load()
     history: list[dict] = []
