@@ -23,10 +23,10 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from solver.units import DEG  # noqa: E402
 
-from .core import ReportContext  # noqa: E402
+from .core import Figure, ReportContext  # noqa: E402
 
 __all__ = ["COLORS", "STABLE", "UNSTABLE", "SNAP", "SERIES", "plt", "set_equal_3d", "label_3d",
-           "savefig", "progress", "timed", "fmt", "report_rotations", "theta0_label",
+           "savefig", "save", "progress", "timed", "fmt", "report_rotations", "theta0_label",
            "no_mujoco_text"]
 
 #: The solver (reference) and the two MuJoCo backends.
@@ -63,6 +63,12 @@ def savefig(fig: Any, path: Any) -> None:
     """Write and close a figure."""
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
+
+
+def save(fig: Any, ctx: ReportContext, name: str, caption: str) -> Figure:
+    """Write and close a figure into the report's folder; the page's Figure for it."""
+    savefig(fig, ctx.out / name)
+    return Figure(file=name, caption=caption)
 
 
 def progress(key: str, msg: str) -> None:

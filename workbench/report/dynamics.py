@@ -479,9 +479,7 @@ def _snap_figure(ctx, runs, fold, br_angles, br_theta, cfg) -> Figure:
     ax.set_title("theta at the tube's tip against the base angle")
     axt.set_xlabel("t [ms] from the start at 203 deg")
     axt.set_title("in time")
-    name = "dynamics_snap.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "dynamics_snap.png", (
         f"S-curve robot (Till et al.), the wire turned at {RATE:.0f} rad/s: theta at the "
         "steel tube's tip against the base angle (left) and in time (right). Solver "
         "(quasi-static, followed until it snaps) black, MuJoCo physical-time flex model "
@@ -511,9 +509,7 @@ def _trajectory_figure(ctx, run, cfg) -> Figure:
     ax2.set_ylabel("wire tip displacement from the start [mm]")
     ax2.legend(loc="best", fontsize=7)
     ax2.set_title("wire tip coordinates in time")
-    name = "dynamics_tip.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "dynamics_tip.png", (
         "S-curve robot, MuJoCo physical-time flex model with friction "
         f"({cfg['segments']} segments, dt {cfg['timestep'] * 1e6:.0f} us), wire turned at "
         f"{RATE:.0f} rad/s from {START_DEG:.0f} deg: the wire tip's path in the x-y plane "
@@ -540,9 +536,7 @@ def _vibration_figure(ctx, fv) -> Figure:
     ax2.set_title("tube with transmission, base step: " + ", ".join(
         f"{f:.0f}" for f in tq["model_hz"]) + " Hz (shaft " + ", ".join(
         f"{f:.0f}" for f in tq["shaft_hz"]) + ")")
-    name = "dynamics_vibration.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "dynamics_vibration.png", (
         "Free vibration of the MuJoCo physical-time flex model: a clamped straight tube "
         "(0.2 m, 40 segments) released with an initial velocity (left) and a tube with a "
         "0.15 m transmission after a 10 mrad base step (right); their first two frequencies "

@@ -305,9 +305,7 @@ def _deflection_figure(ctx, label, sweep, defl, linear, fracs, cases, refs, r0, 
         axe.text(0.5, 0.5, "MuJoCo not run", ha="center", va="center",
                  transform=axe.transAxes)
     axe.set_title("model error under load")
-    name = "loads_deflection.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "loads_deflection.png", (
         f"{ctx.robot_name} at {label}: tip deflection against the tip force (left; solver "
         "black, its linearisation dotted, MuJoCo flex blue circles, cable red crosses) and "
         "each model's tip error against the loaded solver (right, with the targets dashed). "
@@ -342,9 +340,7 @@ def _shapes_figure(ctx, label, cases, refs, r0, errs) -> Figure:
         _figs.label_3d(ax)
         ax.set_title(title)
         ax.legend(loc="upper left", fontsize=7)
-    name = "loads_shapes.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "loads_shapes.png", (
         f"{ctx.robot_name} at {label}: backbones under the tip forces (left) and under the "
         "tubes' weight x1 and x20 (right): solver black lines, the unloaded shape dashed "
         "grey, MuJoCo flex blue dots, cable red crosses (every second vertex). Equal axis "

@@ -187,9 +187,7 @@ def _figure(ctx, tips, stable, unstable_eq, multi, folds) -> Figure:
         ax.set_title(title)
     axes[1].legend(loc="lower left", fontsize=7, markerscale=1.5)
     fig.subplots_adjust(wspace=0.45)
-    name = "workspace.png"
-    _figs.savefig(fig, ctx.out / name)
-    return Figure(file=name, caption=(
+    return _figs.save(fig, ctx, "workspace.png", (
         f"{ctx.robot_name}: tip positions at random actuations (solver.solve_batch, its "
         "default strategy: a stable equilibrium) in blue; orange: unstable equilibria (those "
         "the batch returned and every unstable one solver.equilibria finds on a subsample); "
