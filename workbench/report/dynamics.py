@@ -310,7 +310,7 @@ def _settings(ctx: ReportContext) -> dict[str, Any]:
     """Grid and step of the snap runs: quick 20 segments, 5 us, with friction only; default 20
     segments, 2.5 us, with and without friction (the full dynamics_snap: 40, 2 us)."""
     if ctx.quick:
-        return {"segments": 20, "timestep": 5e-6, "runs": (True,), "frames": 16}
+        return {"segments": 20, "timestep": 5e-6, "runs": (True,), "frames": 10}
     return {"segments": 20, "timestep": 2.5e-6, "runs": (True, False), "frames": 36}
 
 

@@ -160,7 +160,7 @@ def section(ctx: ReportContext) -> SectionResult:
 
     # the solver: a fine force sweep and every model case
     with _figs.timed(KEY, "solver force sweep and gravity"):
-        sweep = np.linspace(0.0, 1.0, 6 if ctx.quick else 11) * f10
+        sweep = np.linspace(0.0, 1.0, 4 if ctx.quick else 11) * f10
         defl = []
         for f in sweep:
             r = solve(robot, rot, beta, loads=Loads(tip_force=tuple(f * d))) if f > 0 else r0

@@ -87,7 +87,7 @@ def section(ctx: ReportContext) -> SectionResult:
         diff = max(diff, float(np.linalg.norm(r1.tip_position - tips_a[i])))
 
     # the snap region on a subsample: every equilibrium, stable ones counted
-    m = 10 if ctx.quick else 60
+    m = 6 if ctx.quick else 60
     sub = np.nonzero(ok)[0][:m]
     n_stable, worst, unstable_tips = [], 0.0, []
     with _figs.timed(KEY, f"equilibria on {len(sub)} of them"):
@@ -105,7 +105,8 @@ def section(ctx: ReportContext) -> SectionResult:
     # folds met turning the inner tube once round and back at the default translations
     with _figs.timed(KEY, "follow: inner tube round and back"):
         beta = ctx.preset.beta()
-        ang = np.r_[np.arange(0.0, 360.0, 15.0), np.arange(360.0, -1e-9, -15.0)]
+        step = 30.0 if ctx.quick else 15.0
+        ang = np.r_[np.arange(0.0, 360.0, step), np.arange(360.0, -1e-9, -step)]
         path = np.array(_figs.report_rotations(ctx, ang))
         fr = follow(robot, (path, np.tile(beta, (len(ang), 1))))
         folds = np.array([s.before.tip_position for s in fr.snaps]).reshape(-1, 3)
