@@ -73,7 +73,7 @@ def test_registry_keys_and_select():
     assert len(set(KEYS)) == len(KEYS) == len(SECTIONS)
     for key in ("hysteresis", "shapes", "compare", "telescoping", "convergence", "snapping",
                 "table2_inputs", "paper_fig3_5", "paper_fig6", "paper_section5", "paper_fig13",
-                "renders"):
+                "renders", "loads", "workspace", "dynamics"):
         assert key in KEYS
     got = select("paper_fig6,hysteresis")
     assert [s.key for s in got] == ["hysteresis", "paper_fig6"]  # page order, not CLI order

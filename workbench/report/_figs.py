@@ -14,55 +14,28 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from solver.units import DEG  # noqa: E402
 
 from .core import Figure, ReportContext  # noqa: E402
+from .style import (  # noqa: E402,F401
+    COLORS,
+    SERIES,
+    STABLE,
+    UNSTABLE,
+    label_3d,
+    plt,  # noqa: E402 - the report's matplotlib (Agg backend, rcParams)
+    savefig,
+    set_equal_3d,
+)
 
 __all__ = ["COLORS", "STABLE", "UNSTABLE", "SNAP", "SERIES", "plt", "set_equal_3d", "label_3d",
            "savefig", "save", "progress", "timed", "fmt", "report_rotations", "theta0_label",
            "no_mujoco_text"]
 
-#: The solver (reference) and the two MuJoCo backends.
-COLORS = {"solver": "#222222", "flex": "#1f77b4", "cable": "#d62728"}
-#: Stable and unstable equilibria; configurations with more than one stable equilibrium.
-STABLE, UNSTABLE, SNAP = "#2a7ab9", "#e07b39", "#8e44ad"
-#: A series of configurations (forces, angles); none is one of COLORS.
-SERIES = ("#4c9a2a", "#e69f00", "#17becf", "#7f7f7f", "#bcbd22", "#8c564b")
-
-
-def set_equal_3d(ax: Any, pts: Any) -> None:
-    """Equal scales on the three axes of a 3D plot around the points (N, 3)."""
-    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
-    c = 0.5 * (pts.max(0) + pts.min(0))
-    r = 0.5 * float(np.max(pts.max(0) - pts.min(0))) or 1.0
-    ax.set_xlim(c[0] - r, c[0] + r)
-    ax.set_ylim(c[1] - r, c[1] + r)
-    ax.set_zlim(c[2] - r, c[2] + r)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
-
-
-def label_3d(ax: Any, unit: str = "mm") -> None:
-    """x / y / z labels with the unit on a 3D axis, four ticks so they do not collide."""
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(4))
-        axis.set_tick_params(labelsize=7, pad=0)
-    ax.set_xlabel(f"x [{unit}]", labelpad=2)
-    ax.set_ylabel(f"y [{unit}]", labelpad=2)
-    ax.set_zlabel(f"z [{unit}]", labelpad=2)
-
-
-def savefig(fig: Any, path: Any) -> None:
-    """Write and close a figure."""
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
+#: The configurations with more than one stable equilibrium (the snap region).
+SNAP = "#8e44ad"
 
 
 def save(fig: Any, ctx: ReportContext, name: str, caption: str) -> Figure:

@@ -7,11 +7,6 @@ the module only when the section runs, so ``--only`` of a cheap section never pa
 imports of the others. ``needs_mujoco`` sections are skipped with ``--no-mujoco`` (the page
 says so).
 
-The sections of ``workbench.report.renders`` / ``loads`` / ``dynamics`` / ``workspace`` (keys
-"renders", "loads", "dynamics", "workspace") are one line each: the new renders entry replaces
-the current ``renders`` line (``workbench.report.mujoco.renders``, kept until then), the others
-go where they belong in the page order, e.g. ``Section(key="workspace", title="Workspace",
-fn=_lazy("workbench.report.workspace"), needs_mujoco=False)`` after ``hysteresis``.
 """
 
 from __future__ import annotations
@@ -86,7 +81,13 @@ SECTIONS: tuple[Section, ...] = (
             needs_mujoco=False),
     Section(key="paper_fig13", title="Paper Fig. 13", fn=_lazy(_PAPER, "fig13"),
             needs_mujoco=False),
-    Section(key="renders", title="MuJoCo renders", fn=_lazy(_MJ, "renders"),
+    Section(key="loads", title="Under load", fn=_lazy("workbench.report.loads"),
+            needs_mujoco=False),
+    Section(key="workspace", title="Workspace", fn=_lazy("workbench.report.workspace"),
+            needs_mujoco=False),
+    Section(key="dynamics", title="Dynamics", fn=_lazy("workbench.report.dynamics"),
+            needs_mujoco=True),
+    Section(key="renders", title="MuJoCo renders", fn=_lazy("workbench.report.renders"),
             needs_mujoco=True),
 )
 

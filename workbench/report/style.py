@@ -33,6 +33,7 @@ def set_equal_3d(ax, pts) -> None:
     """Equal scales on the three axes of a 3D plot around the points (N, 3): a circle stays a
     circle, so a shape is read correctly."""
     pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
     c = 0.5 * (pts.max(0) + pts.min(0))
     r = 0.5 * float(np.max(pts.max(0) - pts.min(0))) or 1.0
     ax.set_xlim(c[0] - r, c[0] + r)
