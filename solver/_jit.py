@@ -18,7 +18,8 @@ if os.environ.get("CANNULA_NO_NUMBA", "") not in ("1", "true", "yes"):
     try:  # pragma: no cover - depends on the environment
         import numba
 
-        HAVE_NUMBA = True
+        # numba's own switch (NUMBA_DISABLE_JIT=1, for debugging) runs the kernels as Python too
+        HAVE_NUMBA = not numba.config.DISABLE_JIT
     except ImportError:  # pragma: no cover
         HAVE_NUMBA = False
 

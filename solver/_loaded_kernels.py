@@ -743,10 +743,15 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
 
 @njit
 def _negative_real_eigenvalue(C, m):
-    """Whether the leading m x m block of C has a (mostly) real negative eigenvalue."""
+    """Whether the leading m x m block of C has a real negative eigenvalue.
+
+    Eigenvalues that cross zero together (a double conjugate point, by symmetry) stay real, up
+    to the ~sqrt(machine epsilon) split of a perturbed double root; a complex pair in the left
+    half-plane has not crossed zero (the determinant never vanished) and says nothing.
+    """
     lam = np.linalg.eigvals(C[:m, :m].astype(np.complex128))
     for v in lam:
-        if v.real < 0.0 and abs(v.imag) < abs(v.real):
+        if v.real < 0.0 and abs(v.imag) <= 1e-4 * abs(v.real):
             return True
     return False
 

@@ -23,6 +23,13 @@ determinant changes sign there. ``stability="det"`` accepts a state when that de
 to the determinant of the full Jacobi matrix, since a common rotation of all tubes is a symmetry)
 is positive; ``stability="full"`` runs the conjugate-point test every step.
 
+External loads (:class:`solver.Loads`, e.g. a tip-load disturbance): :meth:`BranchTracker.start`
+takes ``loads`` that then stay on for every step. A loaded state is a loaded
+:class:`solver.SolveResult`; its fast path is :func:`solver.solve` from the previous state
+(accepted under the same branch conditions), its full tracker :func:`solver.follow` under the
+loads (continuation, folds and snaps under load). Loaded rows of a :class:`BatchTracker` step one
+by one outside the parallel kernel: loads cost about 10x an unloaded step.
+
 Constant precurvature only (every preset and robot file); :func:`solver.follow` handles the rest.
 """
 
@@ -35,10 +42,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from ._jit import njit, njit_parallel, prange
-from .continuation import SnapEvent, track
+from .continuation import SnapEvent, follow, track
 from .equilibria import equilibria
+from .loads import Loads
 from .problem import _validate_numerics, auto_step, build_problem, model_code
-from .solve import solve
+from .solve import SolveResult, solve
 from .tubes import Robot
 
 __all__ = ["TrackerOptions", "TrackStep", "BatchStep", "BranchTracker", "BatchTracker",
@@ -383,10 +391,17 @@ class BranchTracker:
         self._code = model_code(self.options.model)
         self._full = self.options.stability == "full"
         self._phi: NDArray[np.float64] = np.zeros(0)  # not started
+        self._loads: Loads | None = None
+        self._loaded: SolveResult | None = None  # the state under self._loads
 
     @property
     def robot(self) -> Robot:
         return self._p.robot
+
+    @property
+    def loads(self) -> Loads | None:
+        """The external loads of the current state (None: unloaded)."""
+        return self._loads
 
     @property
     def max_step(self) -> float:
@@ -395,17 +410,66 @@ class BranchTracker:
 
     # ------------------------------------------------------------------ start
     def start(self, rotations: ArrayLike, translations: ArrayLike,
-              guess: ArrayLike | None = None) -> TrackStep:
+              guess: ArrayLike | None = None, loads: Loads | None = None) -> TrackStep:
         """Place the robot at an actuation.
 
         Without ``guess``: the solver's default stable equilibrium there (:func:`solver.solve`,
         else the first stable one of :func:`solver.equilibria`). With ``guess`` (n,) distal
         angles [rad]: Newton from it, and the state must be stable (a branch to follow).
+        With ``loads`` (:class:`solver.Loads`, kept for every later step until the next start):
+        that unloaded state continued in the load magnitude from zero to ``loads``
+        (:func:`solver.follow`; a fold on the way snaps, reported in ``snaps``).
         Returns a TrackStep (``success`` False, state unchanged, if no stable state).
         """
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
+        if loads is not None and not isinstance(loads, Loads):
+            raise ValueError(f"loads must be a solver.Loads or None, got {loads!r}")
         tip = self.tip_position if self.started else np.full(3, np.nan)
+        saved = self._save()
+        out = self._start_unloaded(a, b, guess, tip)
+        if not out.success or loads is None or loads.is_zero:
+            if out.success:
+                self._loads, self._loaded = None, None
+            return out
+        o = self.options
+        unl = solve(self.robot, a, b, model=o.model, guess=self._phi, max_step=self.max_step,
+                    tol=o.tol)
+        fr = follow(self.robot, (np.array([a, a]), np.array([b, b])), start=unl,
+                    model=o.model, max_step=o.max_step, tol=min(o.tol, 1e-10),
+                    loads=[Loads(), loads], max_angle_step=o.max_angle_step,
+                    max_shift_step=o.max_shift_step, fold_tol=o.fold_tol)
+        if not (fr.success and fr.states[-1].stable):
+            self._restore(saved)
+            return _lost(f"no stable equilibrium under the loads at rotations {a.tolist()} rad, "
+                         f"translations {b.tolist()} m: {fr.message}", tip)
+        self._loads = loads
+        self._store_loaded(fr.states[-1], a, b)
+        return TrackStep(success=True, status=STATUS_TRACKED, message="started under load",
+                         residual=float(fr.states[-1].residual), tip_position=self.tip_position,
+                         snaps=tuple(fr.snaps),
+                         energy_released=float(sum(e.energy_released for e in fr.snaps)))
+
+    def _save(self) -> tuple:
+        if not self.started:
+            return ()
+        return (self._phi, self._Jg, self._off, self._pos, self._s, self._a, self._b,
+                self._loads, self._loaded)
+
+    def _restore(self, saved: tuple) -> None:
+        if not saved:
+            self._phi = np.zeros(0)
+            return
+        (self._phi, self._Jg, self._off, self._pos, self._s, self._a, self._b, self._loads,
+         self._loaded) = saved
+
+    def _store_loaded(self, res: SolveResult, a, b) -> None:
+        self._loaded = res
+        self._phi = np.asarray(res.distal_angles, float).copy()
+        self._pos, self._s = res.positions, res.s
+        self._a, self._b = np.array(a, float), np.array(b, float)
+
+    def _start_unloaded(self, a, b, guess, tip) -> TrackStep:
         if guess is None:
             o = self.options
             res = solve(self.robot, a, b, model=o.model, max_step=self.max_step, tol=o.tol)
@@ -455,6 +519,8 @@ class BranchTracker:
             raise RuntimeError("call start() before step()")
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
+        if self._loaded is not None:
+            return self._step_loaded(a, b)
         p, o = self._p, self.options
         code, phi, Jg, off, pos, s, res = step_const(
             self._phi, self._Jg, self._off, a, b, p.L, p.S, p.U, p.EI, p.GJ, self._code,
@@ -465,10 +531,46 @@ class BranchTracker:
                              residual=float(res), tip_position=pos[-1].copy())
         return self.track_to(a, b, int(code) if code != FAST_OK else FAST_NOT_CONVERGED)
 
+    def _step_loaded(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> TrackStep:
+        """A step under ``self.loads``: Newton from the previous loaded state (accepted when it
+        converges, stays within ``max_jump`` and is stable), else :func:`solver.follow` under
+        the loads."""
+        o, prev = self.options, self._loaded
+        res = solve(self.robot, a, b, model=o.model, guess=prev, max_step=o.max_step, tol=o.tol,
+                    loads=self._loads)
+        if not res.success:
+            fast = FAST_NOT_CONVERGED
+        elif float(np.max(np.abs(res.distal_angles - prev.distal_angles))) > o.max_jump:
+            fast = FAST_JUMPED
+        elif not res.stable:
+            fast = FAST_UNSTABLE
+        else:
+            self._store_loaded(res, a, b)
+            return TrackStep(success=True, status=STATUS_FOLLOWED, message="",
+                             residual=float(res.residual), tip_position=self.tip_position)
+        return self.track_to(a, b, fast)
+
     def track_to(self, a: NDArray[np.float64], b: NDArray[np.float64],
                  fast_status: int = FAST_SKIPPED) -> TrackStep:
-        """The full tracker (:func:`solver.track`: substeps, fold location, snapping)."""
+        """The full tracker (:func:`solver.track`: substeps, fold location, snapping; under
+        loads :func:`solver.follow` with them)."""
         o = self.options
+        if self._loaded is not None:
+            fr = follow(self.robot, (np.array([self._a, a]), np.array([self._b, b])),
+                        start=self._loaded, model=o.model, max_step=o.max_step,
+                        tol=min(o.tol, 1e-10), loads=self._loads,
+                        max_angle_step=o.max_angle_step, max_shift_step=o.max_shift_step,
+                        fold_tol=o.fold_tol)
+            if not fr.success:
+                return _lost(f"under load: {fr.message}", self.tip_position, fast_status)
+            self._store_loaded(fr.states[-1], a, b)
+            return TrackStep(success=True, status=STATUS_TRACKED,
+                             message=f"full tracker under load ({_FAST_MESSAGES[fast_status]}),"
+                                     f" {len(fr.snaps)} snap(s)",
+                             residual=float(fr.states[-1].residual),
+                             tip_position=self.tip_position, snaps=tuple(fr.snaps),
+                             energy_released=float(sum(e.energy_released for e in fr.snaps)),
+                             fast_status=fast_status)
         try:
             phi, snaps = track(self.robot, self._phi, a, b, from_rotations=self._a,
                                from_translations=self._b, model=o.model, max_step=self.max_step,
@@ -519,6 +621,8 @@ class BranchTracker:
 
     def stable(self) -> bool:
         """Conjugate-point test of the current state (a check; the fast path uses ``stability``)."""
+        if self._loaded is not None:
+            return bool(self._loaded.stable)
         prob = build_problem(self.robot, self._a, self._b, self.options.model, self.max_step)
         stab, _ = K.stability(self._phi, prob.s, prob.present, prob.comp, prob.ustar, prob.EI,
                               prob.GJ, prob.translations, prob.offset, prob.trans)
@@ -580,8 +684,9 @@ class BatchTracker:
         self.h = np.full(B, 1e-2)
 
     def start(self, row: int, robot: Robot, rotations: ArrayLike, translations: ArrayLike,
-              guess: ArrayLike | None = None) -> TrackStep:
-        """(Re)start one row, as :meth:`BranchTracker.start`."""
+              guess: ArrayLike | None = None, loads: Loads | None = None) -> TrackStep:
+        """(Re)start one row, as :meth:`BranchTracker.start` (a loaded row then steps outside
+        the parallel kernel)."""
         if self._n is None:
             self._alloc(robot.n)
         elif robot.n != self._n:
@@ -593,7 +698,7 @@ class BatchTracker:
             p = tr._p
             self.L[row], self.S[row], self.U[row] = p.L, p.S, p.U
             self.EI[row], self.GJ[row], self.h[row] = p.EI, p.GJ, p.max_step
-        out = tr.start(rotations, translations, guess)
+        out = tr.start(rotations, translations, guess, loads)
         if out.success:
             self._pull(row)
         return out
@@ -633,15 +738,28 @@ class BatchTracker:
             raise ValueError(f"rotations and translations must have shape {self.a.shape}, got "
                              f"{A.shape}, {Bt.shape}")
         act = np.ones(self.count, dtype=bool) if active is None else np.asarray(active, bool)
+        loaded = np.array([t is not None and t.loads is not None for t in self._trackers])
         o = self.options
         resid = np.full(self.count, np.nan)
         codes = step_batch_const(self.phi, self.Jg, self.off, A, Bt, self.L, self.S, self.U,
                                  self.EI, self.GJ, self._code, self.h, o.min_steps, o.tol,
-                                 o.maxiter, o.max_jump, self._full, act, self.tips, resid)
+                                 o.maxiter, o.max_jump, self._full, act & ~loaded, self.tips,
+                                 resid)
+        loaded_out = {}
+        for row in (int(r) for r in np.flatnonzero(act & loaded)):
+            out = self.tracker_raw(row).step(A[row], Bt[row])
+            loaded_out[row] = out
+            codes[row] = FAST_OK if out.status == STATUS_FOLLOWED else out.fast_status
         ok_rows = codes == FAST_OK
-        self.a[ok_rows] = A[ok_rows]
-        self.b[ok_rows] = Bt[ok_rows]
-        self._fresh[ok_rows] = False
+        kernel_ok = ok_rows & ~loaded
+        self.a[kernel_ok] = A[kernel_ok]
+        self.b[kernel_ok] = Bt[kernel_ok]
+        self._fresh[kernel_ok] = False
+        for row, out in loaded_out.items():
+            if out.success:
+                self._pull(row)  # the row's own tracker holds the loaded state
+            if out.status == STATUS_FOLLOWED:
+                resid[row] = out.residual
         status = np.where(ok_rows | ~act, STATUS_FOLLOWED, STATUS_TRACKED).astype(np.int64)
         success = np.ones(self.count, dtype=bool)
         snaps = np.zeros(self.count, dtype=np.int64)
@@ -649,8 +767,10 @@ class BatchTracker:
         messages = [""] * self.count
         events: dict[int, tuple[SnapEvent, ...]] = {}
         for row in (int(r) for r in np.flatnonzero(act & ~ok_rows)):
-            tr = self.tracker(row)
-            out = tr.track_to(A[row], Bt[row], int(codes[row]))
+            if row in loaded_out:
+                out = loaded_out[row]
+            else:
+                out = self.tracker(row).track_to(A[row], Bt[row], int(codes[row]))
             messages[row] = out.message
             resid[row] = out.residual
             if out.success:

@@ -351,3 +351,23 @@ def test_jacobian_of_an_unloaded_result_is_the_compliance_at_zero_load():
     # actuation: rotating the base turns the tip frame about z; translating moves it along z
     assert math.isclose(jac.actuation[5, 0], 1.0, rel_tol=1e-12)
     assert math.isclose(jac.actuation[2, 1], 1.0, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["table1", "table2"])
+def test_loaded_stability_matches_the_unloaded_test_at_vanishing_load(name):
+    # A 1e-9 N tip force moves no equilibrium off a fold by more than ~1e-9 rad, so the loaded
+    # Jacobi test (with transmissions: its homotopy and eigenvalue checks) must give the
+    # unloaded test's verdict on every branch, stable and unstable, aligned start included.
+    p = presets.get(name)
+    robot, b = p.robot, p.beta()
+    tiny = Loads(tip_force=(1e-9, 0.0, 0.0))
+    seen = set()
+    for th in np.radians(np.arange(0.0, 360.0, 30.0)):
+        a = np.array([-th, 0.0])
+        for e in equilibria(robot, a, b):
+            le = solve(robot, a, b, loads=tiny, guess=e)
+            assert le.success
+            assert np.max(np.abs(le.distal_angles - e.distal_angles)) < 1e-6  # same branch
+            assert le.stable == e.stable, (np.degrees(th), e.stability_det, le.stability_det)
+            seen.add(bool(e.stable))
+    assert seen == {True, False} or name == "table2"  # table1 has unstable branches too
