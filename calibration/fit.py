@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
-from solver import Robot, SolveResult, follow, solve
+from solver import Loads, Robot, SolveResult, follow, solve
 
 from .measurements import Measurement, MeasurementSet, check_measurements, resolve_tube
 from .parameters import (
@@ -96,13 +96,28 @@ def state_points(state: SolveResult | None, tubes: NDArray, arcs: NDArray) -> ND
     return out
 
 
+def _gravity_loads(gravity: Any) -> Loads | None:
+    """The tubes' weight as solver loads (None: no gravity)."""
+    if gravity is None:
+        return None
+    try:
+        ld = Loads(gravity=gravity)
+    except ValueError as exc:
+        raise CalibrationError(f"gravity: {exc}") from None
+    return None if ld.is_zero else ld
+
+
 class _Engine:
     """Measurements bound to a robot: point tables, paths, state evaluation."""
 
     def __init__(self, robot: Robot, mset: MeasurementSet, model: str, *, order: str,
-                 tol: float, max_angle_step: float):
+                 tol: float, max_angle_step: float, gravity: Any = None):
         if model not in MODELS:
             raise CalibrationError(f"model must be one of {MODELS}, got {model!r}")
+        self.loads = _gravity_loads(gravity)
+        if self.loads is not None and model != "torsion":
+            raise CalibrationError(f"gravity is modelled by the torsion model only (the loaded "
+                                   f"Cosserat statics), got model={model!r}")
         if order not in ("angle", "file"):
             raise CalibrationError(f"order must be 'angle' or 'file', got {order!r}")
         check_measurements(mset, robot)
@@ -146,7 +161,7 @@ class _Engine:
         rot = [np.zeros(robot.n)] + [r.rotations for r in rows]
         tr = [rows[0].translations] + [r.translations for r in rows]
         fr = follow(robot, (np.array(rot), np.array(tr)), model=self.model, tol=self.tol,
-                    max_angle_step=self.max_angle_step)
+                    max_angle_step=self.max_angle_step, loads=self.loads)
         for k, r in enumerate(idx):
             st = fr.states[k + 1] if k + 1 < len(fr.states) else None
             states[r] = st if (st is not None and st.success) else None
@@ -176,7 +191,8 @@ class _Engine:
                     break
                 row = self.rows[r]
                 st = solve(robot, row.rotations, row.translations, model=self.model,
-                           guess=prev.distal_angles, tol=self.tol)
+                           guess=prev if self.loads is not None else prev.distal_angles,
+                           tol=self.tol, loads=self.loads)
                 if not st.success or np.max(np.abs(st.distal_angles - prev.distal_angles)) > 0.3:
                     ok = False
                     break
@@ -394,14 +410,14 @@ class Prediction:
 
 def predict(measurements: MeasurementSet, robot: Robot, *, model: str = "torsion",
             frame: RigidTransform | None = None, order: str = "angle", tol: float = 1e-12,
-            max_angle_step: float = 0.05) -> Prediction:
+            max_angle_step: float = 0.05, gravity: ArrayLike | None = None) -> Prediction:
     """Predicted camera-frame points and backbones of ``robot`` at the measured actuations.
 
     Each configuration is followed from alpha = 0 (see the module docstring); ``frame`` maps
-    robot-frame points to the camera (default identity).
+    robot-frame points to the camera (default identity); ``gravity`` as in :func:`calibrate`.
     """
     eng = _Engine(robot, measurements, model, order=order, tol=tol,
-                  max_angle_step=max_angle_step)
+                  max_angle_step=max_angle_step, gravity=gravity)
     frame = frame or RigidTransform.identity()
     states, msgs = eng.follow_states(robot)
     pts = frame.apply(eng.robot_points(states))
@@ -545,7 +561,7 @@ def calibrate(measurements: MeasurementSet, robot: Robot, *, model: str = "torsi
               initial_frame: RigidTransform | str = "auto", fit_frame: bool = True,
               fixed: Iterable[str] = (), loss: str = "linear", f_scale: float = 1e-3,
               max_nfev: int = 60, tol: float = 1e-12, order: str = "angle",
-              max_angle_step: float = 0.05,
+              max_angle_step: float = 0.05, gravity: ArrayLike | None = None,
               progress: Callable[[str], None] | None = None) -> CalibrationResult:
     """Calibrate the stiffness parameters (and base frame) of one model to measured points.
 
@@ -582,6 +598,12 @@ def calibrate(measurements: MeasurementSet, robot: Robot, *, model: str = "torsi
         Order of the rows of a configuration along its actuation path.
     max_angle_step : float
         Largest rotation substep [rad] when following a path.
+    gravity : (3,) array_like, optional
+        Gravitational acceleration in the robot (base) frame [m/s^2], e.g. (0, -9.81, 0): the
+        tubes' weight (``Tube.density``) is modelled (torsion model only; :class:`solver.Loads`).
+        The shape then depends on the absolute stiffness, not only on the dimensionless
+        parameters: the innermost tube's ``E`` stays nominal (:meth:`StiffnessParameters.apply`),
+        so its error becomes a bias of the fit. Default None: no gravity.
     progress : callable, optional
         Called with a one-line message at every objective evaluation.
 
@@ -601,7 +623,7 @@ def calibrate(measurements: MeasurementSet, robot: Robot, *, model: str = "torsi
     """
     t_start = time.perf_counter()
     eng = _Engine(robot, measurements, model, order=order, tol=tol,
-                  max_angle_step=max_angle_step)
+                  max_angle_step=max_angle_step, gravity=gravity)
     setup = _setup(robot, bounds, initial, fixed)
     states0, pts0 = _initial_states(eng, robot, setup, model)
     frame0, frame_how = _initial_frame(initial_frame, measurements, eng, pts0)

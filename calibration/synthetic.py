@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi
 
-from solver import Robot, follow, presets
+from solver import Loads, Robot, follow, presets
 from solver.units import DEG
 
 from .fit import state_points
@@ -114,14 +114,25 @@ class SolverSource:
         Default "torsion" (the model of Section 4).
     tol : float
         Newton tolerance [rad], > 0. Default 1e-12.
+    gravity : tuple of 3 floats or None
+        Gravitational acceleration in the robot frame [m/s^2]: the tubes' weight, with the
+        loaded statics of :class:`solver.Loads` (torsion model only). None: no gravity.
     """
 
     model: str = "torsion"
     tol: float = 1e-12
+    gravity: tuple[float, float, float] | None = None
     name: str = "solver"
 
+    def __post_init__(self) -> None:
+        if self.gravity is not None:
+            object.__setattr__(self, "gravity", Loads(gravity=self.gravity).gravity)
+            if self.model != "torsion":
+                raise ValueError(f"gravity needs model='torsion', got {self.model!r}")
+
     def metadata(self) -> dict[str, Any]:
-        return {"model": self.model, "gravity_m_s2": None}
+        return {"model": self.model,
+                "gravity_m_s2": None if self.gravity is None else list(self.gravity)}
 
     def __call__(self, robot: Robot, configs: Configs, specs: Sequence[PointSpec],
                  progress: Callable[[str], None] | None) -> RowPoints:
@@ -130,7 +141,8 @@ class SolverSource:
             order = np.argsort(np.max(np.abs(rot), axis=1), kind="stable")
             path_rot = np.vstack([np.zeros(robot.n), rot[order]])
             fr = follow(robot, (path_rot, np.tile(beta, (len(path_rot), 1))), model=self.model,
-                        tol=self.tol)
+                        tol=self.tol, loads=None if self.gravity is None
+                        else Loads(gravity=self.gravity))
             if not fr.success:
                 raise CalibrationError(f"synthetic truth: {name}: {fr.message}")
             tubes = np.array([resolve_tube(robot, s.tube, name)  # type: ignore[arg-type]

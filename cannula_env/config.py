@@ -15,8 +15,8 @@ from typing import Any
 
 from solver.validation import check_number as _finite
 
-__all__ = ["EnvConfig", "Curriculum", "DR_KEYS", "DYNAMICS", "REWARD_TYPES", "INITIAL_STATES",
-           "GOAL_SAMPLING", "STABILITY_TESTS"]
+__all__ = ["EnvConfig", "Curriculum", "TipLoad", "DR_KEYS", "DYNAMICS", "REWARD_TYPES",
+           "INITIAL_STATES", "GOAL_SAMPLING", "STABILITY_TESTS"]
 
 DYNAMICS = ("mujoco", "solver")
 REWARD_TYPES = ("dense", "sparse")
@@ -66,6 +66,69 @@ class Curriculum:
         if self.schedule == "linear":
             return self.start + f * (self.end - self.start)
         return self.start * (self.end / self.start) ** f
+
+
+@dataclass(frozen=True, kw_only=True)
+class TipLoad:
+    """A tip-load disturbance: a wrench at the robot's distal end, in the base (exit) frame.
+
+    Each episode the robot carries ``force + F`` and ``moment + M``, with F and M drawn once per
+    reset uniformly in the balls of radius ``random_force`` and ``random_moment`` (tissue contact
+    of unknown size and direction). The load is not observed; it is in ``info["tip_force"]`` and
+    ``info["tip_moment"]``. Both dynamics carry it: the solver under the loads
+    (:class:`solver.Loads`), the MuJoCo rod with ``set_tip_wrench``.
+
+    Parameters
+    ----------
+    force : (3,) list of float
+        Fixed tip force [N], |force| <= 10.
+    moment : (3,) list of float
+        Fixed tip moment [N m], |moment| <= 1.
+    random_force : float
+        Radius of the per-episode random force [N], in [0, 10].
+    random_moment : float
+        Radius of the per-episode random moment [N m], in [0, 1].
+    """
+
+    force: Any = (0.0, 0.0, 0.0)
+    moment: Any = (0.0, 0.0, 0.0)
+    random_force: float = 0.0
+    random_moment: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, cap, unit in (("force", 10.0, "N"), ("moment", 1.0, "N m")):
+            v = getattr(self, name)
+            try:
+                vals = tuple(float(x) for x in v)
+            except TypeError:
+                vals = ()
+            if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
+                raise ValueError(f"tip_load.{name} must be 3 finite numbers [{unit}], got {v!r}")
+            if math.hypot(*vals) > cap:
+                raise ValueError(f"tip_load.{name} must have a norm <= {cap} [{unit}], got "
+                                 f"{math.hypot(*vals):.3g}")
+            object.__setattr__(self, name, vals)
+        _finite("tip_load.random_force", self.random_force, 0.0, 10.0, unit=" [N]")
+        _finite("tip_load.random_moment", self.random_moment, 0.0, 1.0, unit=" [N m]")
+
+    @property
+    def random(self) -> bool:
+        """Whether a part is drawn per episode."""
+        return self.random_force > 0 or self.random_moment > 0
+
+    def sample(self, rng) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """(tip force [N], tip moment [N m]) of one episode (``rng``: a numpy Generator; drawn
+        from only where a random part is set)."""
+        out = []
+        for fixed, radius in ((self.force, self.random_force),
+                              (self.moment, self.random_moment)):
+            v = list(fixed)
+            if radius > 0:
+                d = rng.normal(size=3)
+                d *= radius * rng.random() ** (1.0 / 3.0) / max(math.hypot(*d), 1e-300)
+                v = [x + float(y) for x, y in zip(v, d, strict=True)]
+            out.append(tuple(v))
+        return out[0], out[1]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -129,6 +192,10 @@ class EnvConfig:
             each increment [rad], [m] (the robot really moves by the perturbed amount).
         domain_randomization : {parameter: relative half-width} for parameters in ``DR_KEYS``,
             each tube's value scaled by U(1 - w, 1 + w) at every reset.
+    Loads
+        tip_load : None or a dict of :class:`TipLoad` fields: a tip-load disturbance (fixed
+            and/or drawn per episode), in ``info["tip_force"]``/``info["tip_moment"]``.
+            About 10x the cost per step with the solver dynamics.
     Rendering
         render_width, render_height : rgb_array size [px].
     """
@@ -169,6 +236,7 @@ class EnvConfig:
     actuation_noise_rotation: float = 0.0
     actuation_noise_translation: float = 0.0
     domain_randomization: dict = field(default_factory=dict)
+    tip_load: Any = None
     render_width: int = 480
     render_height: int = 480
 
@@ -250,6 +318,21 @@ class EnvConfig:
             Curriculum(**cur)  # validates
             object.__setattr__(self, "tolerance_curriculum", dict(cur))
 
+        if self.tip_load is not None:
+            tl = self.tip_load
+            if isinstance(tl, TipLoad):
+                tl = dataclasses.asdict(tl)
+            if not isinstance(tl, dict):
+                raise ValueError("tip_load must be None or a dict with keys force, moment, "
+                                 f"random_force, random_moment; got {tl!r}")
+            unknown = set(tl) - {f.name for f in dataclasses.fields(TipLoad)}
+            if unknown:
+                raise ValueError(f"tip_load has unknown keys {sorted(unknown)}; allowed: "
+                                 "force, moment, random_force, random_moment")
+            norm = dataclasses.asdict(TipLoad(**tl))  # validates
+            object.__setattr__(self, "tip_load", {k: list(v) if isinstance(v, tuple) else v
+                                                  for k, v in norm.items()})
+
     def _choice(self, name: str, options: tuple[str, ...]) -> None:
         v = getattr(self, name)
         if v not in options:
@@ -280,6 +363,11 @@ class EnvConfig:
             if len(p) != 2 or not all(math.isfinite(x) for x in p) or p[0] > p[1]:
                 raise ValueError(f"{name} entries must be finite [low, high] with low <= high"
                                  f"{unit}, got {v!r}")
+
+    @property
+    def load(self) -> TipLoad | None:
+        """The tip-load disturbance, or None."""
+        return None if self.tip_load is None else TipLoad(**self.tip_load)
 
     @property
     def curriculum(self) -> Curriculum | None:

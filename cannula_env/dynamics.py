@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver import BranchTracker, Robot, TrackerOptions, TrackStep
+from solver import BranchTracker, Loads, Robot, TrackerOptions, TrackStep
 
 from .snaps import SnapDetector, SnapOptions
 
@@ -75,9 +75,12 @@ class Dynamics(abc.ABC):
     name: str = "abstract"
 
     @abc.abstractmethod
-    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike,
+              loads: Loads | None = None) -> None:
         """Place ``robot`` (it may differ from the last one: domain randomisation) at an
-        actuation, in a stable state. Raises :class:`DynamicsError` if there is none."""
+        actuation, in a stable state, under ``loads`` (tip force and moment in the base frame,
+        kept until the next reset; None: unloaded). Raises :class:`DynamicsError` if there is
+        none."""
 
     @abc.abstractmethod
     def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
@@ -154,13 +157,14 @@ class SolverDynamics(Dynamics):
         """Integration step in use [m] (None before the first reset)."""
         return None if self.tracker is None else self.tracker.max_step
 
-    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike,
+              loads: Loads | None = None) -> None:
         if self.tracker is None or self.tracker.robot is not robot:
             try:
                 self.tracker = BranchTracker(robot, self.options)
             except ValueError as exc:
                 raise ValueError(f"SolverDynamics: {exc}") from exc
-        out = self.tracker.start(rotations, translations)
+        out = self.tracker.start(rotations, translations, loads=loads)
         if not out.success:
             raise DynamicsError(out.message)
 
@@ -346,15 +350,25 @@ class MujocoDynamics(Dynamics):
         self.robot = robot
         self.stats["builds"] += 1
 
-    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike) -> None:
+    def reset(self, robot: Robot, rotations: ArrayLike, translations: ArrayLike,
+              loads: Loads | None = None) -> None:
         a = np.asarray(rotations, float)
         b = np.asarray(translations, float)
-        key = (a.tobytes(), b.tobytes())
+        if loads is not None and loads.is_zero:
+            loads = None
+        if loads is not None and not (loads.gravity == (0.0, 0.0, 0.0)
+                                      and loads.distributed_force is None):
+            raise ValueError("MujocoDynamics takes tip loads only (gravity is a model option: "
+                             "mujoco_options={'gravity': True})")
+        f = np.zeros(3) if loads is None else np.asarray(loads.tip_force, float)
+        m = np.zeros(3) if loads is None else np.asarray(loads.tip_moment, float)
+        key = (a.tobytes(), b.tobytes(), f.tobytes(), m.tobytes())
         if self.rod is None or robot is not self.robot:
             self._build(robot, a, b)
-        elif key in self._cache:  # same robot and start: restore the settled state
+        self.rod.set_tip_wrench(f, m)  # the solver's base frame is the model's world frame
+        if key in self._cache:  # same robot, start and load: restore the settled state
             self.rod.set_state(self._cache[key])
-            self.snap_detector.restart(robot, a, b, self._distal())
+            self.snap_detector.restart(robot, a, b, self._distal(), loads)
             return
         try:
             self.rod.set_actuation(a, b)
@@ -372,7 +386,7 @@ class MujocoDynamics(Dynamics):
         self._cache[key] = self.rod.get_state()
         # restore it at once (mj_forward): a fresh start and a cached one are then bit-identical
         self.rod.set_state(self._cache[key])
-        self.snap_detector.restart(robot, a, b, self._distal())
+        self.snap_detector.restart(robot, a, b, self._distal(), loads)
 
     def _distal(self) -> NDArray[np.float64] | None:
         """(n,) the rod's distal twists psi_i(L_i) [rad] (solver convention)."""

@@ -14,6 +14,8 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
+from solver import Loads
+
 from .actuation import ActuationLimits
 from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
@@ -89,6 +91,10 @@ class CannulaReachBase(gym.Env):
         self._goal: NDArray[np.float64] | None = None
         self._renderer = None
         self._episode_snaps = 0
+        self._tip_load = cfg.load
+        self._loads: Loads | None = None
+        if self._tip_load is not None and not self._tip_load.random:
+            self._loads = Loads(tip_force=self._tip_load.force, tip_moment=self._tip_load.moment)
 
     # ------------------------------------------------------------------ tolerance
     @property
@@ -184,7 +190,16 @@ class CannulaReachBase(gym.Env):
             "goal": self._goal.copy(),
             "rotations": self._a.copy(),
             "translations": self._b.copy(),
+            **dict(zip(("tip_force", "tip_moment"), self.tip_wrench(), strict=True)),
         }
+
+    def tip_wrench(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(tip force [N], tip moment [N m]) of the episode's tip-load disturbance, base frame
+        (zeros without ``tip_load``)."""
+        if self._loads is None:
+            return np.zeros(3), np.zeros(3)
+        return (np.array(self._loads.tip_force, dtype=float),
+                np.array(self._loads.tip_moment, dtype=float))
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
@@ -206,6 +221,9 @@ class CannulaReachBase(gym.Env):
                                                   rng)
         else:
             self.robot = self.nominal_robot
+        if self._tip_load is not None and self._tip_load.random:
+            f, m = self._tip_load.sample(rng)
+            self._loads = Loads(tip_force=f, tip_moment=m)
         given = "rotations" in options or "translations" in options
         for attempt in range(20):
             if given:
@@ -221,7 +239,10 @@ class CannulaReachBase(gym.Env):
             else:
                 a, b = self._init_rot.copy(), self._init_trans.copy()
             try:
-                self.dynamics.reset(self.robot, a, b)
+                if self._loads is None:  # dynamics written without loads keep working
+                    self.dynamics.reset(self.robot, a, b)
+                else:
+                    self.dynamics.reset(self.robot, a, b, self._loads)
                 break
             except DynamicsError:
                 if given or cfg.initial_state == "fixed" or attempt == 19:
@@ -409,7 +430,8 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``snapped``, ``snaps``, ``snap_energy`` [J], ``episode_snaps``, ``dynamics_ok``,
     ``dynamics_fallback`` (the full branch tracker ran), ``curriculum_step``; after ``reset``
     also ``goal_rotations``/``goal_translations`` (an actuation reaching the goal) and the
-    ``domain_randomization`` factors.
+    ``domain_randomization`` factors. ``tip_force`` [N] and ``tip_moment`` [N m]: the tip-load
+    disturbance of the episode (zeros without ``tip_load``).
 
     ## Arguments
     ``gym.make("cannula_env/CannulaReach-v0", render_mode=None, max_episode_steps=100, **kw)``
@@ -425,7 +447,10 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``terminate_on_success``, the reward weights, ``observation_noise_tip``/``_rotation``/
     ``_translation``, ``actuation_noise_rotation``/``_translation``, ``domain_randomization``
     (e.g. ``{"youngs_modulus": 0.1, "precurvature": 0.05}``: each tube scaled by
-    U(1 - w, 1 + w) at each reset), ``solver_max_step``, ``solver_tolerance``,
+    U(1 - w, 1 + w) at each reset), ``tip_load`` (a tip-load disturbance in the base frame,
+    fixed and/or drawn per episode: e.g. ``{"random_force": 0.05}``, a force uniform in the
+    0.05 N ball; :class:`cannula_env.config.TipLoad`; goals stay those of the unloaded robot),
+    ``solver_max_step``, ``solver_tolerance``,
     ``solver_stability``, ``mujoco_substeps`` (mj_steps per env step, default 6),
     ``mujoco_settle`` (quasi-static: step until static), ``mujoco_max_substeps``,
     ``mujoco_options`` (``models.ModelOptions``

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from solver import BranchTracker, Robot, TrackerOptions
+from solver import BranchTracker, Loads, Robot, TrackerOptions
 
 __all__ = ["SnapOptions", "SnapReport", "SnapDetector"]
 
@@ -94,6 +94,7 @@ class SnapDetector:
         self.options = options
         self.window = int(window)
         self.tracker: BranchTracker | None = None
+        self.loads: Loads | None = None  # the rod's external loads (the shadow carries them)
         self.ok = False
         self.resyncs = 0
         self._off_branch = 0  # consecutive updates the rod is away from the shadow's branch
@@ -109,14 +110,16 @@ class SnapDetector:
         if self.tracker is None or self.tracker.robot is not robot:
             self.tracker = BranchTracker(robot, self.options.shadow)
         try:
-            out = self.tracker.start(rotations, translations, guess=psi)
+            out = self.tracker.start(rotations, translations, guess=psi, loads=self.loads)
         except (ValueError, FloatingPointError, RuntimeError):
             return False
         self.ok = bool(out.success)
         return self.ok
 
-    def restart(self, robot: Robot, rotations, translations, psi) -> bool:
-        """A new episode: forget the history and synchronise."""
+    def restart(self, robot: Robot, rotations, translations, psi, loads: Loads | None = None
+                ) -> bool:
+        """A new episode (the rod under ``loads``): forget the history and synchronise."""
+        self.loads = loads
         self._off_branch, self._since_snap = 0, 10 ** 9
         return self.sync(robot, rotations, translations, psi)
 

@@ -63,8 +63,8 @@ class _Row(Dynamics):
     def __init__(self, batch: BatchTracker, row: int):
         self.batch, self.row = batch, row
 
-    def reset(self, robot: Robot, rotations, translations) -> None:
-        out = self.batch.start(self.row, robot, rotations, translations)
+    def reset(self, robot: Robot, rotations, translations, loads=None) -> None:
+        out = self.batch.start(self.row, robot, rotations, translations, loads=loads)
         if not out.success:
             raise DynamicsError(out.message)
 
@@ -276,6 +276,9 @@ class CannulaReachVectorEnv(VectorEnv):
             "episode_snaps": self.episode_snaps.copy(), "dynamics_ok": res.ok,
             "dynamics_fallback": res.fallback, "dynamics_settled": res.settled,
         }
+        wrenches = [e.tip_wrench() for e in self.envs]
+        info["tip_force"] = np.array([w[0] for w in wrenches])
+        info["tip_moment"] = np.array([w[1] for w in wrenches])
         if cur is not None:
             info["curriculum_step"] = self.curriculum_steps.copy()
         if np.any(fail):

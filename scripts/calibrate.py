@@ -99,6 +99,10 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-nfev", type=int, default=60, help="objective evaluation limit")
     ap.add_argument("--order", choices=("angle", "file"), default="angle",
                     help="order of a configuration's rows along its actuation path")
+    ap.add_argument("--fit-gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+                    help="model the tubes' weight in the fit: gravity in the robot frame "
+                    "[m/s^2], e.g. 0 -9.81 0 (the torsion model only; with --model all the "
+                    "bending and transmission models are fitted without it)")
     ap.add_argument("--quiet", action="store_true", help="no per-evaluation progress")
     syn = ap.add_argument_group("synthesis (--synthesize)")
     syn.add_argument("--source", choices=("solver", "mujoco"), default="solver",
@@ -108,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
     syn.add_argument("--noise-mm", type=float, default=2.2,
                      help="worst-case measurement error [mm] (paper: 2.2); 0 for exact data")
     syn.add_argument("--gravity", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
-                     help="gravity in the robot frame [m/s^2] for --source mujoco")
+                     help="gravity in the robot frame [m/s^2] of the synthetic truth (either "
+                     "source; the solver then uses the loaded statics)")
     syn.add_argument("--segment-mm", type=float, default=2.5,
                      help="MuJoCo rod segment length [mm]")
     return ap
@@ -129,7 +134,7 @@ def _source(args) -> PointsSource:
 
         return MujocoSource(segment_length=args.segment_mm * 1e-3,
                             gravity=None if args.gravity is None else tuple(args.gravity))
-    return SolverSource()
+    return SolverSource(gravity=None if args.gravity is None else tuple(args.gravity))
 
 
 def synthesize(args) -> int:
@@ -151,7 +156,7 @@ def synthesize(args) -> int:
 
 
 def _plots(out: Path, mset: MeasurementSet, robot, results: dict[str, CalibrationResult],
-           order: str) -> list[str]:
+           order: str, gravity: dict[str, tuple[float, float, float]]) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,7 +169,8 @@ def _plots(out: Path, mset: MeasurementSet, robot, results: dict[str, Calibratio
     preds = {}
     for m, res in results.items():
         say(f"plot: predicting calibrated {m} shapes")
-        preds[m] = predict(mset, res.robot, model=m, frame=res.frame, order=order)
+        preds[m] = predict(mset, res.robot, model=m, frame=res.frame, order=order,
+                           gravity=gravity.get(m))
     configs = mset.configs
     # worst case of each configuration: the largest rotation (paper Fig. 10/11)
     picks = []
@@ -298,11 +304,14 @@ def run(args) -> int:
     bounds = _bounds(args, robot)
     models = MODELS if args.model == "all" else (args.model,)
     results: dict[str, CalibrationResult] = {}
+    gravity = {} if args.fit_gravity is None else {"torsion": tuple(args.fit_gravity)}
     for m in models:
-        say(f"calibrating the {m} model")
+        say(f"calibrating the {m} model" + (f" with gravity {list(gravity[m])} m/s^2"
+                                            if m in gravity else ""))
         results[m] = calibrate(mset, robot, model=m, bounds=bounds,
                                initial_frame=args.initial_frame, fit_frame=not args.no_frame,
                                loss=args.loss, max_nfev=args.max_nfev, order=args.order,
+                               gravity=gravity.get(m),
                                progress=None if args.quiet else say)
         r = results[m]
         say(f"{m}: " + ", ".join(f"{q.name} = {q.value:.4f}" + (f" ({q.at_bound} bound)"
@@ -312,13 +321,16 @@ def run(args) -> int:
             f"mm, max {r.tip_before.max * 1e3:.2f} -> {r.tip_after.max * 1e3:.2f} mm")
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    images = _plots(out, mset, robot, results, args.order)
+    images = _plots(out, mset, robot, results, args.order, gravity)
     truth = truth_from_metadata(mset)
     md = report_markdown(results, mset, title=f"Calibration report: {args.measurements.name}",
                          truth=truth, images=images, paper=args.preset == "table2",
                          extra=f"Preset `{args.preset}`; bounds: {bounds.source}. "
                          "Paper columns: the prototype's numbers (Tables 3-5), for the layout, "
-                         "not for comparison with synthetic data.")
+                         "not for comparison with synthetic data."
+                         + (f" The torsion model includes the tubes' weight (gravity "
+                            f"{list(gravity['torsion'])} m/s^2 in the robot frame)."
+                            if gravity else ""))
     (out / "report.md").write_text(md, encoding="utf-8")
     (out / "report.html").write_text(_md_to_html(md, "Calibration report"), encoding="utf-8")
     numbers = {m: {"parameters": {q.name: {"value": q.value, "std": q.std, "nominal": q.nominal,

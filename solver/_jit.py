@@ -19,7 +19,7 @@ if os.environ.get("CANNULA_NO_NUMBA", "") not in ("1", "true", "yes"):
         import numba
 
         # numba's own switch (NUMBA_DISABLE_JIT=1, for debugging) runs the kernels as Python too
-        HAVE_NUMBA = not numba.config.DISABLE_JIT
+        HAVE_NUMBA = not numba.config.DISABLE_JIT  # type: ignore[attr-defined]
     except ImportError:  # pragma: no cover
         HAVE_NUMBA = False
 

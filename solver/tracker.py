@@ -536,6 +536,7 @@ class BranchTracker:
         converges, stays within ``max_jump`` and is stable), else :func:`solver.follow` under
         the loads."""
         o, prev = self.options, self._loaded
+        assert prev is not None  # only called on a loaded state
         res = solve(self.robot, a, b, model=o.model, guess=prev, max_step=o.max_step, tol=o.tol,
                     loads=self._loads)
         if not res.success:
