@@ -17,11 +17,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .vector import CannulaReachVectorEnv
 
-__all__ = ["SB3VecEnv", "INFO_KEYS"]
+__all__ = ["SB3VecEnv", "INFO_KEYS", "ConsistentHerReplayBuffer"]
 
 #: Per-env info entries passed to SB3 (the goal-independent reward terms are what
 #: ``compute_reward`` reads back when HER relabels).
@@ -117,3 +119,36 @@ class SB3VecEnv(VecEnv):
     def get_images(self):
         frames = self.venv.render()
         return list(frames) if frames is not None else [None] * self.num_envs
+
+
+class ConsistentHerReplayBuffer(HerReplayBuffer):
+    """SB3's ``HerReplayBuffer`` whose every sampled reward comes from the env's
+    ``compute_reward`` now, real transitions included, with the stored infos.
+
+    SB3's buffer keeps the reward of a real transition as collected, while it recomputes the
+    relabelled ones: under a tolerance curriculum the real ones then carry the success term of
+    the looser tolerance of their collection time and the relabelled ones that of today, so the
+    same (achieved, desired) pair gets two rewards. And SB3 passes ``compute_reward`` empty infos
+    unless ``copy_info_dict`` is set, which drops the goal-independent terms (control cost, snap
+    and limit penalties) from every relabelled reward. Here ``copy_info_dict`` defaults to True
+    and real samples are recomputed too (their infos are read, not copied: ``compute_reward``
+    does not modify them).
+    """
+
+    def __init__(self, *args: Any, copy_info_dict: bool = True, **kwargs: Any):
+        super().__init__(*args, copy_info_dict=copy_info_dict, **kwargs)
+
+    def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env=None
+                          ) -> DictReplayBufferSamples:
+        data = super()._get_real_samples(batch_indices, env_indices, env)
+        if self.env is None or batch_indices.size == 0:
+            return data
+        infos = (self.infos[batch_indices, env_indices] if self.copy_info_dict
+                 else [{} for _ in range(len(batch_indices))])
+        rewards = self.env.env_method(
+            "compute_reward",
+            self.next_observations["achieved_goal"][batch_indices, env_indices],
+            self.observations["desired_goal"][batch_indices, env_indices],
+            infos, indices=[0])[0]
+        rewards = np.asarray(rewards, dtype=np.float32).reshape(-1, 1)
+        return data._replace(rewards=self.to_torch(self._normalize_reward(rewards, env)))

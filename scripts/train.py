@@ -231,9 +231,10 @@ def algo_kwargs(cfg: dict) -> dict[str, Any]:
     kw = {k: v for k, v in cfg.items() if k not in META_KEYS and k not in (
         "config_file", "env_id", "algo")}
     if kw.get("replay_buffer_class") == "HerReplayBuffer":
-        from stable_baselines3 import HerReplayBuffer
+        # every sampled reward from compute_reward now, with the stored infos
+        from cannula_env.sb3 import ConsistentHerReplayBuffer
 
-        kw["replay_buffer_class"] = HerReplayBuffer
+        kw["replay_buffer_class"] = ConsistentHerReplayBuffer
     if "policy_kwargs" in kw and isinstance(kw["policy_kwargs"], str):
         kw["policy_kwargs"] = parse_literal(kw["policy_kwargs"])
     return kw

@@ -136,14 +136,14 @@ def test_sb3_adapter_steps_and_relabels():
 @pytest.mark.slow
 def test_sac_her_runs_on_many_native_envs():
     pytest.importorskip("stable_baselines3")
-    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from cannula_env.sb3 import SB3VecEnv
+    from cannula_env.sb3 import ConsistentHerReplayBuffer, SB3VecEnv
 
     venv = VecMonitor(SB3VecEnv.make(GOAL, 8, dynamics="solver", max_episode_steps=20),
                       info_keywords=("is_success", "tip_error"))
-    model = SAC("MultiInputPolicy", venv, replay_buffer_class=HerReplayBuffer,
+    model = SAC("MultiInputPolicy", venv, replay_buffer_class=ConsistentHerReplayBuffer,
                 replay_buffer_kwargs={"n_sampled_goal": 4}, learning_starts=200, batch_size=32,
                 train_freq=1, gradient_steps=1, policy_kwargs={"net_arch": [32, 32]}, seed=0)
     model.learn(total_timesteps=400)

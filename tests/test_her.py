@@ -1,0 +1,101 @@
+"""HER with the reaching envs: stored and relabelled rewards agree (ConsistentHerReplayBuffer)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+from stable_baselines3 import HerReplayBuffer  # noqa: E402
+
+from cannula_env.sb3 import ConsistentHerReplayBuffer, SB3VecEnv  # noqa: E402
+
+GOAL = "cannula_env/CannulaReachGoal-v0"
+N = 4
+# goal-independent terms switched on (control cost, limit penalty) and a curriculum that
+# tightens the success tolerance while the transitions are collected
+KW = dict(dynamics="solver", max_episode_steps=8, reward_type="dense",
+          reward_success_bonus=1.0, reward_ctrl_weight=0.5, limit_penalty=0.2,
+          max_translation_step=0.01,
+          tolerance_curriculum={"start": 0.05, "end": 0.001, "steps": 40, "schedule": "linear"})
+
+
+def _collect(venv, buffers, steps, seed=0):
+    """SB3's off-policy collection: next_obs of a finished env is its terminal observation.
+    Returns the tolerance each step's reward was computed with."""
+    rng = np.random.default_rng(seed)
+    venv.seed(seed)
+    obs = venv.reset()
+    tols = []
+    for _ in range(steps):
+        act = rng.uniform(-1, 1, (N, 6)).astype(np.float32)
+        venv.step_async(act)
+        new, rew, dones, infos = venv.step_wait()
+        tols.append(np.array(venv.get_attr("tolerance")))
+        nxt = {k: v.copy() for k, v in new.items()}
+        for i in np.flatnonzero(dones):
+            for k in nxt:
+                nxt[k][i] = infos[i]["terminal_observation"][k]
+        for b in buffers:
+            b.add(obs, nxt, act, rew, dones, infos)
+        obs = new
+    return np.array(tols)
+
+
+@pytest.fixture(scope="module")
+def filled():
+    venv = SB3VecEnv.make(GOAL, N, **KW)
+    spaces = (venv.observation_space, venv.action_space)
+    ours = ConsistentHerReplayBuffer(400, *spaces, env=venv, n_envs=N, n_sampled_goal=4)
+    plain = HerReplayBuffer(400, *spaces, env=venv, n_envs=N, n_sampled_goal=4)
+    tols = _collect(venv, (ours, plain), 40)
+    yield venv, ours, plain, tols
+    venv.close()
+
+
+def _reward(venv, buf, bi, ei, infos):
+    return np.asarray(venv.env_method(
+        "compute_reward", buf.next_observations["achieved_goal"][bi, ei],
+        buf.observations["desired_goal"][bi, ei], infos, indices=[0])[0])
+
+
+def test_stored_rewards_are_compute_reward_with_the_stored_infos(filled):
+    venv, ours, _, tols = filled
+    now = venv.venv.tolerances[0]
+    for t in range(tols.shape[0]):
+        for e in range(N):
+            venv.venv.tolerances[0] = tols[t, e]  # the tolerance of collection time
+            r = _reward(venv, ours, np.array([t]), np.array([e]), ours.infos[[t], [e]])
+            assert r[0] == pytest.approx(ours.rewards[t, e], abs=1e-5)
+    venv.venv.tolerances[0] = now
+    # and the goal-independent terms were there to be lost
+    assert any(info["reward_ctrl"] < 0 for info in ours.infos[:40].ravel())
+
+
+def test_real_samples_use_the_current_tolerance(filled):
+    venv, ours, _, tols = filled
+    bi, ei = np.repeat(np.arange(40), N), np.tile(np.arange(N), 40)
+    data = ours._get_real_samples(bi, ei)
+    now = _reward(venv, ours, bi, ei, ours.infos[bi, ei])
+    np.testing.assert_allclose(data.rewards.numpy().ravel(), now, atol=1e-5)
+    stored = ours.rewards[bi, ei]
+    # the curriculum went from 5 cm to 1 mm: transitions that counted as successes when stored
+    # do not now, which SB3's buffer would still reward
+    assert np.any(np.abs(stored - now) > 0.5)
+
+
+def test_relabelled_rewards_keep_the_goal_independent_terms(filled):
+    venv, ours, plain, _ = filled
+    bi, ei = np.repeat(np.arange(40), N), np.tile(np.arange(N), 40)
+    np.random.seed(3)  # noqa: NPY002 - SB3 samples HER goals from the global stream
+    a = ours._get_virtual_samples(bi, ei)
+    np.random.seed(3)  # noqa: NPY002 - SB3 samples HER goals from the global stream
+    b = plain._get_virtual_samples(bi, ei)  # the same relabelled goals
+    np.testing.assert_array_equal(a.observations["desired_goal"].numpy(),
+                                  b.observations["desired_goal"].numpy())
+    terms = np.array([i["reward_ctrl"] + i["reward_limit"] + i["reward_snap"]
+                      for i in ours.infos[bi, ei]])
+    # SB3's default drops exactly these terms from every relabelled reward
+    np.testing.assert_allclose(a.rewards.numpy().ravel() - b.rewards.numpy().ravel(), terms,
+                               atol=1e-5)
+    assert np.any(terms < 0)
