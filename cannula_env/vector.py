@@ -162,6 +162,8 @@ class CannulaReachVectorEnv(VectorEnv):
         self.tolerances = np.full(N, e0.tolerance)
         self.curriculum_steps = np.zeros(N, dtype=np.int64)
         self.episode_snaps = np.zeros(N, dtype=np.int64)
+        self.tip_forces = np.zeros((N, 3))  # each env's tip-load disturbance [N], [N m]
+        self.tip_moments = np.zeros((N, 3))
         self.elapsed = np.zeros(N, dtype=np.int64)
         self._autoreset = np.zeros(N, dtype=bool)
         self._started = False
@@ -176,6 +178,7 @@ class CannulaReachVectorEnv(VectorEnv):
         self.curriculum_steps[i] = e._curriculum_step
         self.episode_snaps[i] = 0
         self.elapsed[i] = 0
+        self.tip_forces[i], self.tip_moments[i] = e.tip_wrench()
 
     def _push(self, i: int) -> CannulaReachBase:
         """Env i brought up to date from the arrays (for rendering and per-env queries)."""
@@ -276,9 +279,7 @@ class CannulaReachVectorEnv(VectorEnv):
             "episode_snaps": self.episode_snaps.copy(), "dynamics_ok": res.ok,
             "dynamics_fallback": res.fallback, "dynamics_settled": res.settled,
         }
-        wrenches = [e.tip_wrench() for e in self.envs]
-        info["tip_force"] = np.array([w[0] for w in wrenches])
-        info["tip_moment"] = np.array([w[1] for w in wrenches])
+        info["tip_force"], info["tip_moment"] = self.tip_forces.copy(), self.tip_moments.copy()
         if cur is not None:
             info["curriculum_step"] = self.curriculum_steps.copy()
         if np.any(fail):
