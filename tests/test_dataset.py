@@ -104,6 +104,9 @@ def test_two_shards_on_ray_match_single_solves_resume_and_repeat(local_ray, tmp_
     other = tmp_path / "b"  # the same seed elsewhere: identical files
     build_dataset(SPEC, other, progress=False)
     assert {p.name: p.read_bytes() for p in (other / "shards").glob("*.parquet")} == before
+    local = tmp_path / "c"  # and without Ray, with numba's threads in this process
+    build_dataset(SPEC, local, workers=0, progress=False)
+    assert {p.name: p.read_bytes() for p in (local / "shards").glob("*.parquet")} == before
     with pytest.raises(SystemExit, match="another specification"):
         build_dataset(DatasetSpec(robot="three_tube", samples=24, shard_size=12, seed=8),
                       out, progress=False)

@@ -195,3 +195,44 @@ def test_tiny_sweep_kill_restore_and_table(local_ray, tmp_path):  # noqa: F811
     assert table.splitlines()[2].startswith(f"| {point_label(rows[0]['point'])} | 2 | 800 |")
     ev = groups[0]["eval_success"]
     assert ev is not None and ev.n == 2 and 0.0 <= ev.mean_low <= ev.mean <= ev.mean_high <= 1.0
+
+
+def test_sweep_script_dry_run_lists_every_trial(capsys, tmp_path):
+    import importlib.util
+
+    path = ROOT / "scripts" / "sweep.py"
+    mod_spec = importlib.util.spec_from_file_location("sweep_script", path)
+    sweep = importlib.util.module_from_spec(mod_spec)
+    mod_spec.loader.exec_module(sweep)
+    out = sweep.main([str(ROOT / "configs" / "sweeps" / "reach_asha.yml"), "--dry-run"])
+    lines = capsys.readouterr().out.splitlines()
+    assert out == {"trials": 16} and len(lines) == 17 and lines[-1].startswith("16 trials")
+    bad = tmp_path / "bad.yml"
+    bad.write_text((ROOT / "configs" / "sweeps" / "reach_asha.yml").read_text()
+                   + "\nlearning_rate: 0.1\n")
+    with pytest.raises(SystemExit, match="unknown fields"):
+        sweep.main([str(bad), "--dry-run"])
+
+
+@pytest.mark.slow
+def test_asha_search_on_ray(local_ray, tmp_path):  # noqa: F811
+    """Two learning rates drawn from a search space, ASHA over the evaluation (a report per
+    checkpoint): both trials report, the scheduler's table has both configurations."""
+    pytest.importorskip("stable_baselines3")
+    from workbench.distributed import run_sweep
+
+    spec = SweepSpec(
+        name="asha", seeds=(0,), num_samples=2, max_failures=0,
+        search={"hyperparams.learning_rate": {"loguniform": [1e-4, 1e-3]}},
+        scheduler={"type": "asha", "grace_period": 1, "max_t": 2, "reduction_factor": 2},
+        train_args=("-n", "800", "--n-envs", "2", "--checkpoint-freq", "400",
+                    "--eval-freq", "400", "--eval-episodes", "1", "--verbose", "0",
+                    "--hyperparams", "max_episode_steps=25", "learning_starts=100",
+                    "batch_size=32", "buffer_size=2000", "gradient_steps=1",
+                    "policy_kwargs={'net_arch': [32, 32]}"))
+    rows = run_sweep(spec, storage=tmp_path / "sweeps")
+    assert len(rows) == 2 and all(r["error"] is None for r in rows), rows
+    assert all(r["iterations"] >= 1 and "eval_success" in r["metrics"] for r in rows)
+    groups = aggregate(rows, ["eval_success"])
+    assert sorted(g["label"] for g in groups) == sorted(point_label(p)
+                                                         for p in sample_points(spec))
