@@ -154,7 +154,9 @@ def bench_cost(args, tmp: Path) -> dict:
     if len(after) >= 2:
         a, b = after[0], after[-1]
         per_step = (b["cpu_s"] - a["cpu_s"]) / (b["timesteps"] - a["timesteps"])
-    return {"config": str(args.cost_sweep), "point": point, "steps": n,
+    cfg_path = Path(args.cost_sweep).resolve()
+    shown = cfg_path.relative_to(ROOT) if cfg_path.is_relative_to(ROOT) else cfg_path
+    return {"config": str(shown), "point": point, "steps": n,
             "n_timesteps_full": int(cfg["n_timesteps"]), "learning_starts": starts,
             "wall_s": wall, "history": history, "cpu_s_per_step": per_step,
             "error": trials[0]["error"] if trials else "no trial",
