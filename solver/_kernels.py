@@ -48,6 +48,12 @@ STATUS_MAXITER = 1
 STATUS_SINGULAR = 2
 STATUS_NONFINITE = 3
 
+#: Backtracking halvings of a Newton step before the iteration is declared stalled: steps are
+#: capped at about a radian, so the shortest trial is 2^-10 rad; a step that does not descend
+#: at that length is not heading for a root (a fold, or a seed in another basin), and further
+#: halvings only cost shooting passes.
+LINE_SEARCH_HALVINGS = 10
+
 
 @njit
 def build_grid(tips, cstarts, max_step, min_steps):
@@ -435,7 +441,7 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
         t = 1.0
         accepted = False
         nt = np.inf
-        for _ls in range(30):
+        for _ls in range(LINE_SEARCH_HALVINGS):
             for j in range(m):
                 trial[j + 1] = d[j] + t * step[j]
             rt, JJ, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,

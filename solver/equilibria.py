@@ -3,9 +3,11 @@
 The shooting residual in the n - 1 relative distal angles d has the form g(d) = d + P(d) with P
 2 pi-periodic in every component (a common 2 pi turn of one tube's distal end shifts only its own
 proximal angle by 2 pi). So every root lies in the box d_k in [-max P_k, -min P_k], which is
-found by sampling P over one period; the box is then scanned (n = 2: sign changes refined by
-Newton, the left side of eq. 43 as in Fig. 4) or seeded on a grid (n >= 3) and the Newton
-solutions are de-duplicated.
+found by sampling P over one period; for n = 2 the box is scanned (sign changes refined by
+Newton, the left side of eq. 43 as in Fig. 4). For n >= 3 every root is also a zero of
+wrap(-P(t) - t) on the torus of relative angles (:func:`lattice_seeds`): Newton starts from the
+local minima of that misfit on a lattice, one per root basin, and the solutions are
+de-duplicated.
 """
 
 from __future__ import annotations
@@ -13,11 +15,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, Problem, build_problem
-from .solve import SolveResult, solve_problem
+from .solve import SolveResult, _coarse, solve_problem
 from .tubes import Robot, warn_if_degrees
 
 if TYPE_CHECKING:
@@ -51,6 +53,35 @@ def reduced_residual(prob: Problem, d: ArrayLike):
 def _torus(m: int, per_dim: int) -> np.ndarray:
     axes = [np.linspace(0.0, 2 * np.pi, per_dim, endpoint=False)] * m
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, m)
+
+
+def _wrap(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    return (x + np.pi) % (2 * np.pi) - np.pi
+
+
+def lattice_seeds(prob: Problem, per: int) -> NDArray[np.float64]:
+    """Relative distal angles (K, n - 1) near the roots, from the residual on a torus lattice.
+
+    With g(d) = d + P(d), P 2 pi-periodic, a root d has the torus image t = d mod 2 pi where
+    wrap(-P(t) - t) = 0, and d = t + 2 pi round((-P(t) - t) / 2 pi); distinct roots have
+    distinct images. On a lattice of ``per`` points per 2 pi in every relative angle, the
+    points where q(t) = max |wrap(-P(t) - t)| is a local minimum over their neighbours
+    (periodic lattice, both directions of every axis) are returned lifted, best first: one seed
+    per root basin, except for roots closer than about a lattice spacing.
+    """
+    m = prob.robot.n - 1
+    T = _torus(m, per)
+    P = reduced_residual(prob, T) - T
+    gap = -P - T
+    q = np.max(np.abs(_wrap(gap)), axis=1)
+    Q = q.reshape((per,) * m)
+    local = np.ones(Q.shape, dtype=bool)
+    for ax in range(m):
+        for sh in (-1, 1):
+            local &= Q <= np.roll(Q, sh, axis=ax)
+    idx = np.nonzero(local.ravel())[0]
+    idx = idx[np.argsort(q[idx], kind="stable")]
+    return T[idx] + 2 * np.pi * np.round(gap[idx] / (2 * np.pi))
 
 
 def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = None, *,
@@ -97,12 +128,12 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         return (solve_problem(prob, prob.offset.copy(), tol=tol),)
     m = n - 1
     per = resolution or {1: 720, 2: 32}.get(m, 12)
-    # bounds of the periodic part over one period
-    T = _torus(m, per if m == 1 else max(8, per // 2))
-    P = reduced_residual(prob, T) - T
-    lo, hi = -P.max(axis=0), -P.min(axis=0)
     found: list[np.ndarray] = []
     if m == 1:
+        # bounds of the periodic part over one period
+        T = _torus(m, per)
+        P = reduced_residual(prob, T) - T
+        lo, hi = -P.max(axis=0), -P.min(axis=0)
         npts = max(16, int(np.ceil((hi[0] - lo[0]) / (2 * np.pi) * per)) + 2)
         d = np.linspace(lo[0] - 1e-3, hi[0] + 1e-3, npts)
         g = reduced_residual(prob, d[:, None])[:, 0]
@@ -112,9 +143,8 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
                  for i in idx]
         seeds_arr = np.array(seeds, dtype=float).reshape(-1, 1)
     else:
-        axes = [np.linspace(lo[k], hi[k], max(2, int(np.ceil((hi[k] - lo[k]) / (2 * np.pi) * per))
-                                               + 1)) for k in range(m)]
-        seeds_arr = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, m)
+        # the lattice only seeds Newton: scan it on the coarse grid of the default strategy
+        seeds_arr = lattice_seeds(_coarse(prob), per)
     if seeds_arr.size:
         phis, status = K.newton_many(seeds_arr, *_args(prob), tol, 60)
         for phi, st in zip(phis, status, strict=True):

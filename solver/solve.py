@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from .problem import DEFAULT_MAX_STEP, Problem, build_problem
+from .problem import DEFAULT_MAX_STEP, STEP_KAPPA, Problem, auto_step, build_problem
 from .tubes import Robot, warn_if_degrees
 
 if TYPE_CHECKING:
@@ -86,6 +86,10 @@ class SolveResult:
     problem : Problem
         The discretised problem (grid, coefficients) the result was solved on
         (:func:`solver.jacobian` reuses it).
+    strategy : str
+        How the equilibrium was found: "guess" (Newton from the given guess), or the default
+        rule's "torsion-free", "continuation", "lowest-energy" (:func:`solve`); "" where not
+        recorded (loaded results say "loaded").
     """
 
     s: NDArray[np.float64]
@@ -114,6 +118,7 @@ class SolveResult:
     moment: NDArray[np.float64]
     loads: Loads | None = None
     problem: Any = field(default=None, repr=False, compare=False)
+    strategy: str = ""
 
     def positions_at(self, s: ArrayLike) -> NDArray[np.float64]:
         """Backbone positions [m] at arc lengths ``s`` (k,) [m], shape (k, 3).
@@ -145,20 +150,194 @@ class SolveResult:
         return float(self.twist[1, i] - self.twist[0, i])
 
 
+#: Coarse model of the default strategy's continuation and lattice: step h = COARSE_KAPPA /
+#: kappa_max (at most COARSE_CAP), one step per short section. RK4 at h kappa = 0.5 puts the
+#: distal angles within ~1e-3 rad of the fine grid's: the coarse answers are only predictors,
+#: every returned state is Newton on the fine grid.
+COARSE_KAPPA = 0.5
+COARSE_CAP = 2e-2
+#: chi (:func:`solver.designs.max_coupling_ratio`) below which the torsion-free start is kept:
+#: no tube pair is coupled past the bifurcation, so the stable equilibrium is unique.
+UNIQUE_COUPLING = 1.0
+
+
+def _args(prob: Problem) -> tuple:
+    return (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
+
+
+def _coarse(prob: Problem) -> Problem:
+    kmax = STEP_KAPPA / auto_step(prob.robot, cap=np.inf)
+    h = COARSE_CAP if not np.isfinite(kmax) or kmax == 0 else min(COARSE_CAP, COARSE_KAPPA / kmax)
+    return build_problem(prob.robot, prob.rotations, prob.translations, prob.model, h, 1)
+
+
+def _det(J: NDArray[np.float64]) -> float:
+    return float(np.linalg.det(J)) if J.size else 1.0
+
+
+def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, int, str]:
+    """Adaptive continuation from the aligned configuration along the straight path.
+
+    The base angles move as alpha_1 + lam (alpha - alpha_1), lam 0 -> 1; only the proximal
+    offsets depend on lam, and the reduced residual's derivative is d g / d lam =
+    -(alpha_k - alpha_1), so the tangent d d / d lam = J^-1 (alpha_k - alpha_1) comes from
+    Newton's last Jacobian (no extra shooting). Each step is Newton from the tangent predictor,
+    accepted if it converged near the predictor on a stable state (det J > 0, the sign the
+    conjugate-point test gives stable states), else the step shrinks and Newton restarts from
+    the last accepted state (never from scratch); steps grow while Newton converges quickly.
+    Returns (distal angles at lam = 1 or None, Newton iterations, reason).
+    """
+    args = _args(prob)
+    alpha = prob.rotations
+    da = alpha - alpha[0]
+    span = float(np.max(np.abs(da)))
+    off0 = prob.offset - da
+    phi, st, _, its, J = K.newton_jac(off0.copy(), *args, off0, prob.trans, tol, 30)
+    total = int(its)
+    if st != K.STATUS_SUCCESS or not _det(J) > 0:
+        return None, total, "no stable aligned state"
+    lam = 0.0
+    fails = 0
+    dl = 1.0 if span == 0.0 else min(1.0, 1.5 / span)
+    while lam < 1.0:
+        nxt = min(1.0, lam + dl)
+        try:
+            tangent = np.linalg.solve(J, da[1:])
+        except np.linalg.LinAlgError:
+            return None, total, "singular tangent"
+        d = phi[1:] - phi[0] + (nxt - lam) * tangent
+        trial = np.concatenate([[0.0], d])
+        off = prob.offset - (1.0 - nxt) * da
+        p2, st, _, its, J2 = K.newton_jac(trial, *args, off, prob.trans, tol, 8)
+        total += int(its)
+        ok = (st == K.STATUS_SUCCESS and _det(J2) > 0
+              and float(np.max(np.abs(p2[1:] - p2[0] - d))) < 0.5)
+        if ok:
+            phi, J, lam = p2, J2, nxt
+            fails = 0
+            if its <= 3:
+                dl = min(1.0, 2.0 * dl)
+            elif its > 5:
+                dl *= 0.6
+        else:
+            # a fold ends the branch: Newton fails from ever closer predictors (the branch's
+            # tangent turns back); four failures in a row shrink the step 40x
+            fails += 1
+            dl *= 0.4
+            if fails >= 4 or dl < 1e-3:
+                return None, total, f"fold at lam ~ {lam:.3f}"
+    return phi, total, "reached"
+
+
+def _lowest_energy(prob: Problem, coarse: Problem, tol: float, maxiter: int,
+                   extra: list[NDArray[np.float64]]) -> NDArray[np.float64] | None:
+    """Lowest-energy stable equilibrium: coarse lattice seeds, Newton on the coarse grid, the
+    distinct stable ones refined on the fine grid (plus ``extra`` fine-grid candidates)."""
+    from .equilibria import lattice_seeds
+
+    m = prob.robot.n - 1
+    seeds = lattice_seeds(coarse, {1: 48, 2: 16, 3: 8}.get(m, 6))
+    args_c = _args(coarse)
+    cands: list[NDArray[np.float64]] = []
+    if seeds.size:
+        phis, status = K.newton_many(np.ascontiguousarray(seeds), *args_c, coarse.offset,
+                                     coarse.trans, 1e-8, 15)
+        for phi, st in zip(phis, status, strict=True):
+            if st != K.STATUS_SUCCESS or any(np.max(np.abs(phi - c)) < 1e-4 for c in cands):
+                continue
+            ok, _ = K.stability(phi, *args_c, coarse.offset, coarse.trans)
+            if ok:
+                cands.append(phi)
+    args = _args(prob)
+    best, best_e = None, np.inf
+    refined: list[NDArray[np.float64]] = []
+    for c in [*extra, *cands]:
+        phi, st, _, _ = K.newton(c, *args, prob.offset, prob.trans, tol, maxiter)
+        if st != K.STATUS_SUCCESS or any(np.max(np.abs(phi - r)) < 1e-6 for r in refined):
+            continue
+        refined.append(phi)
+        psi, tau, det, Sp, St = K.stored_pass(phi, *args, prob.offset, prob.trans)
+        ok, _ = K.stability_from(Sp, St, det, prob.translations, prob.trans)
+        if not ok:
+            continue
+        e = float(K.energy(prob.s, psi, tau, prob.present, prob.comp, prob.ustar, prob.EI,
+                           prob.GJ, prob.translations, prob.trans))
+        if e < best_e:
+            best, best_e = phi, e
+    return best
+
+
+def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
+                     ) -> tuple[NDArray[np.float64], int, int, str]:
+    """The default rule of :func:`solve` (no guess): (distal angles, status, iterations, name).
+
+    1. "torsion-free": Newton from the torsion-free distal angles, kept if stable and no tube
+       pair is coupled past the bifurcation (chi < 1, :func:`solver.designs.coupling`), where
+       the stable equilibrium is unique. Torsionally rigid models and one tube stop here.
+    2. "continuation": otherwise the equilibrium reached from the aligned configuration (all
+       base angles alpha_1) along the straight path, by adaptive continuation on a coarse grid
+       (:data:`COARSE_KAPPA`) with tangent predictors, then Newton on the fine grid from its
+       end; kept if stable.
+    3. "lowest-energy": if that path crosses a fold, the lowest-energy stable equilibrium
+       among Newton solutions from coarse lattice seeds (:func:`solver.equilibria.lattice_seeds`)
+       and the
+       states found so far.
+    With no stable equilibrium found, a converged unstable one (stable False) or the failure.
+    """
+    from .designs import max_coupling_ratio
+
+    n = prob.robot.n
+    args = _args(prob)
+    rigid = prob.trans == 0.0 or not np.any(prob.comp)
+    phi = prob.offset.copy()
+    st, total = -1, 0
+    if n == 1 or rigid or max_coupling_ratio(prob) < UNIQUE_COUPLING:
+        phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
+                                   maxiter)
+        total = int(its)
+        if st == K.STATUS_SUCCESS:
+            if n == 1 or rigid:
+                return phi, st, total, "torsion-free"
+            stab, _ = K.stability(phi, *args, prob.offset, prob.trans)
+            if stab:
+                return phi, st, total, "torsion-free"
+    coarse = _coarse(prob)
+    pc, its_c, _why = _continue(coarse, max(tol, 1e-9))
+    total += its_c
+    extra = []
+    if pc is not None:
+        p2, st2, _, its2 = K.newton(pc, *args, prob.offset, prob.trans, tol, maxiter)
+        total += int(its2)
+        if st2 == K.STATUS_SUCCESS:
+            stab, _ = K.stability(p2, *args, prob.offset, prob.trans)
+            if stab:
+                return p2, st2, total, "continuation"
+            extra.append(p2)
+    if st == K.STATUS_SUCCESS:
+        extra.append(phi)
+    best = _lowest_energy(prob, coarse, tol, maxiter, extra)
+    if best is not None:
+        return best, K.STATUS_SUCCESS, total, "lowest-energy"
+    if st == -1:  # the torsion-free start was skipped: try it for an unstable equilibrium
+        phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
+                                   maxiter)
+        total += int(its)
+    return phi, int(st), total, "torsion-free" if st == K.STATUS_SUCCESS else "none"
+
+
 def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float = 1e-10,
                   maxiter: int = 50) -> SolveResult:
     """Solve a prepared :class:`~solver.problem.Problem` (see :func:`solve`)."""
     n = prob.robot.n
-    args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations)
     if guess is None:
-        phi, status, _res, iters, *_ = K.solve_default(*args, prob.rotations, prob.offset,
-                                                         prob.trans, float(tol), int(maxiter))
+        phi, status, iters, strategy = default_strategy(prob, float(tol), int(maxiter))
     else:
         phi0 = np.asarray(guess, dtype=float).reshape(-1)
         if phi0.shape != (n,) or not np.all(np.isfinite(phi0)):
             raise ValueError(f"guess must be {n} finite distal angles [rad], got {guess!r}")
-        phi, status, _res, iters = K.newton(phi0, *args, prob.offset, prob.trans, float(tol),
-                                            int(maxiter))
+        phi, status, _res, iters = K.newton(phi0, *_args(prob), prob.offset, prob.trans,
+                                            float(tol), int(maxiter))
+        strategy = "guess"
     r, _J, Sp, St, psi, tau, det = prob.shoot(phi, sens=True, store=True)
     residual = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
     m = prob.s.size
@@ -189,7 +368,7 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
         message=msg, residual=residual, iterations=int(iters), stable=bool(stable),
         stability_det=sdet, energy=energy, model=prob.model, rotations=prob.rotations,
         translations=prob.translations, tip_index=tip_index, force=np.zeros((m, 3)),
-        moment=np.zeros((m, 3)), loads=None, problem=prob,
+        moment=np.zeros((m, 3)), loads=None, problem=prob, strategy=strategy,
     )
 
 
@@ -211,13 +390,15 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         the straight parts, curved parts torsionally rigid (Webster et al. 2009). "bending": no
         torsion (Sears and Dupont 2006; Section 3.2). "planar": eq. 10, needs co-planar tubes.
     guess : (n,) array_like or SolveResult, optional
-        Distal twist angles to start Newton from (e.g. the previous solution on a path). Default:
-        Newton from the torsion-free angles, and if that fails or ends on an unstable
-        equilibrium, continuation from the aligned configuration (all base angles equal to
-        alpha_1) along the straight path to ``rotations``; if that path crosses a fold, the
-        lowest-energy stable solution from a lattice of starts. With several stable equilibria the
-        one returned depends on this; :func:`solver.equilibria` gives all of them and
-        :func:`solver.follow` the one reached along an actuation history.
+        Distal twist angles to start Newton from (e.g. the previous solution on a path). Default
+        (:func:`default_strategy`; ``strategy`` on the result says which step answered): the
+        stable equilibrium reached from the aligned configuration (all base angles equal to
+        alpha_1) along the straight path to ``rotations``, else, if that path crosses a fold,
+        the lowest-energy stable one. Where no tube pair is coupled past the bifurcation
+        (:func:`solver.designs.coupling` < 1) the stable equilibrium is unique and Newton from
+        the torsion-free angles finds it directly; otherwise an adaptive continuation on a
+        coarse grid and a lattice of starts do. :func:`solver.equilibria` gives all equilibria
+        and :func:`solver.follow` the one reached along an actuation history.
     max_step : float, optional
         Largest integration step [m]; default min(4 mm, 0.1 / max precurvature), which keeps
         the tip within ~1e-8 m of the converged value. Every section boundary is a node.
@@ -231,8 +412,8 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         Tip force and moment, gravity, distributed force (:class:`solver.Loads`, base frame).
         None or all-zero loads take the unloaded path above. Otherwise the Cosserat statics of
         :mod:`solver.loads`: from a loaded ``guess`` (a SolveResult) Newton at full load; from
-        distal angles or by default, the unloaded equilibrium of that rule continued in the
-        load magnitude.
+        distal angles or by default, the unloaded equilibrium (of the default rule above when
+        no guess is given) continued in the load magnitude.
 
     Returns
     -------
@@ -245,8 +426,15 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         if max_step is None:
             max_step = default_step(robot, loads)
         prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
-        return solve_loaded_problem(prob, loads, guess, tol=tol, maxiter=maxiter,
-                                    max_step=max_step)
+        how = "loaded, from the guess"
+        if guess is None:
+            # the unloaded equilibrium of the default rule starts the load continuation
+            phi, st, _, how = default_strategy(prob, float(tol), int(maxiter))
+            guess = phi if st == K.STATUS_SUCCESS else None
+            how = f"loaded, from {how}"
+        res = solve_loaded_problem(prob, loads, guess, tol=tol, maxiter=maxiter,
+                                   max_step=max_step)
+        return replace(res, strategy=how)
     prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
     warn_if_degrees(prob.rotations, "solve")
     if isinstance(guess, SolveResult):

@@ -1,0 +1,133 @@
+"""Design space: the coupling measure, the random robot family and the default strategy on it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solver import Robot, Tube, equilibria, follow, presets, solve
+from solver.designs import (CLEARANCE, CURVED_LENGTH, PRECURVATURE, STOCK_TUBES, coupling,
+                            random_configuration, random_design)
+from solver.units import MM
+
+
+def test_table1_coupling_is_the_paper_number():
+    # README reference: a = 1.8428e-4 1/mm^2 (eq. 32), L sqrt(a) = 1.9005 over the 140 mm overlap;
+    # no transmissions, so the bifurcation is at pi / 2 (eq. 45)
+    p = presets.get("table1")
+    c = coupling(p.robot, p.beta())
+    assert c.lam[0, 1] == pytest.approx(1.9005, abs=1e-4)
+    assert c.critical[0, 1] == pytest.approx(np.pi / 2, rel=1e-12)
+    assert c.max_ratio == pytest.approx(1.9005 / (np.pi / 2), abs=1e-4)
+
+
+def _pair(overlap: float, transmission: float) -> Robot:
+    # Table 1's wire and tube, both curved over ``overlap`` beyond the exit, straight behind it
+    p = presets.get("table1").robot
+    return Robot(tuple(t.with_(curved_length=overlap, straight_length=transmission)
+                       for t in p.tubes))
+
+
+@pytest.mark.parametrize("transmission", [0.0, 0.1])
+def test_bifurcation_threshold_with_transmissions(transmission):
+    """chi = 1 separates one equilibrium from three at theta0 = 180 deg (the first rotation to
+    have several, eq. 45), with the transmission's compliance in lambda* = arctan(1 / (sqrt(a)
+    l_eff)). The overlap is scaled to chi = 0.9 and 1.1: the threshold's position is known to
+    the grid's accuracy (RK4, ~1e-8), far inside the 10 % margin."""
+    base = _pair(0.14, transmission)
+    beta = np.full(2, -transmission)
+    chi1 = coupling(base, beta).max_ratio
+    counts = {}
+    for target in (0.9, 1.1):
+        # chi is not linear in the overlap with transmissions: bisect the overlap to the target
+        lo, hi = 0.01, 0.4
+        for _ in range(50):
+            mid = 0.5 * (lo + hi)
+            if coupling(_pair(mid, transmission), beta).max_ratio < target:
+                lo = mid
+            else:
+                hi = mid
+        robot = _pair(lo, transmission)
+        counts[target] = len(equilibria(robot, [-np.pi, 0.0], beta))
+    assert chi1 > 0
+    assert counts == {0.9: 1, 1.1: 3}
+
+
+def test_n_tube_coupling_reduces_to_pairs():
+    # a third tube's stiffness dilutes a pair's coupling: a_ij ~ 1 / sum EI
+    p = presets.get("table1").robot
+    wire, tube = p.tubes
+    third = tube.with_(outer_diameter=3.0 * MM, inner_diameter=2.67 * MM, precurvature=0.0)
+    beta = np.zeros(3)
+    c3 = coupling(Robot((wire, tube, third)), beta)
+    c2 = coupling(p, np.zeros(2))
+    EI = np.array([wire.bending_stiffness, tube.bending_stiffness, third.bending_stiffness])
+    # only the curved overlap of wire and tube (140 mm) couples; the third is straight
+    assert c3.lam[0, 1] == pytest.approx(c2.lam[0, 1] * np.sqrt(EI[:2].sum() / EI.sum()),
+                                         rel=1e-12)
+    assert c3.lam[0, 2] == 0.0 and c3.lam[1, 2] == 0.0
+
+
+def test_random_family_is_seeded_nested_and_in_range():
+    a = random_configuration(np.random.default_rng(5), 4)
+    b = random_configuration(np.random.default_rng(5), 4)
+    assert np.array_equal(a.rotations, b.rotations)
+    assert np.array_equal(a.translations, b.translations)
+    rng = np.random.default_rng(0)
+    stock = set(STOCK_TUBES)
+    for n in (2, 3, 4):
+        for _ in range(20):
+            r = random_design(rng, n)
+            for inner, outer in zip(r.tubes[:-1], r.tubes[1:], strict=True):
+                gap = outer.inner_diameter - inner.outer_diameter
+                assert CLEARANCE[0] - 1e-12 <= gap <= CLEARANCE[1] + 1e-12
+            for t in r.tubes:
+                assert (t.outer_diameter, t.inner_diameter) in stock
+                assert PRECURVATURE[0] <= t.constant_precurvature[0] <= PRECURVATURE[1]
+                assert t.curved_length <= CURVED_LENGTH[1]
+            assert np.all(np.diff(r.lengths) < 0)  # inner tubes longer
+    with pytest.raises(ValueError, match="n must be 2, 3 or 4"):
+        random_design(rng, 5)
+
+
+def test_default_returns_the_documented_choice_on_a_strongly_coupled_pair():
+    """Two stable equilibria (chi ~ 3): the default rule returns the one reached from the
+    aligned configuration (computed independently by following the path), not the one Newton
+    from the torsion-free angles would land on."""
+    p = presets.get("table1").robot
+    robot = Robot(tuple(t.with_(straight_length=0.1) for t in p.tubes))
+    beta = np.full(2, -0.1)
+    assert coupling(robot, beta).max_ratio > 2
+    alpha = np.array([0.0, 2.9])
+    r = solve(robot, alpha, beta)
+    assert r.success and r.stable and r.strategy == "continuation"
+    stable = [e for e in equilibria(robot, alpha, beta) if e.stable]
+    assert len(stable) >= 2
+    fr = follow(robot, (np.array([np.zeros(2), alpha]), np.array([beta, beta])))
+    assert fr.success and not fr.snaps
+    assert np.max(np.abs(fr.states[-1].distal_angles - r.distal_angles)) < 1e-7
+
+
+def test_default_never_raises_on_random_designs():
+    rng = np.random.default_rng(11)
+    for k in range(24):
+        d = random_configuration(rng, 2 + k % 3)
+        r = solve(d.robot, d.rotations, d.translations)
+        assert isinstance(r.message, str) and r.message
+        assert r.strategy in ("torsion-free", "continuation", "lowest-energy", "none")
+        if r.success:
+            assert r.residual < 1e-9
+        else:
+            assert r.status != 0 and np.all(np.isnan(r.tip_position))
+
+
+def extreme_robot() -> tuple[Robot, np.ndarray]:
+    """Four nested stock Nitinol tubes, all precurved at 27 1/m over 150 mm, fully overlapped
+    beyond the exit, transmissions 150-300 mm: chi up to ~25 (beyond every bifurcation)."""
+    sizes = [(0.64, 0.51), (0.89, 0.71), (1.14, 0.94), (1.40, 1.20)]
+    straight = [0.30, 0.25, 0.20, 0.15]
+    tubes = tuple(Tube(outer_diameter=od * MM, inner_diameter=idm * MM, youngs_modulus=60e9,
+                       poisson_ratio=0.33, straight_length=st, curved_length=0.15,
+                       precurvature=27.0, name=f"tube{k + 1}")
+                  for k, ((od, idm), st) in enumerate(zip(sizes, straight, strict=True)))
+    return Robot(tubes, name="extreme4"), -np.array(straight)
