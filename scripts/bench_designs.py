@@ -7,7 +7,7 @@ coupling chi = max over tube pairs of lambda_ij / lambda*_ij (the paper's L sqrt
 generalised to n tubes and transmissions; 1 at the bifurcation): ``--per-stratum`` cases per
 coupling stratum and tube count.
 
-For every case it times ``solve(robot, rotations, translations)`` (median of ``--repeats``),
+For every case it times ``solve(robot, rotations, translations)`` (least of ``--repeats``),
 interleaved with the ``three_tube`` preset's default solve at its default translations and
 random rotations, and reports percentiles as ratios to the preset's median of the same run. It
 records the strategy that succeeded, success and stability, and checks the returned solution
@@ -18,8 +18,9 @@ snaps, the lowest-energy stable equilibrium. Exceptions are caught and counted.
 
 With ``--load F`` the same cases run again under a tip force across the exit axis whose size
 gives a tip deflection of F (e.g. 0.03 = 3 %) of the exposed length by F L^3 / (3 EI) with the
-stiffness at the exit; the loaded solve is checked against ``equilibria(..., loads=)`` and the
-documented choice continued in the load.
+stiffness at the exit; the loaded solve is checked against the documented unloaded choice
+continued in the load (``solver.loads.continue_in_load``). ``--legacy`` also times the previous
+default rule (the compiled ``solve_default``) on every unloaded case in the same run.
 
 Writes designs.json and designs.md to ``--out`` (default: a new temporary folder) or, with
 ``--update``, to benchmarks/. ``--baseline FILE`` shows an earlier run's summary (a
@@ -92,7 +93,25 @@ def timed(fn, repeats: int):
         t0 = time.perf_counter()
         out = fn()
         ts.append(time.perf_counter() - t0)
-    return out, float(np.median(ts))
+    # the least of the repeats: on a shared machine the others measure the neighbours
+    return out, float(np.min(ts))
+
+
+def legacy_solve(robot, alpha, beta):
+    """The previous default rule (the compiled ``solve_default``: torsion-free Newton, a
+    30-iteration continuation, the 4^(n-1)-seed lattice) with the same result assembly as
+    ``solve`` (one Newton pass from its answer, which converges at once)."""
+    from solver import _kernels as K
+    from solver.problem import build_problem
+    from solver.solve import solve_problem
+
+    p = build_problem(robot, alpha, beta)
+    out = K.solve_default(p.s, p.present, p.comp, p.ustar, p.EI, p.GJ, p.translations,
+                          p.rotations, p.offset, p.trans, 1e-10, 50)
+    if out[1] != K.STATUS_SUCCESS:
+        return None, {1: "torsion-free", 2: "continuation", 3: "multistart"}.get(int(out[4]))
+    r = solve_problem(p, out[0])
+    return r, {1: "torsion-free", 2: "continuation", 3: "multistart"}.get(int(out[4]), "?")
 
 
 def strategy_of(res, robot, alpha, beta) -> str:
@@ -130,9 +149,15 @@ def same(a, b) -> bool:
             and float(np.max(np.abs(a.tip_position - b.tip_position))) < 1e-6)
 
 
-def run_case(case, repeats: int, loads: Loads | None):
+def run_case(case, repeats: int, loads: Loads | None, legacy: bool = False):
     robot, a, b = case["robot"], case["alpha"], case["beta"]
     row = {"n": case["n"], "stratum": case["stratum"], "chi": case["chi"]}
+    if legacy and loads is None:
+        (lres, lstrat), lt = timed(lambda: legacy_solve(robot, a, b), repeats)
+        row.update(legacy_time=lt, legacy_strategy=lstrat,
+                   legacy_success=bool(lres is not None and lres.success),
+                   legacy_stable=bool(lres is not None and lres.stable))
+        row["_legacy"] = lres
     try:
         res, t = timed(lambda: solve(robot, a, b, loads=loads), repeats)
     except Exception as exc:  # noqa: BLE001 - counted: the target is no uncaught exception
@@ -150,6 +175,21 @@ def run_case(case, repeats: int, loads: Loads | None):
 def check_case(case, row, res, loads: Loads | None, ref_unloaded=None):
     """Equilibria, the documented choice and whether ``res`` is it (fills ``row``)."""
     robot, a, b = case["robot"], case["alpha"], case["beta"]
+    if loads is not None:
+        # loaded: the unloaded documented choice continued in the load (all unloaded
+        # equilibria continued, equilibria(..., loads=), costs minutes on the 4-tube strata)
+        from solver.loads import continue_in_load, default_step
+        from solver.problem import build_problem
+
+        exp, how = None, "no unloaded choice"
+        if ref_unloaded is not None:
+            step = default_step(robot, loads)
+            cont = continue_in_load(build_problem(robot, a, b, "torsion", step), loads,
+                                    (ref_unloaded,), max_step=step)
+            exp, how = (cont[0], "unloaded choice continued in load") if cont else (
+                None, "unloaded choice lost in load")
+        row.update(choice=how, matches_choice=bool(same(res, exp)), choice_exists=exp is not None)
+        return exp
     t0 = time.perf_counter()
     try:
         eqs = equilibria(robot, a, b, loads=loads)
@@ -162,21 +202,11 @@ def check_case(case, row, res, loads: Loads | None, ref_unloaded=None):
     row["n_equilibria"] = len(eqs)
     row["n_stable"] = len(stable)
     row["in_equilibria"] = bool(res is not None and any(same(res, e) for e in eqs))
-    if loads is None:
-        exp, how = expected_equilibrium(robot, a, b, eqs)
-    else:
-        from solver.loads import continue_in_load
-        from solver.problem import build_problem
-        from solver.loads import default_step
-
-        exp, how = None, "no unloaded choice"
-        if ref_unloaded is not None:
-            step = default_step(robot, loads)
-            cont = continue_in_load(build_problem(robot, a, b, "torsion", step), loads,
-                                    (ref_unloaded,), max_step=step)
-            exp, how = (cont[0], "unloaded choice continued in load") if cont else (
-                None, "unloaded choice lost in load")
+    exp, how = expected_equilibrium(robot, a, b, eqs)
     row["choice"] = how
+    leg = row.pop("_legacy", None)
+    if "legacy_time" in row:
+        row["legacy_matches_choice"] = bool(same(leg, exp))
     row["matches_choice"] = bool(same(res, exp))
     row["choice_exists"] = exp is not None
     return exp
@@ -199,7 +229,7 @@ def summarise(rows, ref: float, ref3_eq=None):
         for r in rs:
             strat[r["strategy"]] = strat.get(r["strategy"], 0) + 1
         ok = [r for r in rs if r["success"]]
-        return {
+        g = {
             "cases": len(rs),
             "ratio": percentiles([r["time"] / ref for r in rs]),
             "ms": percentiles([1e3 * r["time"] for r in rs]),
@@ -208,13 +238,28 @@ def summarise(rows, ref: float, ref3_eq=None):
             "exceptions": int(sum(r["exception"] is not None for r in rs)),
             "strategies": strat,
             "unique_stable": float(np.mean([r.get("n_stable", -1) == 1 for r in rs])),
-            "in_equilibria": float(np.mean([r.get("in_equilibria", False) for r in ok]))
-            if ok else float("nan"),
+            "in_equilibria": float(np.mean([r["in_equilibria"] for r in ok
+                                            if "in_equilibria" in r]))
+            if any("in_equilibria" in r for r in ok) else float("nan"),
             "matches_choice": float(np.mean([r.get("matches_choice", False) for r in rs
                                              if r.get("choice_exists")]))
             if any(r.get("choice_exists") for r in rs) else float("nan"),
             "equilibria_ms": percentiles([1e3 * r.get("eq_time", np.nan) for r in rs]),
         }
+        if all("legacy_time" in r for r in rs):
+            ls: dict[str, int] = {}
+            for r in rs:
+                ls[str(r["legacy_strategy"])] = ls.get(str(r["legacy_strategy"]), 0) + 1
+            g["legacy"] = {
+                "ratio": percentiles([r["legacy_time"] / ref for r in rs]),
+                "ms": percentiles([1e3 * r["legacy_time"] for r in rs]),
+                "success": float(np.mean([r["legacy_success"] for r in rs])),
+                "stable": float(np.mean([r["legacy_stable"] for r in rs])),
+                "matches_choice": float(np.mean([r.get("legacy_matches_choice", False)
+                                                 for r in rs if r.get("choice_exists")]))
+                if any(r.get("choice_exists") for r in rs) else float("nan"),
+                "strategies": ls}
+        return g
     out = {"all": group(lambda r: True),
            "unique": group(lambda r: r.get("n_stable") == 1),
            "multiple": group(lambda r: r.get("n_stable", 0) > 1)}
@@ -240,6 +285,15 @@ def table(summary, title: str, base=None) -> list[str]:
             f"{g['success']:.3f} | {g['stable']:.3f} | {g['unique_stable']:.2f} | "
             f"{g['in_equilibria']:.3f} | {g['matches_choice']:.3f} | {g['exceptions']} | {st} | "
             f"{g['equilibria_ms']['p50']:.0f} |")
+        if "legacy" in g:
+            b = g["legacy"]
+            br = b["ratio"]
+            lines.append(f"| (previous rule, same run) | {g['cases']} | {br['p50']:.2f} / "
+                         f"{br['p90']:.2f} / {br['p99']:.2f} / {br.get('max', float('nan')):.1f} "
+                         f"| {b['ms']['p50']:.2f} / {b['ms']['p99']:.1f} | {b['success']:.3f} | "
+                         f"{b['stable']:.3f} | | | {b['matches_choice']:.3f} | | "
+                         + ", ".join(f"{x} {y}" for x, y in sorted(b["strategies"].items()))
+                         + " | |")
         if base is not None and k in base:
             b = base[k]
             br = b["ratio"]
@@ -258,15 +312,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--per-stratum", type=int, default=6,
-                    help="cases per coupling stratum and tube count (default 6; %d strata)"
-                    % (len(STRATA) - 1))
+                    help=f"cases per coupling stratum and tube count (default 6; "
+                    f"{len(STRATA) - 1} strata)")
     ap.add_argument("--tubes", type=int, nargs="+", default=[2, 3, 4], choices=[2, 3, 4],
                     help="tube counts to draw (default 2 3 4)")
     ap.add_argument("--repeats", type=int, default=3,
-                    help="timed solves per case; the median counts (default 3)")
+                    help="timed solves per case; the fastest counts (default 3)")
     ap.add_argument("--load", type=float, default=None,
                     help="also run every case under a tip force giving this fractional tip "
                     "deflection (e.g. 0.03 = 3 %%; default: unloaded only)")
+    ap.add_argument("--legacy", action="store_true",
+                    help="also time the previous default rule (the compiled solve_default) on "
+                    "every unloaded case, reported beside the current one")
     ap.add_argument("--no-check", action="store_true",
                     help="skip the equilibria / documented-choice checks (timings only)")
     ap.add_argument("--seed", type=int, default=13, help="random seed (default 13)")
@@ -298,8 +355,9 @@ def main(argv=None) -> int:
     for q, case in enumerate(tqdm(cases, desc="designs", unit="case")):
         ra = ref_alpha[q % len(ref_alpha)]
         ref_t.append(timed(lambda ra=ra: solve(ref.robot, ra, ref_beta), args.repeats)[1])
-        row, res = run_case(case, args.repeats, None)
+        row, res = run_case(case, args.repeats, None, args.legacy)
         exp = None if args.no_check else check_case(case, row, res, None)
+        row.pop("_legacy", None)
         rows.append(row)
         if args.load:
             ld = tip_load(case["robot"], case["beta"], args.load, lrng)
@@ -307,6 +365,7 @@ def main(argv=None) -> int:
                                 args.repeats)[1])
             lrow, lres = run_case(case, args.repeats, ld)
             lrow["tip_force_N"] = float(np.linalg.norm(ld.tip_force))
+            lrow["n_stable"] = row.get("n_stable", -1)  # of the unloaded configuration
             if not args.no_check:
                 check_case(case, lrow, lres, ld, ref_unloaded=exp)
             lrows.append(lrow)
@@ -344,7 +403,8 @@ def report(res, base) -> str:
         f"Python {m['python']}; load average {res['load_before']} -> {res['load_after']}; "
         f"other busy processes: {', '.join(res['busy']) or 'none'}.", "",
         f"Reference: the `three_tube` preset's default `solve` at its default translations and "
-        f"random rotations, timed between the cases: median {res['reference_ms']:.3f} ms "
+        f"random rotations, timed between the cases (least of the repeats each): median "
+        f"{res['reference_ms']:.3f} ms "
         f"(p90 {res['reference_p90_ms']:.3f} ms)"
         + (f"; before: {base['reference_ms']:.3f} ms" if base else "") + ". Ratios are "
         f"case time / that median. Targets over the designs with a unique stable equilibrium "

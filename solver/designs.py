@@ -47,8 +47,8 @@ from .problem import Problem, build_problem
 from .tubes import Robot, Tube, validate_actuation
 from .units import MM
 
-__all__ = ["Coupling", "coupling", "pair_coupling", "max_coupling_ratio", "STOCK_TUBES", "random_design", "random_translations",
-           "random_configuration", "Design"]
+__all__ = ["Coupling", "coupling", "pair_coupling", "max_coupling_ratio", "STOCK_TUBES",
+           "random_design", "random_translations", "random_configuration", "Design"]
 
 #: Stock superelastic Nitinol wire and tube sizes (outer, inner diameter) [m], as sold by the
 #: common tubing suppliers (inner diameter 0: a solid wire).
@@ -119,7 +119,6 @@ def coupling(robot: Robot, translations: ArrayLike | None = None) -> Coupling:
 
 def pair_coupling(prob: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(lambda_ij, lambda*_ij), each (n, n), of a discretised problem (:func:`coupling`)."""
-    n = prob.robot.n
     h = np.diff(prob.s)
     kap = np.hypot(prob.ustar[:, 1, :, 0], prob.ustar[:, 1, :, 1])  # (M, n) mid-step |u*_xy|
     on = (prob.present > 0.5) & (kap > 0.0)
@@ -166,9 +165,7 @@ class Design:
 
 def _nested_sizes(rng: np.random.Generator, n: int) -> list[tuple[float, float]] | None:
     """n stock sizes, innermost first, each fitting in the next with the clearance window."""
-    inner = [k for k in range(len(STOCK_TUBES))]
-    k = int(rng.choice(inner))
-    chain = [STOCK_TUBES[k]]
+    chain = [STOCK_TUBES[int(rng.integers(len(STOCK_TUBES)))]]
     for _ in range(n - 1):
         od_in = chain[-1][0]
         fits = [t for t in STOCK_TUBES

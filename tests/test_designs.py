@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 
 from solver import Robot, Tube, equilibria, follow, presets, solve
-from solver.designs import (CLEARANCE, CURVED_LENGTH, PRECURVATURE, STOCK_TUBES, coupling,
-                            random_configuration, random_design)
+from solver.designs import (
+    CLEARANCE,
+    CURVED_LENGTH,
+    PRECURVATURE,
+    STOCK_TUBES,
+    coupling,
+    random_configuration,
+    random_design,
+)
 from solver.units import MM
 
 
@@ -131,3 +138,29 @@ def extreme_robot() -> tuple[Robot, np.ndarray]:
                        precurvature=27.0, name=f"tube{k + 1}")
                   for k, ((od, idm), st) in enumerate(zip(sizes, straight, strict=True)))
     return Robot(tubes, name="extreme4"), -np.array(straight)
+
+
+@pytest.mark.parametrize("alpha", [[0.0, np.pi / 2, np.pi, -np.pi / 2], [0.3, -2.0, 1.0, 2.5]])
+def test_extreme_four_tube_robot_solves_to_the_documented_choice(alpha):
+    """Precurvature 27 1/m, 0.15 m overlaps: about a hundred equilibria at these rotations, all
+    but a few unstable. The default rule returns a stable one, and it is the one reached from
+    the aligned configuration (an independent path following with 0.05 rad substeps and no
+    snap), to Newton's tolerance."""
+    robot, beta = extreme_robot()
+    assert coupling(robot, beta).max_ratio > 20
+    alpha = np.array(alpha)
+    r = solve(robot, alpha, beta)
+    assert r.success, r.message
+    assert r.stable and r.residual < 1e-9 and r.strategy == "continuation"
+    fr = follow(robot, (np.array([np.full(4, alpha[0]), alpha]), np.array([beta, beta])))
+    assert fr.success and not fr.snaps
+    assert np.max(np.abs(fr.states[-1].distal_angles - r.distal_angles)) < 1e-7
+
+
+def test_extreme_four_tube_robot_fails_clearly_when_newton_is_starved():
+    """With one Newton iteration allowed no strategy can converge: the result says so
+    (success False, a status, a message, NaN shape) instead of raising."""
+    robot, beta = extreme_robot()
+    r = solve(robot, [0.0, np.pi / 2, np.pi, -np.pi / 2], beta, maxiter=1)
+    assert not r.success and r.status in (1, 2, 3)
+    assert "residual" in r.message and np.all(np.isnan(r.positions))
