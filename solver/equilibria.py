@@ -98,7 +98,7 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
     model : str
         As in :func:`solver.solve`.
     resolution : int, optional
-        Samples per 2 pi along each relative angle (default 720 for two tubes, 32 for three,
+        Samples per 2 pi along each relative angle (default 720 for two tubes, 24 for three,
         12 for more). Roots closer than about 2 pi / resolution may merge.
     loads : Loads, optional
         External loads (:class:`solver.Loads`). The unloaded equilibria are found as above and
@@ -127,26 +127,28 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
     if n == 1 or model in ("bending", "planar"):
         return (solve_problem(prob, prob.offset.copy(), tol=tol),)
     m = n - 1
-    per = resolution or {1: 720, 2: 32}.get(m, 12)
+    per = resolution or {1: 720, 2: 24}.get(m, 12)
     found: list[np.ndarray] = []
+    # the scans only seed Newton on the fine grid: they run on the default strategy's coarse
+    # grid, whose roots lie within ~1e-3 rad of the fine ones
+    scan = _coarse(prob)
     if m == 1:
         # bounds of the periodic part over one period
         T = _torus(m, per)
-        P = reduced_residual(prob, T) - T
+        P = reduced_residual(scan, T) - T
         lo, hi = -P.max(axis=0), -P.min(axis=0)
         npts = max(16, int(np.ceil((hi[0] - lo[0]) / (2 * np.pi) * per)) + 2)
         d = np.linspace(lo[0] - 1e-3, hi[0] + 1e-3, npts)
-        g = reduced_residual(prob, d[:, None])[:, 0]
+        g = reduced_residual(scan, d[:, None])[:, 0]
         idx = np.nonzero(np.sign(g[:-1]) != np.sign(g[1:]))[0]
         # secant start inside each bracket, then Newton on the full problem
         seeds = [d[i] - g[i] * (d[i + 1] - d[i]) / (g[i + 1] - g[i]) if g[i + 1] != g[i] else d[i]
                  for i in idx]
         seeds_arr = np.array(seeds, dtype=float).reshape(-1, 1)
     else:
-        # the lattice only seeds Newton: scan it on the coarse grid of the default strategy
-        seeds_arr = lattice_seeds(_coarse(prob), per)
+        seeds_arr = lattice_seeds(scan, per)
     if seeds_arr.size:
-        phis, status = K.newton_many(seeds_arr, *_args(prob), tol, 60)
+        phis, status = K.newton_many(seeds_arr, *_args(prob), tol, 30)
         for phi, st in zip(phis, status, strict=True):
             if st != K.STATUS_SUCCESS:
                 continue
