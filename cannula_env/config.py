@@ -306,30 +306,11 @@ class EnvConfig:
                 raise ValueError(f"domain_randomization key {k!r} unknown; choose from {DR_KEYS}")
             _finite(f"domain_randomization[{k!r}]", v, 0.0, 0.9)
         if self.tolerance_curriculum is not None:
-            cur = self.tolerance_curriculum
-            if isinstance(cur, Curriculum):
-                cur = dataclasses.asdict(cur)
-            if not isinstance(cur, dict):
-                raise ValueError("tolerance_curriculum must be None or a dict with keys "
-                                 f"start, end, steps, schedule; got {cur!r}")
-            unknown = set(cur) - {f.name for f in dataclasses.fields(Curriculum)}
-            if unknown:
-                raise ValueError(f"tolerance_curriculum has unknown keys {sorted(unknown)}")
-            Curriculum(**cur)  # validates
-            object.__setattr__(self, "tolerance_curriculum", dict(cur))
-
+            object.__setattr__(self, "tolerance_curriculum",
+                               _sub_config("tolerance_curriculum", self.tolerance_curriculum,
+                                           Curriculum))
         if self.tip_load is not None:
-            tl = self.tip_load
-            if isinstance(tl, TipLoad):
-                tl = dataclasses.asdict(tl)
-            if not isinstance(tl, dict):
-                raise ValueError("tip_load must be None or a dict with keys force, moment, "
-                                 f"random_force, random_moment; got {tl!r}")
-            unknown = set(tl) - {f.name for f in dataclasses.fields(TipLoad)}
-            if unknown:
-                raise ValueError(f"tip_load has unknown keys {sorted(unknown)}; allowed: "
-                                 "force, moment, random_force, random_moment")
-            norm = dataclasses.asdict(TipLoad(**tl))  # validates
+            norm = _sub_config("tip_load", self.tip_load, TipLoad)
             object.__setattr__(self, "tip_load", {k: list(v) if isinstance(v, tuple) else v
                                                   for k, v in norm.items()})
 
@@ -379,6 +360,22 @@ class EnvConfig:
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable keyword arguments that recreate this config."""
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+
+def _sub_config(name: str, value: Any, cls: type) -> dict[str, Any]:
+    """A nested option given as a dict of ``cls``'s fields (or a ``cls``), validated by ``cls``
+    and returned as a plain dict (JSON-serialisable: the env kwargs stay JSON)."""
+    keys = [f.name for f in dataclasses.fields(cls)]
+    if isinstance(value, cls):
+        value = dataclasses.asdict(value)
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be None or a dict with keys {', '.join(keys)}; got "
+                         f"{value!r}")
+    unknown = set(value) - set(keys)
+    if unknown:
+        raise ValueError(f"{name} has unknown keys {sorted(unknown)}; allowed: "
+                         f"{', '.join(keys)}")
+    return dataclasses.asdict(cls(**value))  # validates
 
 
 def _is_pair(v: Any) -> bool:

@@ -198,6 +198,32 @@ def compute_rows(backend: str | None = None, preset: str = presets.DEFAULT, segm
             "rows": rows}
 
 
+def run_module(python: str, module: str, args: list[str], *, error: type[Exception],
+               stdin: str | None = None, timeout_s: float = 900.0
+               ) -> subprocess.CompletedProcess:
+    """``python -m module *args`` with this checkout on its path (another Python: e.g. the
+    MuJoCo 3.17 venv of the cable backend).
+
+    Raises
+    ------
+    error
+        Missing interpreter, timeout or non-zero exit (with the last lines of its stderr).
+    """
+    if not Path(python).exists():
+        raise error(f"{python} does not exist")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    try:
+        proc = subprocess.run([python, "-m", module, *args], input=stdin, capture_output=True,
+                              text=True, timeout=timeout_s, env=env)
+    except subprocess.TimeoutExpired as exc:
+        raise error(f"{python} -m {module} timed out after {timeout_s:.0f} s") from exc
+    if proc.returncode != 0:
+        tail = " | ".join(proc.stderr.strip().splitlines()[-3:]) or "(no stderr)"
+        raise error(f"{python} -m {module} {' '.join(args)} exited with {proc.returncode}: "
+                    f"{tail}")
+    return proc
+
+
 def rows_from_python(python: str, out: Path, backend: str, preset: str = presets.DEFAULT,
                      segments: int = 20, quick: bool = False,
                      timeout_s: float = 900.0) -> dict[str, Any]:
@@ -209,20 +235,10 @@ def rows_from_python(python: str, out: Path, backend: str, preset: str = presets
         Missing interpreter, non-zero exit, timeout or unreadable output (with the last lines
         of its stderr).
     """
-    if not Path(python).exists():
-        raise RowsError(f"{python} does not exist")
-    cmd = [python, "-m", "workbench.model_rows", "--backend", backend, "--preset", preset,
-           "--segments", str(segments), "--out", str(out)] + (["--quick"] if quick else [])
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
-    except subprocess.TimeoutExpired as exc:
-        raise RowsError(f"{python} -m workbench.model_rows timed out after {timeout_s:.0f} s"
-                        ) from exc
-    if proc.returncode != 0:
-        tail = " | ".join(proc.stderr.strip().splitlines()[-3:]) or "(no stderr)"
-        raise RowsError(f"{python} -m workbench.model_rows --backend {backend} exited with "
-                        f"{proc.returncode}: {tail}")
+    run_module(python, "workbench.model_rows",
+               ["--backend", backend, "--preset", preset, "--segments", str(segments),
+                "--out", str(out)] + (["--quick"] if quick else []),
+               error=RowsError, timeout_s=timeout_s)
     try:
         return json.loads(out.read_text())
     except (OSError, ValueError) as exc:

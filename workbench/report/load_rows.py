@@ -20,11 +20,8 @@ case gets a model of its own. Output (JSON on stdout): ``backend``, ``mujoco_ver
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -127,20 +124,10 @@ def rows_from_python(python: str, spec: dict[str, Any], timeout_s: float = 600.0
         Missing interpreter, non-zero exit, timeout or unreadable output (with the last lines
         of its stderr).
     """
-    if not Path(python).exists():
-        raise LoadRowsError(f"{python} does not exist")
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
-    try:
-        proc = subprocess.run([python, "-m", "workbench.report.load_rows"],
-                              input=json.dumps(spec), capture_output=True, text=True,
-                              timeout=timeout_s, env=env)
-    except subprocess.TimeoutExpired as exc:
-        raise LoadRowsError(f"{python} -m workbench.report.load_rows timed out after "
-                            f"{timeout_s:.0f} s") from exc
-    if proc.returncode != 0:
-        tail = " | ".join(proc.stderr.strip().splitlines()[-3:]) or "(no stderr)"
-        raise LoadRowsError(f"{python} -m workbench.report.load_rows exited with "
-                            f"{proc.returncode}: {tail}")
+    from workbench.model_rows import run_module
+
+    proc = run_module(python, "workbench.report.load_rows", [], error=LoadRowsError,
+                      stdin=json.dumps(spec), timeout_s=timeout_s)
     try:
         return json.loads(proc.stdout)
     except ValueError as exc:
