@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, model_code
+from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, build_problem, model_code
 from .solve import solve
 from .tubes import ActuationError, Robot, warn_if_degrees
 
@@ -156,6 +156,9 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
             robot.torsional_stiffness, code, float(max_step), int(min_steps),
             0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
             bool(check_stability))
+        if not use_guess:
+            _default_rule_rows(robot, a, b, model, float(max_step), int(min_steps), float(tol),
+                               int(maxiter), tips, frames, phis, status, resid, stable)
     else:  # callables (precurvature, distributed force) run in Python, one actuation at a time
         tips = np.full((B, 3), np.nan)
         frames = np.full((B, 3, 3), np.nan)
@@ -172,3 +175,35 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     return BatchResult(tip_positions=tips, tip_frames=frames, distal_angles=phis,
                        success=status == K.STATUS_SUCCESS, status=status, residual=resid,
                        stable=stable & (status == K.STATUS_SUCCESS))
+
+
+def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_steps: int,
+                       tol: float, maxiter: int, tips, frames, phis, status, resid, stable
+                       ) -> None:
+    """Rows where :func:`solver.solve`'s default rule may choose another equilibrium than the
+    compiled batch, solved again with it, in place.
+
+    The compiled batch starts every row from the torsion-free state; the default rule keeps
+    that start only when no tube pair is coupled past the bifurcation (chi < 1: the stable
+    equilibrium is unique) and the state is stable. Elsewhere it follows the branch from the
+    aligned configuration, which the batch does not, so those rows (coupled translations, or a
+    torsion-free start that failed or is unstable) run the rule itself, one by one.
+    """
+    from .designs import max_coupling_ratio
+    from .solve import UNIQUE_COUPLING, solve_problem
+
+    if robot.n == 1:
+        return
+    coupled: dict[bytes, bool] = {}
+    for row in range(a.shape[0]):
+        key = b[row].tobytes()
+        if key not in coupled:
+            prob = build_problem(robot, np.zeros(robot.n), b[row], model, max_step, min_steps)
+            rigid = prob.trans == 0.0 or not np.any(prob.comp)
+            coupled[key] = (not rigid) and max_coupling_ratio(prob) >= UNIQUE_COUPLING
+        if not coupled[key] and status[row] == K.STATUS_SUCCESS and stable[row]:
+            continue
+        r = solve_problem(build_problem(robot, a[row], b[row], model, max_step, min_steps),
+                          tol=tol, maxiter=maxiter)
+        tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
+        status[row], resid[row], stable[row] = r.status, r.residual, r.stable

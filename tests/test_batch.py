@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import solver
-from solver import ActuationError, presets
+from solver import ActuationError, presets, solve, solve_batch
 
 
 def test_batch_matches_single_solves():
@@ -40,3 +40,19 @@ def test_batch_rejects_bad_row_by_index():
     tr[2, 0] = 0.01  # a base ahead of the exit
     with pytest.raises(ActuationError, match="row 2"):
         solver.solve_batch(p.robot, np.zeros((3, 3)), tr)
+
+
+def test_batch_follows_the_default_rule_on_a_coupled_robot():
+    # The Table 1 pair is coupled past the bifurcation (chi = 1.21): for theta0 in the
+    # multi-stable band the default rule returns the branch reached from the aligned
+    # configuration, where a torsion-free start can land on the other stable one. The batch
+    # must return what solve returns, row by row (found by `make fuzz` on a random robot).
+    robot = presets.get("table1").robot
+    th = np.radians(np.linspace(150.0, 215.0, 27))
+    rots = np.stack([-th, np.zeros_like(th)], axis=1)
+    batch = solve_batch(robot, rots, None, max_step=4e-3)
+    for k in range(len(th)):
+        one = solve(robot, rots[k], None, max_step=4e-3)
+        assert bool(batch.success[k]) == one.success
+        np.testing.assert_allclose(batch.tip_positions[k], one.tip_position, atol=1e-12, rtol=0)
+        assert bool(batch.stable[k]) == one.stable
