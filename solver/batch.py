@@ -194,10 +194,14 @@ def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_step
 
     if robot.n == 1:
         return
+    # the compiled rule's torsion-free start is the default rule's own only in the full model
+    every_row = model != "torsion"
     coupled: dict[bytes, bool] = {}
     for row in range(a.shape[0]):
         key = b[row].tobytes()
-        if key not in coupled:
+        if every_row:
+            coupled[key] = True
+        elif key not in coupled:
             prob = build_problem(robot, np.zeros(robot.n), b[row], model, max_step, min_steps)
             rigid = prob.trans == 0.0 or not np.any(prob.comp)
             coupled[key] = (not rigid) and max_coupling_ratio(prob) >= UNIQUE_COUPLING
