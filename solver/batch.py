@@ -194,18 +194,20 @@ def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_step
 
     if robot.n == 1:
         return
-    # the compiled rule's torsion-free start is the default rule's own only in the full model
-    every_row = model != "torsion"
     coupled: dict[bytes, bool] = {}
-    for row in range(a.shape[0]):
-        key = b[row].tobytes()
-        if every_row:
-            coupled[key] = True
-        elif key not in coupled:
+
+    def needs_rule(key: bytes, row: int) -> bool:
+        # the compiled torsion-free start is the rule's own only in the full model, uncoupled
+        if model != "torsion":
+            return True
+        if key not in coupled:
             prob = build_problem(robot, np.zeros(robot.n), b[row], model, max_step, min_steps)
             rigid = prob.trans == 0.0 or not np.any(prob.comp)
             coupled[key] = (not rigid) and max_coupling_ratio(prob) >= UNIQUE_COUPLING
-        if not coupled[key] and status[row] == K.STATUS_SUCCESS and stable[row]:
+        return coupled[key] or not (status[row] == K.STATUS_SUCCESS and stable[row])
+
+    for row in range(a.shape[0]):
+        if not needs_rule(b[row].tobytes(), row):
             continue
         r = solve_problem(build_problem(robot, a[row], b[row], model, max_step, min_steps),
                           tol=tol, maxiter=maxiter)
