@@ -192,13 +192,16 @@ def _rhs(y, S, ncol, sens, u, pres, cmp, EI, GJ, nv, lam, dnk, has_dn, dy, dS, w
 
 @njit
 def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, dnk, has_dn,
-         kk, KK, yt, St, wx, wy):
+         dua, dum, dub, ducol, kk, KK, yt, St, wx, wy):
     """One RK4 step of length h (negative: backwards) for the state and its sensitivities.
 
     ua, um, ub: precurvature at the step's start, middle and end (in the direction of travel);
-    na, nmid, nb: internal force there. kk (4, ny), KK (4, ny, ncol): stage work arrays. The
-    right-hand side (:func:`_rhs`) is written out in the stage loop: a call per stage with a
-    dozen array arguments costs more than the arithmetic.
+    na, nmid, nb: internal force there. With ``ducol >= 0`` the columns ducol + i get the
+    precurvature source d u*_i (dua, dum, dub (n, 3) at the three points): the derivative of the
+    right-hand side with respect to tube i's precurvature, for parameters that move it (a
+    translation shifts a variable precurvature along s). kk (4, ny), KK (4, ny, ncol): stage
+    work arrays. The right-hand side (:func:`_rhs`) is written out in the stage loop: a call
+    per stage with a dozen array arguments costs more than the arithmetic.
     """
     ny = y.size
     for st in range(4):
@@ -218,6 +221,7 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
             Sin = St
             u = ub if st == 3 else um
             nv = nb if st == 3 else nmid
+        du = dua if st == 0 else (dub if st == 3 else dum)
         n = EI.size
         ip = IPSI
         it = IPSI + n
@@ -280,6 +284,19 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                         dp = Sin[ip + i, q]
                         dsx -= EI[i] * wy[i] * dp
                         dsy += EI[i] * wx[i] * dp
+                # precurvature source: d(w_i) = R_z(psi_i) d u*_i (xy), d u*_iz in psi_i'
+                iu = q - ducol if ducol >= 0 else -1
+                dwx = 0.0
+                dwy = 0.0
+                if 0 <= iu < n and pres[iu] > 0.5:
+                    c = math.cos(yin[ip + iu])
+                    sn = math.sin(yin[ip + iu])
+                    dwx = c * du[iu, 0] - sn * du[iu, 1]
+                    dwy = sn * du[iu, 0] + c * du[iu, 1]
+                    dsx += EI[iu] * dwx
+                    dsy += EI[iu] * dwy
+                else:
+                    iu = -1
                 dux = (dsx + dmbx) / eis
                 duy = (dsy + dmby) / eis
                 for a in range(3):
@@ -317,6 +334,9 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                     else:
                         KK[st, ip + i, q] = 0.0
                         KK[st, it + i, q] = 0.0
+                if iu >= 0:
+                    KK[st, ip + iu, q] += cmp[iu] * du[iu, 2]
+                    KK[st, it + iu, q] += EI[iu] / GJ[iu] * (ux * dwy - uy * dwx)
     for j in range(ny):
         y[j] += h / 6.0 * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
         if sens:
@@ -347,13 +367,15 @@ def _initial_state(x, beta, offset, trans, GJ, pres0, y):
 
 @njit
 def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
-          ncol, S0, dn, has_dn, jumps, has_jumps, sens, store, Y):
+          ncol, S0, dn, has_dn, jumps, has_jumps, sens, store, Y, dustar, ducol):
     """Integrate from the exit (unknowns x, loads scaled by lam) to the robot's distal end.
 
     Returns the distal residual r (n + 2,) [N m] and, with ``sens``, dr/d(columns) (n + 2, ncol)
     and the end state and sensitivities. Columns 0..n+1 are the unknowns x; further columns
     start from S0[:, q], get the internal-force source dn[k, q] (d n / d parameter on step k) and
-    the boundary jumps jumps[node, q] * (f_left - f_right).
+    the boundary jumps jumps[node, q] * (f_left - f_right) and, with ``ducol >= 0``, the
+    precurvature source of tube i in column ducol + i from dustar (shaped like ustar: d u*_i at
+    each step's three points; pass ustar itself and ducol = -1 for none).
     """
     n = EI.size
     M = s.size - 1
@@ -401,7 +423,8 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
         if has_dn:
             dnk = dn[k]
         _rk4(y, S, ncol, sens, h, ustar[k, 0], ustar[k, 1], ustar[k, 2], present[k], comp[k],
-             EI, GJ, nn[k], nm[k], nn[k + 1], lam, dnk, has_dn, kk, KK, yt, St, wx, wy)
+             EI, GJ, nn[k], nm[k], nn[k + 1], lam, dnk, has_dn, dustar[k, 0], dustar[k, 1],
+             dustar[k, 2], ducol, kk, KK, yt, St, wx, wy)
         node = k + 1
         if sens and has_jumps:
             anyj = False
@@ -491,7 +514,7 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
     wr, ws = weights_of(s, EI, GJ, present)
     x = x0.copy()
     r, J, _, _ = shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                       tip_index, nx, S0, dn, False, jumps, False, True, False, Y)
+                       tip_index, nx, S0, dn, False, jumps, False, True, False, Y, ustar, -1)
     g = np.empty(nx)
     Jg = np.empty((nx, nx))
     norm = 0.0
@@ -533,7 +556,7 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
                 trial[a] = x[a] + t * step[a] / ws[a]
             rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                  nn, nm, Mtip, tip_index, nx, S0, dn, False, jumps, False, True,
-                                 False, Y)
+                                 False, Y, ustar, -1)
             nt = 0.0
             okt = True
             for a in range(nx):
@@ -717,7 +740,7 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         h = s[k - 1] - s[k]
         _rk4(y, S, ncol, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
              present[k - 1], comp[k - 1], EI, GJ, nn[k], nm[k - 1], nn[k - 1], 1.0, dn[0], False,
-             kk, KK, yt, St, wx, wy)
+             ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0], -1, kk, KK, yt, St, wx, wy)
     # A positive determinant only says that an even number of eigenvalues crossed zero: two
     # at once is the rule when two directions are alike (a round tube buckling in any plane).
     # Where the determinant has a local minimum (a crossing pair dips it) and at the exit the
@@ -765,7 +788,7 @@ def stored(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip
     Y = np.empty((s.size, ny))
     r, J, _, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                        tip_index, nx, np.zeros((ny, nx)), np.zeros((1, nx, 3)), False,
-                       np.zeros((1, nx)), False, True, True, Y)
+                       np.zeros((1, nx)), False, True, True, Y, ustar, -1)
     return Y, r, J
 
 
@@ -890,7 +913,7 @@ def tip_state(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, M
     ny = 15 + 2 * n
     _, _, y, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                        tip_index, 1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False,
-                       np.zeros((1, 1)), False, False, False, np.zeros((1, ny)))
+                       np.zeros((1, 1)), False, False, False, np.zeros((1, ny)), ustar, -1)
     return y
 
 

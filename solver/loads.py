@@ -405,8 +405,10 @@ def jacobian(result: SolveResult) -> TipJacobian:
     the held precurvature, the moved section boundaries as jumps of the right-hand side and the
     weight of the added length) and the tip force (the internal force n everywhere); the tip
     moment enters the distal conditions only. At the solution the implicit-function theorem
-    gives d(unknowns) = -J^{-1} dr, and the tip twist follows. Works for unloaded results too
-    (at zero load); translation columns need constant precurvature.
+    gives d(unknowns) = -J^{-1} dr, and the tip twist follows. A variable precurvature moves
+    with its tube: the translation columns then also get the source d f / d u* * d u*/d beta
+    along the curved part and the jumps at its breaks. Works for unloaded results too (at zero
+    load).
 
     Parameters
     ----------
@@ -459,16 +461,23 @@ def jacobian(result: SolveResult) -> TipJacobian:
             doff = -uz
         S0[LK.IPSI + i, cb] = -prob.trans * tau0[i] + doff
         jumps[lp.tip_index[i], cb] = 1.0
-        if 0.0 < cst[i] < tips[i]:
-            jumps[int(np.argmin(np.abs(s - cst[i]))), cb] = 1.0
+        # the curved part's start and its precurvature breaks move with the tube
+        for b in (0.0, *tube.precurvature_breaks):
+            if 0.0 < cst[i] + b < tips[i]:
+                jumps[int(np.argmin(np.abs(s - (cst[i] + b)))), cb] = 1.0
         dn[: lp.tip_index[i], cb, :] = lp.weights[i]
         if i == 0 and lp.has_fd:
             dn[:, cb, :] += lp.fd[-1, 2]
     for j in range(3):
         dn[:, nx + 2 * n + j, j] = 1.0
+    if const:
+        dustar, ducol = prob.ustar, -1
+    else:
+        dustar, ducol = _precurvature_rate(robot, s, cst, tips), nx + n
     r, Jr, y, S = LK.shoot(x, 1.0, prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ,
                            beta, prob.offset, prob.trans, lp.nn, lp.nm, lp.Mtip, lp.tip_index,
-                           ncol, S0, dn, True, jumps, True, True, False, np.zeros((1, ny)))
+                           ncol, S0, dn, True, jumps, True, True, False, np.zeros((1, ny)),
+                           dustar, ducol)
     Jx = Jr[:, :nx]
     R = y[0:9].reshape(3, 3)
     drM = np.zeros((nx, 3))
@@ -483,15 +492,54 @@ def jacobian(result: SolveResult) -> TipJacobian:
                            "singular shooting Jacobian (a fold)")
     dY = np.concatenate([S[:, nx:], np.zeros((ny, 3))], axis=1) + S[:, :nx] @ dx
     tw = _tip_twist(y, dY, n)
-    msg = "ok"
-    if not const:
-        tw[:, n:2 * n] = np.nan
-        msg = ("translation columns not available for variable precurvature (the precurvature "
-               "moving with the tube is not differentiated)")
     cond = float(np.linalg.cond(Jx))
-    ok = math.isfinite(cond) and const
+    ok = math.isfinite(cond) and bool(np.all(np.isfinite(tw)))
     return TipJacobian(actuation=tw[:, :2 * n], compliance=tw[:, 2 * n:], success=ok,
-                       message=msg if not ok else f"ok (shooting Jacobian condition {cond:.1e})")
+                       message=(f"ok (shooting Jacobian condition {cond:.1e})" if ok else
+                                "non-finite sensitivities (a singular shooting Jacobian)"))
+
+
+def _precurvature_rate(robot: Robot, s: NDArray[np.float64], cst: NDArray[np.float64],
+                       tips: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(M, 3, n, 3) derivative of each tube's precurvature at the grid's RK4 points with
+    respect to its own translation [1/m^2].
+
+    Tube i's precurvature at s is u*_i(s - cst_i) (cst_i = beta_i + its straight length), so
+    d u*_i / d beta_i = -u*_i'(t). The derivative of the given u*(t) is taken by second-order
+    differences that stay on the sampled point's side of the step (forward at a step's start,
+    backward at its end, central in the middle): a break is a node, and each step sees its own
+    piece (the jump at the break itself is a boundary term, not this). With e <= 1 um the
+    truncation (e^2 times the third derivative) and the rounding (eps u / e) are both below
+    1e-8 of u' for precurvatures varying over millimetres.
+    """
+    n = robot.n
+    M = s.size - 1
+    out = np.zeros((M, 3, n, 3))
+    h = np.diff(s)
+    mid = 0.5 * (s[:-1] + s[1:])
+    e = np.minimum(1e-6, 0.125 * h)
+    for i, tube in enumerate(robot.tubes):
+        if tube.constant_precurvature is not None:
+            continue
+        rows = (mid >= cst[i]) & (mid < tips[i])
+        if not np.any(rows):
+            continue
+        lc = tube.curved_length
+        # the points build_problem samples (inside the step by 1e-9 of it where breaks are)
+        inward = (1e-9, 0.5, 1.0 - 1e-9) if tube.precurvature_breaks else (0.0, 0.5, 1.0)
+        er = e[rows]
+        for st, (frac, side) in enumerate(zip(inward, (1.0, 0.0, -1.0), strict=True)):
+            t = np.clip(s[:-1][rows] + frac * h[rows] - cst[i], 0.0, lc)
+            if side == 0.0:
+                d = ((tube.precurvature_at(t + er) - tube.precurvature_at(t - er))
+                     / (2 * er[:, None]))
+            else:
+                u0 = tube.precurvature_at(t)
+                u1 = tube.precurvature_at(t + side * er)
+                u2 = tube.precurvature_at(t + 2 * side * er)
+                d = side * (-3.0 * u0 + 4.0 * u1 - u2) / (2 * er[:, None])
+            out[rows, st, i, :] = -d
+    return out
 
 
 def continue_in_load(prob: Problem, loads: Loads, unloaded: tuple[SolveResult, ...], *,

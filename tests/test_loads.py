@@ -16,6 +16,7 @@ from solver import (
     equilibria,
     follow,
     jacobian,
+    piecewise_precurvature,
     presets,
     rotation_sweep,
     solve,
@@ -290,43 +291,68 @@ def _fd_column(f, h, R0):
     return np.concatenate([(pp - pm) / (2 * h), theta])
 
 
+def _graded() -> tuple[Robot, np.ndarray]:
+    """Two tubes with precurvatures that vary along the tube: a clothoid-like ramp with a
+    built-in twist rate (inner) and a circle that turns into a decaying curve at a break
+    (outer); both curved parts partly behind the exit."""
+    inner = Tube(outer_diameter=0.9e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                 shear_modulus=22e9, straight_length=0.09, curved_length=0.06,
+                 precurvature=lambda t: (8.0 + 250.0 * t, 60.0 * t, 2.0 + 30.0 * t))
+    outer = Tube(outer_diameter=1.6e-3, inner_diameter=1.1e-3, youngs_modulus=60e9,
+                 shear_modulus=22e9, straight_length=0.05, curved_length=0.05,
+                 precurvature=piecewise_precurvature(
+                     (0.02, 6.0), (0.03, lambda t: (6.0 * math.exp(-40.0 * t), 1.5, 0.0))))
+    return Robot((inner, outer)), np.array([-0.1093, -0.0617])
+
+
+def _jacobian_case(name: str):
+    if name == "graded":
+        return _graded()
+    p = presets.get(name)
+    return p.robot, p.beta()
+
+
 @pytest.mark.parametrize("name, rot, shift", [
     ("three_tube", [0.3, 1.0, -0.5], [1.3e-3, 0.7e-3, 0.3e-3]),
     ("table2", [0.2, 1.4], [0.7e-3, -0.9e-3]),
+    ("s_curve", [0.4, -0.3], [0.37e-3, -0.21e-3]),
+    ("graded", [0.5, -0.7], [0.0, 0.0]),
 ])
 def test_jacobian_matches_finite_differences(name, rot, shift):
     """Actuation Jacobian and compliance from the shooting sensitivities against central finite
     differences of converged solves (tol 1e-13: noise / h <= 1e-8; h^2 truncation <= 1e-8).
     The translations are shifted off round section lengths: where a section length is an exact
-    multiple of the step the step count jumps and finite differences see a ~1e-10 m step."""
-    p = presets.get(name)
+    multiple of the step the step count jumps and finite differences see a ~1e-10 m step.
+    s_curve and graded have variable precurvature (a break; smooth ramps and a twist rate): a
+    translation shifts it along s, which the translation columns differentiate."""
+    robot, b0 = _jacobian_case(name)
     a = np.array(rot)
-    b = p.beta() + np.array(shift)
+    b = b0 + np.array(shift)
     L = Loads(tip_force=(0.05, -0.02, 0.01), tip_moment=(1e-3, 5e-4, 8e-4),
               gravity=(0.0, -9.81, 0.0))
-    r = solve(p.robot, a, b, loads=L, tol=1e-13)
+    r = solve(robot, a, b, loads=L, tol=1e-13)
     assert r.success
     jac = jacobian(r)
     assert jac.success, jac.message
-    n = p.robot.n
+    n = robot.n
     _, R0 = _pose(r)
     eye = np.eye(n)
     cols = []
     for i in range(n):
         cols.append((jac.actuation[:, i], _fd_column(
-            lambda h, e=eye[i]: solve(p.robot, a + h * e, b, loads=L, guess=r, tol=1e-13),
+            lambda h, e=eye[i]: solve(robot, a + h * e, b, loads=L, guess=r, tol=1e-13),
             1e-5, R0)))
         cols.append((jac.actuation[:, n + i], _fd_column(
-            lambda h, e=eye[i]: solve(p.robot, a, b + h * e, loads=L, guess=r, tol=1e-13),
+            lambda h, e=eye[i]: solve(robot, a, b + h * e, loads=L, guess=r, tol=1e-13),
             1e-6, R0)))
     for j in range(3):
         e = np.eye(3)[j]
         cols.append((jac.compliance[:, j], _fd_column(
-            lambda h, e=e: solve(p.robot, a, b, guess=r, tol=1e-13, loads=Loads(
+            lambda h, e=e: solve(robot, a, b, guess=r, tol=1e-13, loads=Loads(
                 tip_force=np.add(L.tip_force, h * e), tip_moment=L.tip_moment,
                 gravity=L.gravity)), 1e-4, R0)))
         cols.append((jac.compliance[:, 3 + j], _fd_column(
-            lambda h, e=e: solve(p.robot, a, b, guess=r, tol=1e-13, loads=Loads(
+            lambda h, e=e: solve(robot, a, b, guess=r, tol=1e-13, loads=Loads(
                 tip_force=L.tip_force, tip_moment=np.add(L.tip_moment, h * e),
                 gravity=L.gravity)), 1e-5, R0)))
     for k, (an, fd) in enumerate(cols):
