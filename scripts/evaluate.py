@@ -13,6 +13,7 @@ Examples::
 
     python scripts/evaluate.py runs/sac_CannulaReachGoal-v0_s0_...            # solver dynamics
     python scripts/evaluate.py RUN --env-kwargs "{'dynamics': 'mujoco'}" --video rollout.gif
+    python scripts/evaluate.py --pretrained cannula_env/CannulaReachGoal-v0   # shipped policy
 """
 
 from __future__ import annotations
@@ -34,78 +35,18 @@ import cannula_env  # noqa: E402,F401
 THRESHOLDS_MM = (0.5, 1.0, 2.0)
 
 
-def _spaces_env(cfg: dict, env_kwargs: dict):
-    """A cheap env with the run's spaces (solver dynamics) for loading the model."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    kw = {**env_kwargs, "dynamics": "solver"}
-    return DummyVecEnv([lambda: gym.make(cfg["env_id"], **kw)])
-
-
-def load_policy(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
-    from workbench.training import algo_class
-
-    path = model_path or (run / "model.zip")
-    if not path.exists():
-        best = run / "best" / "best_model.zip"
-        path = best if best.exists() else path
-    # HER needs an env to load; a one-transition buffer avoids allocating the training one
-    custom = {"buffer_size": 1} if cfg["algo"] != "ppo" else None
-    algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))
-    model = algo.load(str(path), env=_spaces_env(cfg, env_kwargs), device="cpu",
-                      custom_objects=custom)
-    return model, path
-
-
-def normalizer_path(run: Path, model_path: Path | None = None) -> Path:
-    """The observation statistics belonging to a model: a checkpoint ``model_<N>_steps.zip``
-    has its own ``model_vecnormalize_<N>_steps.pkl`` (a run stopped before its end has no final
-    ``vecnormalize.pkl``); otherwise the run's final one."""
-    if model_path is not None:
-        name = Path(model_path).name
-        if name.startswith("model_") and name.endswith("_steps.zip"):
-            ck = Path(model_path).with_name(name.replace("model_", "model_vecnormalize_", 1)
-                                            .replace(".zip", ".pkl"))
-            if ck.exists():
-                return ck
-    return run / "vecnormalize.pkl"
-
-
-def load_normalizer(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
-    from stable_baselines3.common.vec_env import VecNormalize
-
-    path = normalizer_path(run, model_path)
-    if not path.exists() and cfg.get("normalize"):
-        raise SystemExit(f"{run}: the policy was trained on normalised observations but "
-                         f"{path.name} is missing (a stopped run: pass a checkpoint with "
-                         "--model RUN/checkpoints/model_<N>_steps.zip)")
-    if not path.exists():
-        return None
-    vn = VecNormalize.load(str(path), _spaces_env(cfg, env_kwargs))
-    vn.training = False
-    vn.norm_reward = False
-    return vn
-
-
-def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
-             env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
-             max_episode_steps: int | None = None, model_path: Path | None = None,
-             tag: str | None = None, progress: bool = True) -> dict:
-    """Evaluate the policy of a run folder (see the module docstring); returns the results."""
-    with open(run / "config.yml") as f:
-        cfg = yaml.safe_load(f)
-    kw = dict(cfg.get("env_kwargs") or {})
-    kw.pop("tolerance_curriculum", None)
-    kw.update(env_kwargs or {})
-    steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
-    model, used = load_policy(run, cfg, kw, model_path)
-    vn = load_normalizer(run, cfg, kw, model_path)
-    env = gym.make(cfg["env_id"], max_episode_steps=steps,
-                   render_mode="rgb_array" if video else None, **kw)
+def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int = 1_000_000,
+             max_episode_steps: int | None = None, video: Path | None = None,
+             video_episodes: int = 1, desc: str = "evaluating", progress: bool = True) -> dict:
+    """Run ``episodes`` seeded episodes of ``act`` (obs -> action) and collect the statistics
+    (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``."""
+    steps = int(max_episode_steps or cannula_env.MAX_EPISODE_STEPS)
+    env = gym.make(env_id, max_episode_steps=steps,
+                   render_mode="rgb_array" if video else None, **env_kwargs)
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
     t0 = time.perf_counter()
     nsteps = 0
-    bar = tqdm(range(episodes), desc=f"evaluating {run.name} ({kw.get('dynamics', 'mujoco')})",
+    bar = tqdm(range(episodes), desc=f"{desc} ({env_kwargs.get('dynamics', 'mujoco')})",
                unit="episode", disable=not progress)
     for k in bar:
         obs, info = env.reset(seed=seed + k)
@@ -114,9 +55,7 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
             frames.append(env.render())
         done, n, closest, nsnap = False, 0, info["tip_error"], 0
         while not done:
-            o = vn.normalize_obs(obs) if vn is not None else obs
-            action, _ = model.predict(o, deterministic=True)
-            obs, _, term, trunc, info = env.step(action)
+            obs, _, term, trunc, info = env.step(act(obs))
             n += 1
             nsnap += int(info.get("snaps", 0))
             closest = min(closest, info["tip_error"])
@@ -132,10 +71,11 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
         bar.set_postfix(error_mm=f"{1e3 * errors[-1]:.2f}",
                         success_1mm=f"{np.mean(np.array(errors) <= 1e-3):.0%}")
     wall = time.perf_counter() - t0
+    fps = env.metadata.get("render_fps", 20)
     env.close()
     e = np.array(errors)
     res = {
-        "run": str(run), "model": str(used), "env_id": cfg["env_id"], "env_kwargs": kw,
+        "env_id": env_id, "env_kwargs": env_kwargs,
         "episodes": episodes, "seed": seed, "max_episode_steps": steps,
         "success": {f"{t} mm": float(np.mean(e <= t * 1e-3)) for t in THRESHOLDS_MM},
         "mean_error_mm": float(1e3 * e.mean()), "median_error_mm": float(1e3 * np.median(e)),
@@ -145,11 +85,60 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
         "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
         "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
     }
+    if video is not None and frames:
+        res["video"] = str(write_video(video, frames, fps=fps))
+    return res
+
+
+def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
+             env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
+             max_episode_steps: int | None = None, model_path: Path | None = None,
+             tag: str | None = None, progress: bool = True) -> dict:
+    """Evaluate the policy of a run folder (see the module docstring); returns the results."""
+    from workbench.training import load_normalizer, load_run_model
+
+    with open(run / "config.yml") as f:
+        cfg = yaml.safe_load(f)
+    kw = dict(cfg.get("env_kwargs") or {})
+    kw.pop("tolerance_curriculum", None)
+    kw.update(env_kwargs or {})
+    steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
+    model, used = load_run_model(run, cfg, kw, model_path)
+    vn = load_normalizer(run, cfg, kw, model_path)
+
+    def act(obs):
+        o = vn.normalize_obs(obs) if vn is not None else obs
+        return model.predict(o, deterministic=True)[0]
+
+    res = {"run": str(run), "model": str(used),
+           **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
+                      f"evaluating {run.name}", progress)}
     tag = tag or kw.get("dynamics", "mujoco")
     (run / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
     (run / f"eval_{tag}.md").write_text(table(res))
-    if video is not None and frames:
-        res["video"] = str(write_video(video, frames, fps=env.metadata.get("render_fps", 20)))
+    return res
+
+
+def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
+                        env_kwargs: dict | None = None, video: Path | None = None,
+                        video_episodes: int = 1, max_episode_steps: int | None = None,
+                        out: Path | None = None, progress: bool = True,
+                        folder: Path | None = None) -> dict:
+    """Evaluate the shipped policy of ``env_id`` (:func:`cannula_env.pretrained.load_policy`;
+    ``folder``: another policy folder); with ``out`` the results go to
+    ``out/eval_<dynamics>.json`` and ``.md``."""
+    from cannula_env.pretrained import load_policy
+
+    policy = load_policy(env_id, folder=folder, **(env_kwargs or {}))
+    res = {"pretrained": env_id,
+           **rollouts(policy, env_id, policy.env_kwargs, episodes, seed,
+                      max_episode_steps or policy.card.get("max_episode_steps"), video,
+                      video_episodes, f"evaluating the shipped {env_id}", progress)}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        tag = policy.env_kwargs.get("dynamics", "mujoco")
+        (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+        (out / f"eval_{tag}.md").write_text(table(res))
     return res
 
 
@@ -185,7 +174,11 @@ def main(argv: list[str] | None = None) -> dict:
     from workbench.training import parse_literal
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("run", help="run folder written by scripts/train.py")
+    ap.add_argument("run", nargs="?", help="run folder written by scripts/train.py")
+    ap.add_argument("--pretrained", metavar="ENV_ID",
+                    help="evaluate the policy shipped for ENV_ID instead of a run folder "
+                    "(cannula_env.pretrained)")
+    ap.add_argument("--out", help="with --pretrained: folder for the result files")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
     ap.add_argument("--seed", type=int, default=1_000_000, help="first goal seed")
@@ -198,9 +191,20 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--tag", help="suffix of the result files (default: the dynamics)")
     args = ap.parse_args(argv)
     extra = parse_literal(args.env_kwargs) if args.env_kwargs else {}
-    res = evaluate(Path(args.run), args.episodes, args.seed, extra,
-                   Path(args.video) if args.video else None, args.video_episodes,
-                   args.max_episode_steps, Path(args.model) if args.model else None, args.tag)
+    video = Path(args.video) if args.video else None
+    if (args.run is None) == (args.pretrained is None):
+        ap.error("give either a run folder or --pretrained ENV_ID")
+    if args.pretrained:
+        try:
+            res = evaluate_pretrained(args.pretrained, args.episodes, args.seed, extra, video,
+                                      args.video_episodes, args.max_episode_steps,
+                                      Path(args.out) if args.out else None)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from exc
+    else:
+        res = evaluate(Path(args.run), args.episodes, args.seed, extra, video,
+                       args.video_episodes, args.max_episode_steps,
+                       Path(args.model) if args.model else None, args.tag)
     print(table(res))
     print(json.dumps({k: v for k, v in res.items() if k not in ("env_kwargs",)}, indent=2))
     return res

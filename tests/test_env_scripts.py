@@ -19,8 +19,12 @@ sys.path.insert(0, str(SCRIPTS))
 
 import bench_env  # noqa: E402
 import evaluate  # noqa: E402
+import export_policy  # noqa: E402
 import plot_training  # noqa: E402
 import train  # noqa: E402
+
+from cannula_env.pretrained import load_policy  # noqa: E402
+from workbench import training  # noqa: E402
 
 TINY = ["--hyperparams", "max_episode_steps=25", "learning_starts=60", "batch_size=32",
         "buffer_size=2000", "policy_kwargs={'net_arch': [32, 32]}", "--verbose", "0",
@@ -57,6 +61,29 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     saved = json.loads((run / "eval_solver.json").read_text())
     assert saved["success"] == res["success"]
     assert "success @ 1.0 mm" in (run / "eval_solver.md").read_text()
+
+    # exported as a shipped policy: the same actions as the run's model on normalised
+    # observations, without SB3's algorithm, replay buffer or VecNormalize wrapper
+    folder = export_policy.main([str(run), "--out", str(tmp_path / "policy")])
+    policy = load_policy("cannula_env/CannulaReachGoal-v0", folder=folder)
+    assert policy.card["evaluation"]["solver"]["success"] == res["success"]
+    assert policy.card["fixed"]["robot"] == "three_tube" and policy.card["trained_steps"] == 300
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    model, _ = training.load_run_model(run, cfg, cfg["env_kwargs"])
+    vn = training.load_normalizer(run, cfg, cfg["env_kwargs"])
+    env = policy.make_env()
+    for k in range(5):
+        obs, _ = env.reset(seed=k)
+        ref, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
+        np.testing.assert_allclose(policy(obs), ref, rtol=0, atol=1e-6)
+    env.close()
+    with pytest.raises(SystemExit, match="overwrite"):
+        export_policy.main([str(run), "--out", str(folder)])
+    with pytest.raises(ValueError, match="robot='table1'.*three_tube"):
+        load_policy("cannula_env/CannulaReachGoal-v0", folder=folder, robot="table1")
+    out = evaluate.evaluate_pretrained("cannula_env/CannulaReachGoal-v0", episodes=2,
+                                       max_episode_steps=3, folder=folder, out=tmp_path / "ev")
+    assert out["episodes"] == 2 and (tmp_path / "ev" / "eval_solver.json").exists()
 
     steps, success = plot_training.read_evaluations(run)
     assert steps.tolist() == [100, 200] and np.all((success >= 0) & (success <= 1))
@@ -101,11 +128,11 @@ def test_checkpoint_uses_its_own_observation_statistics(tmp_path):
     ck = tmp_path / "checkpoints"
     ck.mkdir()
     (ck / "model_100_steps.zip").write_bytes(b"")
-    assert evaluate.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
+    assert training.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
         tmp_path / "vecnormalize.pkl"  # no checkpoint statistics: the run's final ones
     (ck / "model_vecnormalize_100_steps.pkl").write_bytes(b"")
-    assert evaluate.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
+    assert training.normalizer_path(tmp_path, ck / "model_100_steps.zip") == \
         ck / "model_vecnormalize_100_steps.pkl"
-    assert evaluate.normalizer_path(tmp_path) == tmp_path / "vecnormalize.pkl"
+    assert training.normalizer_path(tmp_path) == tmp_path / "vecnormalize.pkl"
     with pytest.raises(SystemExit, match="missing"):
-        evaluate.load_normalizer(tmp_path, {"normalize": {"norm_obs": True}}, {})
+        training.load_normalizer(tmp_path, {"normalize": {"norm_obs": True}}, {})

@@ -213,6 +213,64 @@ def wrap_normalize(venv, cfg: dict, path: Path | None = None, training: bool = T
     return VecNormalize(venv, training=training, **kw)
 
 
+# ---------------------------------------------------------------------- trained runs
+def _spaces_env(cfg: dict, env_kwargs: dict):
+    """A cheap env with the run's spaces (solver dynamics) for loading the model."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import cannula_env  # noqa: F401  (registers the ids)
+
+    kw = {**env_kwargs, "dynamics": "solver"}
+    return DummyVecEnv([lambda: gym.make(cfg["env_id"], **kw)])
+
+
+def load_run_model(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
+    """The trained model of a run folder (``model.zip``, else ``best/best_model.zip``, or
+    ``model_path``) and the path it came from."""
+    path = model_path or (run / "model.zip")
+    if not path.exists():
+        best = run / "best" / "best_model.zip"
+        path = best if best.exists() else path
+    # HER needs an env to load; a one-transition buffer avoids allocating the training one
+    custom = {"buffer_size": 1} if cfg["algo"] != "ppo" else None
+    algo = algo_class(cfg["algo"], cfg.get("backend", "sb3"))
+    model = algo.load(str(path), env=_spaces_env(cfg, env_kwargs), device="cpu",
+                      custom_objects=custom)
+    return model, path
+
+
+def normalizer_path(run: Path, model_path: Path | None = None) -> Path:
+    """The observation statistics belonging to a model: a checkpoint ``model_<N>_steps.zip``
+    has its own ``model_vecnormalize_<N>_steps.pkl`` (a run stopped before its end has no final
+    ``vecnormalize.pkl``); otherwise the run's final one."""
+    if model_path is not None:
+        name = Path(model_path).name
+        if name.startswith("model_") and name.endswith("_steps.zip"):
+            ck = Path(model_path).with_name(name.replace("model_", "model_vecnormalize_", 1)
+                                            .replace(".zip", ".pkl"))
+            if ck.exists():
+                return ck
+    return run / "vecnormalize.pkl"
+
+
+def load_normalizer(run: Path, cfg: dict, env_kwargs: dict, model_path: Path | None = None):
+    """The run's frozen VecNormalize (observation statistics) for ``model_path``, or None."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = normalizer_path(run, model_path)
+    if not path.exists() and cfg.get("normalize"):
+        raise SystemExit(f"{run}: the policy was trained on normalised observations but "
+                         f"{path.name} is missing (a stopped run: pass a checkpoint with "
+                         "--model RUN/checkpoints/model_<N>_steps.zip)")
+    if not path.exists():
+        return None
+    vn = VecNormalize.load(str(path), _spaces_env(cfg, env_kwargs))
+    vn.training = False
+    vn.norm_reward = False
+    return vn
+
+
 # ---------------------------------------------------------------------- algorithm
 #: Where a training step's wall time goes: (label, function whose cumulative time it is).
 PROFILE_PARTS = (

@@ -1,0 +1,88 @@
+"""Export a training run's policy as a shipped policy (``cannula_env.pretrained``).
+
+Writes ``policy.zip`` (the policy network alone), ``normalizer.npz`` (the observation
+statistics) and ``card.json`` (environment, training facts, and every ``eval_*.json`` the run
+folder holds from ``scripts/evaluate.py``) into ``cannula_env/policies/<EnvName>/`` or
+``--out``. Evaluate the run first so that the card carries its measured success.
+
+Example::
+
+    python scripts/evaluate.py runs/reach_s0 --env-kwargs "{'dynamics': 'mujoco'}"
+    python scripts/export_policy.py runs/reach_s0
+    python scripts/evaluate.py --pretrained cannula_env/CannulaReachGoal-v0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import yaml
+
+from cannula_env.config import EnvConfig
+from cannula_env.pretrained import POLICY_DIR, save_policy
+
+#: Environment arguments a policy cannot do without: the robot it has learnt and the action
+#: scale (a Box(-1, 1) action is a fraction of the largest step per control period).
+FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step")
+
+
+def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
+    """The policy card of a run (see :mod:`cannula_env.pretrained`)."""
+    kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "tolerance_curriculum"}
+    defaults = EnvConfig()
+    fixed = {k: kw.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
+    args = yaml.safe_load((run / "args.yml").read_text()) if (run / "args.yml").exists() else {}
+    evaluation = {p.stem.removeprefix("eval_"): json.loads(p.read_text())
+                  for p in sorted(run.glob("eval_*.json"))}
+    return {
+        "env_id": cfg["env_id"], "env_kwargs": kw, "fixed": fixed,
+        "max_episode_steps": cfg.get("max_episode_steps"),
+        "algo": cfg["algo"], "backend": cfg.get("backend", "sb3"),
+        "trained_steps": int(getattr(model, "num_timesteps", 0)),
+        "seed": (args or {}).get("seed"), "run": run.name, "model": model_path.name,
+        "command": ((run / "command.txt").read_text().strip().splitlines()
+                    if (run / "command.txt").exists() else []),
+        "versions": (yaml.safe_load((run / "versions.yml").read_text())
+                     if (run / "versions.yml").exists() else {}),
+        "evaluation": {k: {f: v[f] for f in ("episodes", "seed", "success", "mean_error_mm",
+                                             "max_error_mm", "snaps", "env_kwargs") if f in v}
+                       for k, v in evaluation.items()},
+    }
+
+
+def main(argv: list[str] | None = None) -> Path:
+    from workbench.training import load_normalizer, load_run_model
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", help="run folder written by scripts/train.py")
+    ap.add_argument("--model", help="model zip (default RUN/model.zip)")
+    ap.add_argument("--out", help="policy folder (default cannula_env/policies/<EnvName>)")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an existing policy folder")
+    args = ap.parse_args(argv)
+    run = Path(args.run)
+    if not (run / "config.yml").exists():
+        raise SystemExit(f"{run}: not a run folder (no config.yml)")
+    cfg = yaml.safe_load((run / "config.yml").read_text())
+    out = Path(args.out) if args.out else POLICY_DIR / cfg["env_id"].split("/")[-1]
+    if (out / "card.json").exists() and not args.overwrite:
+        raise SystemExit(f"{out} holds a policy already: pass --overwrite to replace it")
+    kw = dict(cfg.get("env_kwargs") or {})
+    model_path = Path(args.model) if args.model else None
+    model, used = load_run_model(run, cfg, kw, model_path)
+    vn = load_normalizer(run, cfg, kw, model_path)
+    card = card_of(run, cfg, model, used)
+    if not card["evaluation"]:
+        print(f"note: {run} has no eval_*.json: the card will state no measured success "
+              "(run scripts/evaluate.py first)", file=sys.stderr)
+    save_policy(out, policy=model.policy, normalizer=vn, card=card)
+    size = sum(p.stat().st_size for p in out.iterdir()) / 1e6
+    print(f"wrote {out} ({size:.1f} MB): {cfg['env_id']}, {card['trained_steps']} steps")
+    return out
+
+
+if __name__ == "__main__":
+    main()
