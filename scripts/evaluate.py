@@ -82,6 +82,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         "max_error_mm": float(1e3 * e.max()),
         "mean_closest_error_mm": float(1e3 * np.mean(best)),
         "mean_episode_length": float(np.mean(lengths)), "snaps": int(np.sum(snaps)),
+        "errors_mm": [float(1e3 * x) for x in e], "snaps_per_episode": [int(x) for x in snaps],
         "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
         "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
     }

@@ -9,6 +9,11 @@
   runs) and the median (high variance with few runs). With ``n`` scores ``floor(n / 4)`` are cut
   from each end, as ``scipy.stats.trim_mean(x, 0.25)``; for ``n < 4`` it is the mean.
 * :func:`summarize`: both, as one frozen :class:`Summary` per group of seeds.
+* :func:`hierarchical_bootstrap_ci`: for scores with two levels (episodes within training
+  seeds, e.g. success per evaluation episode): resample the seeds, then the episodes within each
+  drawn seed (the two-stage bootstrap of Davison and Hinkley 1997, sec. 3.8), so the interval
+  carries the spread between seeds as well as the finite number of episodes; with one seed it
+  is the ordinary bootstrap over episodes.
 
 With 3 seeds a bootstrap interval has only 10 distinct resamples of the mean, so it is coarse
 (the interval spans the scores' range roughly); it is reported with the number of seeds so that
@@ -23,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Summary", "bootstrap_ci", "iqm", "summarize"]
+__all__ = ["Summary", "bootstrap_ci", "hierarchical_bootstrap_ci", "iqm", "summarize",
+           "wilson_interval"]
 
 
 def _scores(values: ArrayLike, name: str = "values") -> NDArray[np.float64]:
@@ -122,3 +128,61 @@ def summarize(values: ArrayLike, *, confidence: float = 0.95, n_resamples: int =
     # the quantiles of the resampled means bracket the sample mean up to rounding
     return Summary(n=int(x.size), mean=mean, mean_low=min(m_lo, mean), mean_high=max(m_hi, mean),
                    iqm=iqm(x), iqm_low=i_lo, iqm_high=i_hi, confidence=confidence)
+
+
+def hierarchical_bootstrap_ci(groups: list[ArrayLike], *, confidence: float = 0.95,
+                              n_resamples: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """Two-stage percentile bootstrap interval of the grand mean of per-episode scores.
+
+    Parameters
+    ----------
+    groups : list of (k_j,) array_like
+        The per-episode scores of each training seed (e.g. 1.0 for success, 0.0 for failure).
+    confidence, n_resamples, seed
+        As in :func:`bootstrap_ci`.
+
+    Returns
+    -------
+    (low, high) : the interval of the mean over seeds of each seed's mean score.
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if n_resamples < 100:
+        raise ValueError(f"n_resamples must be >= 100, got {n_resamples}")
+    xs = [_scores(g, f"groups[{j}]") for j, g in enumerate(groups)]
+    if not xs:
+        raise ValueError("groups must hold at least one seed's scores, got none")
+    rng = np.random.default_rng(seed)
+    n = len(xs)
+    stats = np.zeros(int(n_resamples))
+    for j in rng.integers(0, n, size=(int(n_resamples), n)).T:
+        # column j of the draw: which seed fills slot j in every resample
+        for g in range(n):
+            rows = j == g
+            k = int(rows.sum())
+            if k:
+                x = xs[g]
+                stats[rows] += x[rng.integers(0, x.size, size=(k, x.size))].mean(axis=1)
+    stats /= n
+    lo, hi = np.quantile(stats, [(1 - confidence) / 2, (1 + confidence) / 2])
+    return float(lo), float(hi)
+
+
+def wilson_interval(successes: int, trials: int, *, confidence: float = 0.95
+                    ) -> tuple[float, float]:
+    """Wilson score interval of a success rate (Wilson 1927): unlike the percentile bootstrap
+    it does not collapse onto 1 when (nearly) every trial succeeds, e.g. 98 of 100 gives
+    [0.930, 0.994]."""
+    from scipy.stats import norm
+
+    if trials < 1 or not 0 <= successes <= trials:
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {successes} of "
+                         f"{trials}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    z = float(norm.ppf(0.5 + confidence / 2))
+    p = successes / trials
+    d = 1 + z * z / trials
+    c = (p + z * z / (2 * trials)) / d
+    h = z * np.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / d
+    return float(max(0.0, c - h)), float(min(1.0, c + h))
