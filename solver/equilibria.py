@@ -27,6 +27,16 @@ if TYPE_CHECKING:
 
 __all__ = ["equilibria", "reduced_residual"]
 
+#: Newton tolerance [rad] and iterations on the coarse scan grid: its roots only start the
+#: fine-grid Newton.
+COARSE_TOL = 1e-8
+COARSE_MAXITER = 15
+#: Coarse roots closer than this [rad] are one root: the coarse grid's roots lie within ~1e-3
+#: rad of the fine grid's (:func:`solver.solve._coarse`), while distinct roots of one
+#: actuation are found a lattice spacing (>= 2 pi / 24) apart; closer pairs near a fold are
+#: kept apart by this much smaller threshold.
+COARSE_DISTINCT = 1e-5
+
 
 def _args(prob: Problem):
     return (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations,
@@ -147,8 +157,24 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         seeds_arr = np.array(seeds, dtype=float).reshape(-1, 1)
     else:
         seeds_arr = lattice_seeds(scan, per)
+    if seeds_arr.size and m > 1:
+        # Newton from every lattice seed on the coarse grid (a few times cheaper per pass; most
+        # seeds are local minima of the misfit that lead to no root, and a failing Newton costs
+        # its full line searches), then only the distinct coarse roots on the fine grid. The
+        # two-tube bracket seeds each hold a root and go to the fine grid directly: there two
+        # roots straddling a fold may be a single one, or none, on the coarse grid.
+        cphis, cstatus = K.newton_many(np.ascontiguousarray(seeds_arr), *_args(scan),
+                                       COARSE_TOL, COARSE_MAXITER)
+        starts: list[np.ndarray] = []
+        for phi, st in zip(cphis, cstatus, strict=True):
+            if st != K.STATUS_SUCCESS:
+                continue
+            rel = phi[1:] - phi[0]
+            if all(np.max(np.abs(rel - q)) > COARSE_DISTINCT for q in starts):
+                starts.append(rel)
+        seeds_arr = np.array(starts, dtype=float).reshape(-1, m)
     if seeds_arr.size:
-        phis, status = K.newton_many(seeds_arr, *_args(prob), tol, 30)
+        phis, status = K.newton_many(np.ascontiguousarray(seeds_arr), *_args(prob), tol, 30)
         for phi, st in zip(phis, status, strict=True):
             if st != K.STATUS_SUCCESS:
                 continue

@@ -122,3 +122,33 @@ def test_three_tube_equilibria_are_distinct_and_sorted():
     for a in range(len(eq)):
         for b in range(a):
             assert np.max(np.abs(eq[a].distal_angles - eq[b].distal_angles)) > 1e-6
+
+
+def test_coarse_first_search_finds_what_fine_newton_from_every_seed_finds():
+    """equilibria() runs Newton from the lattice seeds on the coarse grid and refines only the
+    distinct coarse roots on the fine grid. Reference: Newton on the fine grid from every seed.
+    Strongly coupled seeded designs (chi 2.5-4.5: 3-7 equilibria, most seeds lead nowhere);
+    the roots agree to 1e-8 rad (both are fine-grid Newton solutions, tol 1e-10)."""
+    import solver._kernels as K
+    from solver.designs import random_configuration
+    from solver.equilibria import _args, lattice_seeds
+    from solver.problem import build_problem
+    from solver.solve import _coarse
+
+    rng = np.random.default_rng(5)
+    designs = [random_configuration(rng, 3) for _ in range(7)]
+    checked = 0
+    for d in (designs[2], designs[4], designs[6]):
+        prob = build_problem(d.robot, d.rotations, d.translations)
+        seeds = lattice_seeds(_coarse(prob), 24)
+        phis, status = K.newton_many(seeds, *_args(prob), 1e-10, 30)
+        ref: list[np.ndarray] = []
+        for phi, st in zip(phis, status, strict=True):
+            if st == K.STATUS_SUCCESS and all(np.max(np.abs(phi - q)) > 1e-6 for q in ref):
+                ref.append(phi)
+        got = [r.distal_angles for r in equilibria(d.robot, d.rotations, d.translations)]
+        assert len(got) == len(ref) >= 3, (len(got), len(ref))
+        for phi in ref:
+            assert min(np.max(np.abs(phi - g)) for g in got) < 1e-8
+        checked += len(ref)
+    assert checked >= 10
