@@ -15,7 +15,8 @@ from typing import Any
 
 from solver.validation import check_number as _finite
 
-__all__ = ["EnvConfig", "Curriculum", "TipLoad", "DR_KEYS", "DYNAMICS", "REWARD_TYPES",
+__all__ = ["EnvConfig", "Curriculum", "TipLoad", "PathConfig", "PoseConfig", "PATHS",
+           "PLACEMENTS", "DR_KEYS", "DYNAMICS", "REWARD_TYPES",
            "INITIAL_STATES", "GOAL_SAMPLING", "STABILITY_TESTS"]
 
 DYNAMICS = ("mujoco", "solver")
@@ -26,6 +27,10 @@ STABILITY_TESTS = ("det", "full")
 #: Tube parameters that domain randomisation may scale (relative half-widths).
 DR_KEYS = ("youngs_modulus", "shear_modulus", "precurvature")
 CURRICULUM_SCHEDULES = ("linear", "exponential")
+#: Reference paths of ``CannulaPathFollow-v0``.
+PATHS = ("line", "circle", "helix", "spline")
+#: Where ``CannulaPathFollow-v0`` puts its path.
+PLACEMENTS = ("start", "workspace", "fixed")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -383,3 +388,139 @@ def _is_pair(v: Any) -> bool:
         return len(v) == 2 and all(isinstance(x, int | float) for x in v)
     except TypeError:
         return False
+
+
+@dataclass(frozen=True, kw_only=True)
+class PathConfig:
+    """Task options of ``CannulaPathFollow-v0`` (the robot's are :class:`EnvConfig`'s).
+
+    Parameters
+    ----------
+    path : {"line", "circle", "helix", "spline"}
+        Reference path (default ``"circle"``).
+    radius : float
+        Circle and helix radius [m], in (0, 0.05]; default 0.01 (a 20 mm diameter).
+    length : float
+        Line length [m], in (0, 0.1]; default 0.02.
+    pitch : float
+        Helix rise per turn along its axis [m], in (0, 0.05]; default 0.005.
+    turns : float
+        Turns of the circle and the helix, in (0, 10]; default 1.
+    speed : float
+        Speed of the reference point along the path [m/s], in (0, 0.1]; default 0.005.
+    control_period : float
+        Time per env step [s], in (0, 10]; default 0.1 (the reference moves ``speed *
+        control_period`` = 0.5 mm per step). The robot is quasi-static: this is the task's clock.
+    placement : {"start", "workspace", "fixed"}
+        ``"start"`` (default): the path begins at the tip of the start state (zero error at
+        reset); ``"workspace"``: its centre (line midpoint, circle or helix centre, spline
+        start) is the tip of a random valid actuation; ``"fixed"``: its centre is ``center``
+        (line, circle, helix).
+    center : (3,) list of float or None
+        Path centre [m] for ``placement="fixed"`` (|center| <= 1).
+    axis : (3,) list of float or None
+        Circle normal, helix axis (the helix rises along it) or line direction (normalised);
+        None: +z for the circle and the helix, +x for the line.
+    spline_points : int
+        Control points of the spline, in [2, 20]; default 5.
+    spline_rotation_step, spline_translation_step : float
+        The spline's control points are the tips of a random walk of valid actuations from
+        the start (or the sampled) actuation, each step uniform in +-these per tube [rad], [m];
+        in (0, pi] and (0, 0.05]; defaults 0.3 rad and 3 mm.
+    lookahead : int
+        Future reference points (1, 2, ... steps ahead) in the observation, in [0, 50];
+        default 3.
+    reward_tracking_weight : float
+        Reward per metre of tracking error [1/m], >= 0 (reward_tracking = -w e); default 100.
+    """
+
+    path: str = "circle"
+    radius: float = 0.01
+    length: float = 0.02
+    pitch: float = 0.005
+    turns: float = 1.0
+    speed: float = 0.005
+    control_period: float = 0.1
+    placement: str = "start"
+    center: Any = None
+    axis: Any = None
+    spline_points: int = 5
+    spline_rotation_step: float = 0.3
+    spline_translation_step: float = 0.003
+    lookahead: int = 3
+    reward_tracking_weight: float = 100.0
+
+    def __post_init__(self) -> None:
+        from solver.validation import check_integer
+
+        if self.path not in PATHS:
+            raise ValueError(f"path must be one of {PATHS}, got {self.path!r}")
+        if self.placement not in PLACEMENTS:
+            raise ValueError(f"placement must be one of {PLACEMENTS}, got {self.placement!r}")
+        _finite("radius", self.radius, 0.0, 0.05, lo_open=True, unit=" [m]")
+        _finite("length", self.length, 0.0, 0.1, lo_open=True, unit=" [m]")
+        _finite("pitch", self.pitch, 0.0, 0.05, lo_open=True, unit=" [m]")
+        _finite("turns", self.turns, 0.0, 10.0, lo_open=True)
+        _finite("speed", self.speed, 0.0, 0.1, lo_open=True, unit=" [m/s]")
+        _finite("control_period", self.control_period, 0.0, 10.0, lo_open=True, unit=" [s]")
+        _finite("spline_rotation_step", self.spline_rotation_step, 0.0, math.pi, lo_open=True,
+                unit=" [rad]")
+        _finite("spline_translation_step", self.spline_translation_step, 0.0, 0.05,
+                lo_open=True, unit=" [m]")
+        _finite("reward_tracking_weight", self.reward_tracking_weight, 0.0, unit=" [1/m]")
+        check_integer("spline_points", self.spline_points, 2, 20)
+        check_integer("lookahead", self.lookahead, 0, 50)
+        if self.placement == "fixed":
+            if self.path == "spline":
+                raise ValueError("placement='fixed' needs a line, circle or helix path (a spline "
+                                 "is built from the robot's own tips: placement 'start' or "
+                                 "'workspace')")
+            EnvConfig._vector("center", self.center, 3, " [m]")
+            if math.hypot(*(float(x) for x in self.center)) > 1.0:
+                raise ValueError(f"center must lie within 1 m of the exit [m], got "
+                                 f"{self.center!r}")
+        elif self.center is not None:
+            raise ValueError(f"center is only used with placement='fixed'; got center="
+                             f"{self.center!r} with placement={self.placement!r}")
+        if self.axis is not None:
+            EnvConfig._vector("axis", self.axis, 3, "")
+            if math.hypot(*(float(x) for x in self.axis)) < 1e-9:
+                raise ValueError(f"axis must be a non-zero 3-vector, got {self.axis!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class PoseConfig:
+    """Task options of ``CannulaReachPose-v0`` (the position tolerance is
+    :class:`EnvConfig`'s ``goal_tolerance``, 1 mm, with its curriculum).
+
+    Parameters
+    ----------
+    angle_tolerance : float
+        Success angle between the tip tangent and the goal direction [rad], in (0, pi];
+        default 5 degrees (0.0873 rad).
+    reward_angle_weight : float
+        Dense reward per radian of direction error [1/rad], >= 0 (reward_angle = -w theta);
+        default 1 (5 degrees cost about as much as 1 mm at ``reward_dist_weight`` = 100 /m).
+    """
+
+    angle_tolerance: float = math.radians(5.0)
+    reward_angle_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        _finite("angle_tolerance", self.angle_tolerance, 0.0, math.pi, lo_open=True,
+                unit=" [rad]")
+        _finite("reward_angle_weight", self.reward_angle_weight, 0.0, unit=" [1/rad]")
+
+
+def split_config(kwargs: dict[str, Any], task: type, env_id: str,
+                 unused: tuple[str, ...] = ()) -> tuple[EnvConfig, Any]:
+    """(EnvConfig, task config) from an env's flat keyword arguments; ``unused`` names
+    EnvConfig fields that mean nothing for the task (an error if given)."""
+    names = {f.name for f in dataclasses.fields(task)}
+    bad = sorted(set(kwargs) & set(unused))
+    if bad:
+        raise ValueError(f"{', '.join(bad)}: not an option of {env_id} (its task options: "
+                         f"{', '.join(sorted(names))})")
+    env_kw = {k: v for k, v in kwargs.items() if k not in names}
+    task_kw = {k: v for k, v in kwargs.items() if k in names}
+    return EnvConfig(**env_kw), task(**task_kw)

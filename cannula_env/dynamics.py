@@ -25,14 +25,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver import BranchTracker, Loads, Robot, TrackerOptions, TrackStep
+from solver import BranchTracker, Loads, Robot, TrackerOptions, TrackStep, solve
 
 from .snaps import SnapDetector, SnapOptions
 
 if TYPE_CHECKING:  # pragma: no cover
     from .config import EnvConfig
 
-__all__ = ["Dynamics", "DynamicsError", "StepResult", "SolverDynamics", "MujocoDynamics",
+__all__ = ["Dynamics", "DynamicsError", "end_tangent", "StepResult", "SolverDynamics", "MujocoDynamics",
            "MujocoOptions", "make_dynamics", "dynamics_options"]
 
 
@@ -95,8 +95,39 @@ class Dynamics(abc.ABC):
     def tube_polylines(self) -> list[NDArray[np.float64]]:
         """Per tube (innermost first), the backbone points [m] of its part beyond the exit."""
 
+    @property
+    def tip_direction(self) -> NDArray[np.float64]:
+        """(3,) unit backbone tangent at the innermost tip (:func:`end_tangent` of the
+        innermost tube's backbone points)."""
+        return end_tangent(self.tube_polylines()[0])
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources."""
+
+
+def end_tangent(points: ArrayLike) -> NDArray[np.float64]:
+    """Unit tangent at the last of a curve's points (m, 3), m >= 2.
+
+    Derivative of the quadratic through the last three points in chord length (one-sided
+    second-order difference): for a smooth backbone sampled every h with curvature kappa the
+    error is about (kappa h)^2 / 3 rad; with two points,
+    the direction of the last chord. Points closer than 1e-12 m to their successor are dropped.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    keep = np.ones(len(p), dtype=bool)
+    keep[:-1] = np.linalg.norm(np.diff(p, axis=0), axis=1) > 1e-12
+    p = p[keep]
+    if len(p) < 2:
+        raise ValueError("end_tangent needs at least two distinct points")
+    if len(p) == 2:
+        t = p[1] - p[0]
+    else:
+        h1 = float(np.linalg.norm(p[-2] - p[-3]))
+        h2 = float(np.linalg.norm(p[-1] - p[-2]))
+        # Lagrange quadratic through s = -h1 - h2, -h2, 0, differentiated at 0
+        t = (h2 / (h1 * (h1 + h2))) * p[-3] - ((h1 + h2) / (h1 * h2)) * p[-2] \
+            + ((h1 + 2 * h2) / (h2 * (h1 + h2))) * p[-1]
+    return t / np.linalg.norm(t)
 
 
 def _with(options, overrides: dict[str, Any]):
@@ -188,6 +219,20 @@ class SolverDynamics(Dynamics):
     @property
     def actuation(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return self.tracker.actuation
+
+    @property
+    def tip_direction(self) -> NDArray[np.float64]:
+        """(3,) unit tip tangent: the third column of the solver's tip frame
+        (:func:`solver.solve` from the tracked state, one Newton iteration on the tracker's
+        grid); under loads, :func:`end_tangent` of the tracked backbone."""
+        tr = self.tracker
+        if tr.loads is None:
+            a, b = tr.actuation
+            r = solve(tr.robot, a, b, model=self.options.model, guess=tr.distal_angles,
+                      max_step=tr.max_step)
+            if r.success:
+                return r.tip_frame[:, 2].copy()
+        return end_tangent(self.tube_polylines()[0])
 
     def stable_now(self) -> bool:
         """Full conjugate-point test of the current state (for checks; not used per step)."""

@@ -44,7 +44,7 @@ class CannulaReachBase(gym.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.config = cfg = EnvConfig(**kwargs)
+        self.config = cfg = self._make_config(kwargs)
         self.robot_spec = load_robot(cfg.robot, cfg.robot_file)
         self.nominal_robot = self.robot = self.robot_spec.robot
         n = self.n = self.robot.n
@@ -96,6 +96,10 @@ class CannulaReachBase(gym.Env):
         if self._tip_load is not None and not self._tip_load.random:
             self._loads = Loads(tip_force=self._tip_load.force, tip_moment=self._tip_load.moment)
 
+    def _make_config(self, kwargs: dict[str, Any]) -> EnvConfig:
+        """The robot's options from the keyword arguments (task envs split off their own)."""
+        return EnvConfig(**kwargs)
+
     # ------------------------------------------------------------------ tolerance
     @property
     def tolerance(self) -> float:
@@ -131,22 +135,28 @@ class CannulaReachBase(gym.Env):
         """(achieved, desired) positions [m] the reward is computed from."""
         return self._meas_tip, self._goal
 
+    def _goal_reward_terms(self, achieved: NDArray, desired: NDArray
+                           ) -> dict[str, NDArray]:
+        """The goal-dependent reward terms (over leading batch axes) of achieved and desired
+        goals; the reward adds them in this order."""
+        dist, succ = self._goal_terms(distance(achieved, desired))
+        return {"reward_dist": dist, "reward_success": succ}
+
     def _get_rew(self, action: NDArray, snaps: int, limited: bool
                  ) -> tuple[float, dict[str, float]]:
         cfg = self.config
         achieved, desired = self._reward_points()
-        d = distance(np.asarray(achieved, np.float64), np.asarray(desired, np.float64))
-        dist, succ = self._goal_terms(d)
-        terms = {
-            "reward_dist": float(dist),
-            "reward_success": float(succ),
+        goal_terms = self._goal_reward_terms(np.asarray(achieved, np.float64),
+                                             np.asarray(desired, np.float64))
+        terms = {k: float(v) for k, v in goal_terms.items()}
+        terms.update({
             "reward_ctrl": -cfg.reward_ctrl_weight * float(np.sum(action * action)),
             "reward_snap": -cfg.snap_penalty * snaps,
             "reward_limit": -cfg.limit_penalty * float(limited),
-        }
+        })
         # same arithmetic as CannulaReachGoalEnv.compute_reward (bit-identical rewards)
         extra = float(sum(terms[k] for k in _GOAL_INDEPENDENT_TERMS))
-        return float(dist + succ + extra), terms
+        return float(sum(goal_terms.values()) + extra), terms
 
     # ------------------------------------------------------------------ observation
     def _measure(self) -> None:
@@ -202,6 +212,9 @@ class CannulaReachBase(gym.Env):
                 np.array(self._loads.tip_moment, dtype=float))
 
     # ------------------------------------------------------------------ API
+    #: keys ``reset(options=...)`` accepts
+    _reset_options: tuple[str, ...] = ("goal", "rotations", "translations")
+
     def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None):
         """Start an episode.
 
@@ -209,12 +222,27 @@ class CannulaReachBase(gym.Env):
         (n,) [m] (a valid start actuation), overriding the configured sampling.
         """
         super().reset(seed=seed)
-        cfg, rng = self.config, self.np_random
         options = dict(options or {})
-        unknown = set(options) - {"goal", "rotations", "translations"}
+        unknown = set(options) - set(self._reset_options)
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: goal, "
-                             "rotations, translations")
+            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: "
+                             + ", ".join(self._reset_options))
+        factors = self._reset_robot(options)
+        task_info = self._reset_task(options)
+        self._episode_snaps = 0
+        self._measure()
+        info = self._info(self._meas_tip)
+        info.update(task_info)
+        if factors:
+            info["domain_randomization"] = {k: v.copy() for k, v in factors.items()}
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), info
+
+    def _reset_robot(self, options: Mapping[str, Any]) -> dict[str, NDArray]:
+        """Draw the episode's robot (domain randomisation), tip load and start actuation, and
+        place the dynamics on it. Returns the domain-randomisation factors."""
+        cfg, rng = self.config, self.np_random
         factors: dict[str, NDArray] = {}
         if cfg.domain_randomization:
             self.robot, factors = randomize_robot(self.nominal_robot, cfg.domain_randomization,
@@ -248,7 +276,12 @@ class CannulaReachBase(gym.Env):
                 if given or cfg.initial_state == "fixed" or attempt == 19:
                     raise
         self._a, self._b = np.array(a, float), np.array(b, float)
-        goal_actuation = None
+        return factors
+
+    def _reset_task(self, options: Mapping[str, Any]) -> dict[str, Any]:
+        """Draw the episode's goal (after :meth:`_reset_robot`); returns extra reset info."""
+        cfg, rng = self.config, self.np_random
+        info: dict[str, Any] = {}
         if "goal" in options:
             goal = np.asarray(options["goal"], float).reshape(-1)
             if goal.shape != (3,) or not np.all(np.isfinite(goal)):
@@ -259,18 +292,17 @@ class CannulaReachBase(gym.Env):
         else:
             goal, ga, gb = sample_goal(self.robot, self.limits, rng,
                                        max_step=cfg.solver_max_step, tol=cfg.solver_tolerance)
-            goal_actuation = (ga, gb)
+            info["goal_rotations"], info["goal_translations"] = ga, gb
         self._goal = np.asarray(goal, float)
-        self._episode_snaps = 0
-        self._measure()
-        info = self._info(self._meas_tip)
-        if goal_actuation is not None:
-            info["goal_rotations"], info["goal_translations"] = goal_actuation
-        if factors:
-            info["domain_randomization"] = {k: v.copy() for k, v in factors.items()}
-        if self.render_mode == "human":
-            self.render()
-        return self._get_obs(), info
+        return info
+
+    def _advance_task(self) -> None:
+        """Move the task on by one control period (after the dynamics step, before the reward);
+        the reach goals stay put."""
+
+    def _task_truncated(self) -> bool:
+        """Whether the task's own time is up (the reach envs use ``max_episode_steps``)."""
+        return False
 
     def step(self, action):
         if self._goal is None:
@@ -302,6 +334,7 @@ class CannulaReachBase(gym.Env):
         if self._curriculum is not None:
             self._tolerance = self._curriculum.tolerance(self._curriculum_step)
         self._episode_snaps += result.snaps
+        self._advance_task()
         self._measure()
         reward, terms = self._get_rew(cmd, result.snaps, report.any)
         info = self._info(self._meas_tip)
@@ -324,6 +357,9 @@ class CannulaReachBase(gym.Env):
         if self._curriculum is not None:  # training progress, not episode state
             info["curriculum_step"] = int(self._curriculum_step)
         info.update(info_extra)
+        if self._task_truncated() and not truncated:
+            truncated = True
+            info["truncation_reason"] = "end of the task"
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), reward, terminated, truncated, info
@@ -545,13 +581,13 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         """
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
-        d = distance(ag, dg)
-        dist, succ = self._goal_terms(d)
+        goal = sum(self._goal_reward_terms(ag, dg).values())
+        shape = np.shape(goal)
         cfg = self.config
         if cfg.reward_ctrl_weight or cfg.snap_penalty or cfg.limit_penalty:
-            reward = dist + succ + _info_terms(info, d.shape)
+            reward = goal + _info_terms(info, shape)
         else:  # every goal-independent term is zero: no need to read the infos (HER batches)
-            reward = dist + succ + np.zeros(d.shape)
+            reward = goal + np.zeros(shape)
         if reward.ndim == 0:
             return float(reward)
         return reward
