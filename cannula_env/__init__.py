@@ -41,15 +41,18 @@ __all__ = ["CannulaReachEnv", "CannulaReachGoalEnv", "CannulaPathFollowEnv",
            "CannulaReachPoseEnv", "EnvConfig", "PathConfig", "PoseConfig", "Curriculum",
            "ActuationLimits", "LimitReport", "Dynamics", "DynamicsError", "SolverDynamics",
            "MujocoDynamics", "StepResult", "MujocoOptions", "SnapOptions", "dynamics_options",
-           "ENV_IDS", "MAX_EPISODE_STEPS", "validate_env_kwargs"]
+           "ENV_IDS", "TASK_ENV_IDS", "ALL_ENV_IDS", "MAX_EPISODE_STEPS", "validate_env_kwargs"]
 
 #: Default time limit of the registered envs (``gym.make(..., max_episode_steps=...)``).
 MAX_EPISODE_STEPS = 100
-ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0",
-           "cannula_env/CannulaPathFollow-v0", "cannula_env/CannulaReachPose-v0")
+#: The reach ids (time limit ``MAX_EPISODE_STEPS``, native vector envs).
+ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0")
+#: The task ids built on the reach machinery (options beyond EnvConfig's; ``gym.make_vec``
+#: gives Gymnasium's SyncVectorEnv).
+TASK_ENV_IDS = ("cannula_env/CannulaPathFollow-v0", "cannula_env/CannulaReachPose-v0")
+ALL_ENV_IDS = ENV_IDS + TASK_ENV_IDS
 
-#: Task options of the ids beyond EnvConfig's.
-_TASK_CONFIGS = {ENV_IDS[2]: PathConfig, ENV_IDS[3]: PoseConfig}
+_TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig}
 
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
@@ -57,7 +60,7 @@ def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
     task = _TASK_CONFIGS.get(env_id)
     if task is None:
         EnvConfig(**kwargs)
-    elif env_id == ENV_IDS[2]:
+    elif env_id == TASK_ENV_IDS[0]:
         from .tasks import _PATH_UNUSED
 
         split_config(kwargs, task, env_id, _PATH_UNUSED)
@@ -77,10 +80,10 @@ def _register() -> None:
             gym.register(id=env_id, entry_point=entry, vector_entry_point=vector_entry,
                          max_episode_steps=MAX_EPISODE_STEPS)
     # no native vector envs: gym.make_vec falls back to Gymnasium's SyncVectorEnv
-    if ENV_IDS[2] not in gym.registry:  # its own time limit: one traversal of the path
-        gym.register(id=ENV_IDS[2], entry_point="cannula_env.tasks:CannulaPathFollowEnv")
-    if ENV_IDS[3] not in gym.registry:
-        gym.register(id=ENV_IDS[3], entry_point="cannula_env.tasks:CannulaReachPoseEnv",
+    if TASK_ENV_IDS[0] not in gym.registry:  # its own time limit: one traversal of the path
+        gym.register(id=TASK_ENV_IDS[0], entry_point="cannula_env.tasks:CannulaPathFollowEnv")
+    if TASK_ENV_IDS[1] not in gym.registry:
+        gym.register(id=TASK_ENV_IDS[1], entry_point="cannula_env.tasks:CannulaReachPoseEnv",
                      max_episode_steps=MAX_EPISODE_STEPS)
 
 
