@@ -32,8 +32,8 @@ from .snaps import SnapDetector, SnapOptions
 if TYPE_CHECKING:  # pragma: no cover
     from .config import EnvConfig
 
-__all__ = ["Dynamics", "DynamicsError", "end_tangent", "StepResult", "SolverDynamics", "MujocoDynamics",
-           "MujocoOptions", "make_dynamics", "dynamics_options"]
+__all__ = ["Dynamics", "DynamicsError", "end_tangent", "StepResult", "SolverDynamics",
+           "MujocoDynamics", "MujocoOptions", "make_dynamics", "dynamics_options"]
 
 
 class DynamicsError(RuntimeError):

@@ -50,3 +50,49 @@ cannula_env/CannulaReach-v0:
   tau: 0.01
   learning_starts: 1000
   policy_kwargs: {net_arch: [256, 256, 256]}
+
+cannula_env/CannulaPathFollow-v0:
+  # Track a 20 mm circle (default path) at 5 mm/s, 0.5 mm per step; the episode is one
+  # traversal (126 steps; the env's own time limit: max_episode_steps null). Untuned.
+  n_timesteps: 500000
+  policy: MlpPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  max_episode_steps: null
+  env_kwargs:
+    dynamics: solver
+    path: circle
+    radius: 0.01
+    speed: 0.005
+    control_period: 0.1
+    reward_ctrl_weight: 0.01
+  learning_rate: 0.0003
+  buffer_size: 500000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.01
+  learning_starts: 1000
+  policy_kwargs: {net_arch: [256, 256]}
+
+cannula_env/CannulaReachPose-v0:
+  # Pose goals (1 mm, 5 degrees) with HER as for CannulaReachGoal-v0, on single envs (no
+  # native vector env for this id). Dense reward: -100 d - theta, +1 on success. Untuned.
+  n_timesteps: 400000
+  policy: MultiInputPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  max_episode_steps: 100
+  env_kwargs:
+    dynamics: solver
+    reward_type: dense
+    reward_success_bonus: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  learning_rate: 0.001
+  buffer_size: 1000000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_starts: 1000
+  policy_kwargs: {net_arch: [256, 256]}

@@ -115,7 +115,7 @@ def resolve_config(args: argparse.Namespace) -> dict[str, Any]:
     cfg.setdefault("vec_env", "dummy")
     cfg.setdefault("max_episode_steps", cannula_env.MAX_EPISODE_STEPS)
     cfg["config_file"] = str(path)
-    cannula_env.EnvConfig(**env_kwargs)  # validate early, with the field names
+    cannula_env.validate_env_kwargs(args.env, env_kwargs)  # early, naming the field
     return cfg
 
 
@@ -142,7 +142,14 @@ def versions() -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- environments
-def make_env_fn(env_id: str, env_kwargs: dict, max_steps: int, monitor_dir: Path | None,
+def _max_steps(cfg: dict) -> int | None:
+    """The config's time limit; None: the env's own (CannulaPathFollow-v0: one traversal)."""
+    v = cfg["max_episode_steps"]
+    return None if v is None else int(v)
+
+
+def make_env_fn(env_id: str, env_kwargs: dict, max_steps: int | None,
+                monitor_dir: Path | None,
                 rank: int, seed: int):
     def _init():
         import gymnasium as gym
@@ -177,7 +184,7 @@ def make_vec_env(cfg: dict, seed: int, monitor_dir: Path | None, n_envs: int | N
                           info_keywords=("is_success", "tip_error"))
         venv.seed(seed)
         return venv
-    fns = [make_env_fn(cfg["env_id"], kw, int(cfg["max_episode_steps"]), monitor_dir, i, seed)
+    fns = [make_env_fn(cfg["env_id"], kw, _max_steps(cfg), monitor_dir, i, seed)
            for i in range(n)]
     if kind == "subproc" and n > 1:
         venv = SubprocVecEnv(fns, start_method="spawn")
