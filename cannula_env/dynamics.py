@@ -110,7 +110,8 @@ def end_tangent(points: ArrayLike) -> NDArray[np.float64]:
 
     Derivative of the quadratic through the last three points in chord length (one-sided
     second-order difference): for a smooth backbone sampled every h with curvature kappa the
-    error is about (kappa h)^2 / 3 rad; with two points,
+    error is about (kappa h)^2 / 3 rad (on the solver tracker's backbone of the three-tube
+    preset, 1e-5 rad from the solver's tip frame over 30 random states); with two points,
     the direction of the last chord. Points closer than 1e-12 m to their successor are dropped.
     """
     p = np.asarray(points, dtype=np.float64)

@@ -7,6 +7,7 @@ import math
 import warnings
 
 import gymnasium as gym
+import gymnasium.utils.env_checker
 import numpy as np
 import pytest
 
@@ -59,6 +60,22 @@ def test_check_env_mujoco(env_id):
     _, _, _, _, info = env.step(env.action_space.sample())
     assert info["dynamics_ok"]
     env.close()
+
+
+@pytest.mark.parametrize("env_id", cannula_env.TASK_ENV_IDS)
+def test_sb3_check_env_and_pickle(env_id):
+    import pickle
+
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(env_id, observation_noise_tip=1e-4).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3.check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
+    clone = pickle.loads(pickle.dumps(env))
+    assert clone.config == env.config and clone.task == env.task
+    a, b = env.reset(seed=3)[0], clone.reset(seed=3)[0]
+    assert gym.utils.env_checker.data_equivalence(a, b)
 
 
 def test_registration_and_make_vec():
