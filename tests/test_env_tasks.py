@@ -311,6 +311,7 @@ def test_pose_success_at_exactly_the_thresholds():
     assert float(angle_between(pose([0, 0, 0], ang)[3:], z)) == pytest.approx(ang, rel=1e-15)
 
 
+@pytest.mark.slow  # ~10 s: SAC construction and 60 steps with updates
 def test_pose_env_with_consistent_her_buffer():
     sb3 = pytest.importorskip("stable_baselines3")
     from cannula_env.sb3 import ConsistentHerReplayBuffer
@@ -333,7 +334,9 @@ def test_pose_env_with_consistent_her_buffer():
     dg = obs["desired_goal"]
     lo = env.unwrapped.compute_reward(ag_next, dg, None)  # without the control cost
     r = samples.rewards.cpu().numpy().reshape(-1)
-    assert np.all(r <= lo + 1e-6)  # the stored control cost only lowers it
+    # the stored control cost only lowers it, by at most reward_ctrl_weight |a|^2 <= 0.1 * 6
+    assert np.all(r <= lo + 1e-6) and np.all(r >= lo - 0.6 - 1e-6)
+    assert np.any(r < lo - 1e-9)  # and the buffer did pass the infos (control cost present)
 
 
 # ---------------------------------------------------------------------- options
