@@ -8,11 +8,14 @@ Importing the package registers (``gym.make("cannula_env/<id>")``):
   (:class:`CannulaPathFollowEnv`; options :class:`PathConfig`).
 * ``cannula_env/CannulaReachPose-v0``: reach a tip position and direction, Dict observation for
   HER (:class:`CannulaReachPoseEnv`; options :class:`PoseConfig`).
+* ``cannula_env/CannulaReachSnap-v0``: the snapping benchmark, ``CannulaReachGoal-v0`` on the
+  Table 1 pair (coupled past its bifurcation) with the equilibrium branch observed and snaps
+  as ``info["cost"]``.
 
-For the two reach ids ``gym.make_vec(id, num_envs=N, **kwargs)`` returns the native vector env
-(:class:`cannula_env.vector.CannulaReachVectorEnv`: all N envs advance together, the solver
-dynamics in one compiled call); :class:`cannula_env.sb3.SB3VecEnv` adapts it to
-stable-baselines3; for the task ids it returns Gymnasium's ``SyncVectorEnv``.
+For the reach ids and the snapping benchmark ``gym.make_vec(id, num_envs=N, **kwargs)``
+returns the native vector env (:class:`cannula_env.vector.CannulaReachVectorEnv`: all N envs
+advance together, the solver dynamics in one compiled call); :class:`cannula_env.sb3.SB3VecEnv`
+adapts it to stable-baselines3; for the task ids it returns Gymnasium's ``SyncVectorEnv``.
 
 All take the keyword arguments of :class:`EnvConfig`; ``dynamics="solver"`` uses the
 equilibrium solver with branch following, ``dynamics="mujoco"`` the MuJoCo rod model.
@@ -41,7 +44,8 @@ __all__ = ["CannulaReachEnv", "CannulaReachGoalEnv", "CannulaPathFollowEnv",
            "CannulaReachPoseEnv", "EnvConfig", "PathConfig", "PoseConfig", "Curriculum",
            "ActuationLimits", "LimitReport", "Dynamics", "DynamicsError", "SolverDynamics",
            "MujocoDynamics", "StepResult", "MujocoOptions", "SnapOptions", "dynamics_options",
-           "ENV_IDS", "TASK_ENV_IDS", "ALL_ENV_IDS", "MAX_EPISODE_STEPS", "validate_env_kwargs"]
+           "ENV_IDS", "TASK_ENV_IDS", "SNAP_ENV_ID", "SNAP_KWARGS", "ALL_ENV_IDS",
+           "MAX_EPISODE_STEPS", "validate_env_kwargs"]
 
 #: Default time limit of the registered envs (``gym.make(..., max_episode_steps=...)``).
 MAX_EPISODE_STEPS = 100
@@ -50,7 +54,12 @@ ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0")
 #: The task ids built on the reach machinery (options beyond EnvConfig's; ``gym.make_vec``
 #: gives Gymnasium's SyncVectorEnv).
 TASK_ENV_IDS = ("cannula_env/CannulaPathFollow-v0", "cannula_env/CannulaReachPose-v0")
-ALL_ENV_IDS = ENV_IDS + TASK_ENV_IDS
+#: The snapping benchmark: ``CannulaReachGoal-v0`` on the Table 1 pair, which is coupled past
+#: its bifurcation (snaps where a branch ends), with the branch in the observation and snaps
+#: as ``info["cost"]`` (:data:`SNAP_KWARGS`; native vector env).
+SNAP_ENV_ID = "cannula_env/CannulaReachSnap-v0"
+SNAP_KWARGS = {"robot": "table1", "observe_branch": True}
+ALL_ENV_IDS = ENV_IDS + TASK_ENV_IDS + (SNAP_ENV_ID,)
 
 _TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig}
 
@@ -79,6 +88,10 @@ def _register() -> None:
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=entry, vector_entry_point=vector_entry,
                          max_episode_steps=MAX_EPISODE_STEPS)
+    if SNAP_ENV_ID not in gym.registry:
+        gym.register(id=SNAP_ENV_ID, entry_point=entries[ENV_IDS[1]][0],
+                     vector_entry_point=entries[ENV_IDS[1]][1],
+                     max_episode_steps=MAX_EPISODE_STEPS, kwargs=dict(SNAP_KWARGS))
     # no native vector envs: gym.make_vec falls back to Gymnasium's SyncVectorEnv
     if TASK_ENV_IDS[0] not in gym.registry:  # its own time limit: one traversal of the path
         gym.register(id=TASK_ENV_IDS[0], entry_point="cannula_env.tasks:CannulaPathFollowEnv")

@@ -182,6 +182,9 @@ class EnvConfig:
         goal_tolerance : success distance [m] (default 1 mm).
         tolerance_curriculum : None or a dict of :class:`Curriculum` fields.
         terminate_on_success : end the episode (terminated) when the tip is within tolerance.
+        observe_branch : append cos and sin of each outer tube's distal twist relative to the
+            innermost tube's (n - 1 each) to the observation: the equilibrium branch the robot
+            is on (the stable states of one actuation differ in it; a snap jumps it).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
@@ -229,6 +232,7 @@ class EnvConfig:
     goal_tolerance: float = 1e-3
     tolerance_curriculum: Any = None
     terminate_on_success: bool = False
+    observe_branch: bool = False
     reward_type: str = "dense"
     reward_dist_weight: float = 100.0
     reward_ctrl_weight: float = 0.0
@@ -284,6 +288,8 @@ class EnvConfig:
             _finite(name, getattr(self, name), 0.0, math.pi, unit=" [rad]")
         if not isinstance(self.mujoco_settle, bool):
             raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
+        if not isinstance(self.observe_branch, bool):
+            raise ValueError(f"observe_branch must be a bool, got {self.observe_branch!r}")
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")

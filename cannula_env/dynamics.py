@@ -101,6 +101,13 @@ class Dynamics(abc.ABC):
         innermost tube's backbone points)."""
         return end_tangent(self.tube_polylines()[0])
 
+    @property
+    def distal_angles(self) -> NDArray[np.float64]:
+        """(n,) each tube's twist angle psi_i at its own tip [rad] (solver convention): which
+        equilibrium branch the robot is on (``observe_branch`` needs it)."""
+        raise NotImplementedError(f"{type(self).__name__} does not report distal angles "
+                                  "(needed by observe_branch=True)")
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources."""
 
@@ -437,6 +444,12 @@ class MujocoDynamics(Dynamics):
     def _distal(self) -> NDArray[np.float64] | None:
         """(n,) the rod's distal twists psi_i(L_i) [rad] (solver convention)."""
         return np.asarray(self.rod.psi_at_tips(), float)
+
+    @property
+    def distal_angles(self) -> NDArray[np.float64]:
+        d = self._distal()
+        assert d is not None
+        return d
 
     # ------------------------------------------------------------------ stepping
     def _advance(self) -> tuple[bool, int, NDArray[np.float64]]:

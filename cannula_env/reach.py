@@ -173,14 +173,21 @@ class CannulaReachBase(gym.Env):
         self._meas_tip = np.clip(tip, -self._pos_bound, self._pos_bound)
         self._meas_a = a
         self._meas_b = np.clip(b, self._trans_lo, self._trans_hi)
+        if cfg.observe_branch:
+            phi = self.dynamics.distal_angles
+            self._meas_branch = phi[1:] - phi[0]
 
     def _joint_obs(self) -> NDArray[np.float64]:
-        return np.concatenate([np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b])
+        parts = [np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b]
+        if self.config.observe_branch:
+            parts += [np.cos(self._meas_branch), np.sin(self._meas_branch)]
+        return np.concatenate(parts)
 
     def _joint_bounds(self) -> tuple[NDArray, NDArray]:
         n = self.n
-        lo = np.concatenate([-np.ones(2 * n), self._trans_lo])
-        hi = np.concatenate([np.ones(2 * n), self._trans_hi])
+        k = 2 * (n - 1) if self.config.observe_branch else 0
+        lo = np.concatenate([-np.ones(2 * n), self._trans_lo, -np.ones(k)])
+        hi = np.concatenate([np.ones(2 * n), self._trans_hi, np.ones(k)])
         return lo, hi
 
     def _get_obs(self):  # pragma: no cover - defined by subclasses
@@ -348,6 +355,7 @@ class CannulaReachBase(gym.Env):
             "limit_messages": report.messages,
             "snapped": result.snaps > 0,
             "snaps": int(result.snaps),
+            "cost": float(result.snaps),  # safety cost (Safety-Gymnasium convention)
             "snap_energy": float(result.energy_released),
             "episode_snaps": int(self._episode_snaps),
             "dynamics_ok": bool(result.ok),

@@ -75,6 +75,10 @@ class _Row(Dynamics):
     def tip_position(self) -> NDArray[np.float64]:
         return self.batch.tips[self.row].copy()
 
+    @property
+    def distal_angles(self) -> NDArray[np.float64]:
+        return self.batch.distal_angles(self.row)
+
     def tube_polylines(self) -> list[NDArray[np.float64]]:
         return polylines(self.batch.tracker(self.row))
 
@@ -159,6 +163,7 @@ class CannulaReachVectorEnv(VectorEnv):
         self.meas_tip = np.zeros((N, 3))
         self.meas_a = np.zeros((N, n))
         self.meas_b = np.zeros((N, n))
+        self.meas_branch = np.zeros((N, n - 1))  # relative distal twists (observe_branch)
         self.tolerances = np.full(N, e0.tolerance)
         self.curriculum_steps = np.zeros(N, dtype=np.int64)
         self.episode_snaps = np.zeros(N, dtype=np.int64)
@@ -174,6 +179,8 @@ class CannulaReachVectorEnv(VectorEnv):
         e = self.envs[i]
         self.a[i], self.b[i], self.goal[i] = e._a, e._b, e._goal
         self.meas_tip[i], self.meas_a[i], self.meas_b[i] = e._meas_tip, e._meas_a, e._meas_b
+        if self.config.observe_branch:
+            self.meas_branch[i] = e._meas_branch
         self.tolerances[i] = e.tolerance
         self.curriculum_steps[i] = e._curriculum_step
         self.episode_snaps[i] = 0
@@ -186,6 +193,8 @@ class CannulaReachVectorEnv(VectorEnv):
         e._a, e._b, e._goal = self.a[i].copy(), self.b[i].copy(), self.goal[i].copy()
         e._meas_tip, e._meas_a, e._meas_b = (self.meas_tip[i].copy(), self.meas_a[i].copy(),
                                              self.meas_b[i].copy())
+        if self.config.observe_branch:
+            e._meas_branch = self.meas_branch[i].copy()
         e._tolerance = float(self.tolerances[i])
         e._curriculum_step = int(self.curriculum_steps[i])
         e._episode_snaps = int(self.episode_snaps[i])
@@ -275,7 +284,8 @@ class CannulaReachVectorEnv(VectorEnv):
             **terms,
             "action_out_of_bounds": outside, "applied_action": applied,
             "actuation_limited": limited, "limit_hits": hits,
-            "snapped": res.snaps > 0, "snaps": res.snaps, "snap_energy": res.energy,
+            "snapped": res.snaps > 0, "snaps": res.snaps, "cost": res.snaps.astype(float),
+            "snap_energy": res.energy,
             "episode_snaps": self.episode_snaps.copy(), "dynamics_ok": res.ok,
             "dynamics_fallback": res.fallback, "dynamics_settled": res.settled,
         }
@@ -399,6 +409,10 @@ class CannulaReachVectorEnv(VectorEnv):
         e0 = self.envs[0]
         self.meas_tip[rows] = np.clip(tip[rows], -e0._pos_bound, e0._pos_bound)
         self.meas_a[rows] = a[rows]
+        if cfg.observe_branch:
+            phi = (self.batch.phi if self._dyn == "solver"
+                   else np.array([e.dynamics.distal_angles for e in self.envs]))
+            self.meas_branch[rows] = (phi[:, 1:] - phi[:, :1])[rows]
         self.meas_b[rows] = np.clip(b[rows], e0._trans_lo, e0._trans_hi)
 
     def _rewards(self, cmd: NDArray, snaps: NDArray, limited: NDArray
@@ -429,7 +443,10 @@ class CannulaReachVectorEnv(VectorEnv):
 
     def _observations(self):
         ca, sa = np.cos(self.meas_a), np.sin(self.meas_a)
-        joint = np.concatenate([ca, sa, self.meas_b], axis=1)
+        parts = [ca, sa, self.meas_b]
+        if self.config.observe_branch:
+            parts += [np.cos(self.meas_branch), np.sin(self.meas_branch)]
+        joint = np.concatenate(parts, axis=1)
         tip, goal = self.meas_tip, self.goal
         if self.goal_conditioned:
             return {"observation": np.concatenate([joint, tip], axis=1).astype(np.float32),

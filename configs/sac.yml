@@ -2,7 +2,7 @@
 # env_kwargs are the environment's keyword arguments (cannula_env.EnvConfig); the
 # tolerance_curriculum "steps" count each env instance's own steps.
 
-cannula_env/CannulaReachGoal-v0:
+cannula_env/CannulaReachGoal-v0: &reach_goal
   # Fast learner (benchmarks/learner.md): 16 native vector envs (one compiled solver step for
   # all), one SAC update per 4 env steps (train_freq 1 vector step, gradient_steps 4), HER.
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
@@ -96,3 +96,15 @@ cannula_env/CannulaReachPose-v0:
   tau: 0.05
   learning_starts: 1000
   policy_kwargs: {net_arch: [256, 256]}
+
+cannula_env/CannulaReachSnap-v0:
+  # The snapping benchmark (Table 1 pair, branch observed): the CannulaReachGoal-v0 settings
+  # with a penalty of 1 per snap (the reward's unit is the success bonus), so that the policy
+  # learns to reach without snapping; info["cost"] counts the snaps. Untuned.
+  <<: *reach_goal
+  env_kwargs:
+    dynamics: solver
+    reward_type: dense
+    reward_success_bonus: 1.0
+    snap_penalty: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 10000, schedule: exponential}

@@ -19,8 +19,10 @@ import json
 import sys
 from pathlib import Path
 
+import gymnasium as gym
 import yaml
 
+import cannula_env  # noqa: F401  (registers the ids)
 from cannula_env.config import EnvConfig
 from cannula_env.pretrained import POLICY_DIR, save_policy
 
@@ -33,7 +35,9 @@ def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
     """The policy card of a run (see :mod:`cannula_env.pretrained`)."""
     kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "tolerance_curriculum"}
     defaults = EnvConfig()
-    fixed = {k: kw.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
+    # the id's registered keyword arguments (e.g. the snapping benchmark's robot) under the run's
+    registered = dict(gym.spec(cfg["env_id"]).kwargs)
+    fixed = {k: {**registered, **kw}.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
     args = yaml.safe_load((run / "args.yml").read_text()) if (run / "args.yml").exists() else {}
     evaluation = {p.stem.removeprefix("eval_"): json.loads(p.read_text())
                   for p in sorted(run.glob("eval_*.json"))}
