@@ -143,7 +143,12 @@ def compare(backbone: Backbone, result: Any) -> Comparison:
     pos_ref = np.asarray(result.positions)
     tip_err = float(np.linalg.norm(backbone.tube_tips[0] - result.tip_position))
     tube_err = np.linalg.norm(backbone.tube_tips - result.tube_tips, axis=1)
-    ref_at = np.stack([np.interp(backbone.s, s_ref, pos_ref[:, k]) for k in range(3)], axis=1)
+    at = getattr(result, "positions_at", None)
+    if at is not None:  # the solver's own interpolant (linear between its nodes: h^2 kappa / 8)
+        ref_at = np.asarray(at(np.clip(backbone.s, s_ref[0], s_ref[-1])))
+    else:
+        ref_at = np.stack([np.interp(backbone.s, s_ref, pos_ref[:, k]) for k in range(3)],
+                          axis=1)
     max_pos = float(np.max(np.linalg.norm(backbone.positions - ref_at, axis=1)))
     theta_err = 0.0
     if backbone.twist.shape[0] > 1:  # at the solver's tip node

@@ -81,6 +81,7 @@ class _Tube(TubeIndex):
     twist_dof: NDArray[np.int64]  # (N+1,)
     flex: int
     records: slice  # slice of flex_bending holding the N records
+    edges: slice  # flexedge addresses of edges 1..N (edge 0 is clamped)
 
 
 class FlexRodModel(RodModel):
@@ -98,7 +99,7 @@ class FlexRodModel(RodModel):
     backend = "flex"
     _RUNTIME_MODEL_FIELDS = ("body_pos", "body_mass", "flex_bending", "eq_data", "eq_active0",
                              "jnt_stiffness", "qpos_spring", "dof_damping", "flexedge_length0")
-    _RUNTIME_ATTRS = ("_rest", "_frac", "_phi", "_coupled_edge", "_edge_corrected")
+    _RUNTIME_ATTRS = ("_rest", "_frac", "_phi", "_coupled_edge")
 
     def __init__(self, robot: Robot, grid: Grid, options: ModelOptions,
                  rotations: NDArray[np.float64], translations: NDArray[np.float64]) -> None:
@@ -201,7 +202,8 @@ class FlexRodModel(RodModel):
                 k_bend=tube.bending_stiffness / (2.0 * g.h),
                 k_twist=tube.torsional_stiffness / (2.0 * g.h),
                 vbody=vb, vqpos=vq, vdof=vd, twist_qpos=tq, twist_dof=td, flex=fid,
-                records=recs))
+                records=recs, edges=slice(int(m.flex_edgeadr[fid]) + 1,
+                                          int(m.flex_edgeadr[fid]) + 1 + g.segments)))
         rec = m.flex_bending[self._tubes[0].records].reshape(-1, _REC)
         if not np.allclose(rec[:, 4], self._tubes[0].k_bend, rtol=1e-6):
             raise RuntimeError("flex_bending k1 differs from EI/(l0+l1): MuJoCo's rod layout "
@@ -209,9 +211,8 @@ class FlexRodModel(RodModel):
         self._set_constraint_weights()
         # the ties hold vertex centres on each other: zero anchors
         self._index_shared(np.zeros((sum(t.tie_eq.size for t in self._tubes), 3)))
-        # nominal edge lengths, for the edge-length correction under load (_after_step)
+        # compiled edge lengths (h), restored by reset(); _correct_edges moves them
         self._edge_nominal = self._model.flexedge_length0.copy()
-        self._edge_corrected = False
 
     def _set_constraint_weights(self) -> None:
         """Give the tube-to-tube ties the stiffness they are specified with.
@@ -317,7 +318,6 @@ class FlexRodModel(RodModel):
 
     def reset(self) -> None:
         self._model.flexedge_length0[:] = self._edge_nominal
-        self._edge_corrected = False
         super().reset()
 
     # ---- stepping hooks -----------------------------------------------------------------
@@ -329,12 +329,21 @@ class FlexRodModel(RodModel):
     def _after_step(self) -> None:
         super()._after_step()
         gain = self.options.tie_gain
-        if gain > 0.0 and (self._loads_applied or self._edge_corrected):
-            # integral correction of the edge lengths: the soft inextensibility constraints
-            # yield a fixed amount per edge under axial force (README, "Loads")
-            m, d = self._model, self._data
-            m.flexedge_length0[:] += gain * (self._edge_nominal - d.flexedge_length)
-            self._edge_corrected = True
+        if gain > 0.0:
+            self._correct_edges(gain)
+
+    def _correct_edges(self, gain: float) -> None:
+        """Integral correction of the edge lengths towards the tangent polygon's (README,
+        "Tangent polygon"): edge e of length h (tau_e + tau_{e+1}) / 2 at the current turning
+        angles, the same for every tube (their vertices are tied). It also removes the fixed
+        yield of the soft inextensibility constraints under axial force (README, "Loads")."""
+        m, d, g = self._model, self._data, self.grid
+        x = np.asarray(d.xpos[self._tubes[0].vbody], dtype=float)
+        tau = _tangent_factors(x)
+        target = 0.5 * g.h * (tau[:-1] + tau[1:])
+        for tb in self._tubes:
+            sl = tb.edges
+            m.flexedge_length0[sl] += gain * (target[1:] - d.flexedge_length[sl])
 
     def _apply_gravity(self) -> None:
         d, g = self._data, self.grid
@@ -396,10 +405,17 @@ class FlexRodModel(RodModel):
         return float(max(np.max(gap[t * per:t * per + live]) for t in range(self.robot.n - 1)))
 
     def _point(self, s: float) -> NDArray[np.float64]:
-        """Linear along tube 1's polygon (second order at edge centres)."""
-        x = self._data.xpos[self._tubes[0].vbody]
-        k, w = self._tip_bracket(s)
-        return np.asarray((1.0 - w) * x[k] + w * x[k + 1], dtype=float)
+        """Point at arc length s on the arc of its vertex cell [m]: the quadratic Bezier on the
+        cell's two tangent points and its vertex (the circular arc to O(h phi^4))."""
+        g = self.grid
+        x = np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float)
+        j = int(np.clip(np.floor(s / g.h) + 1, 1, g.segments))
+        sig = float(np.clip(s / g.h - (j - 1), 0.0, 1.0))
+        t0, t1 = _unit(x[j] - x[j - 1]), _unit(x[j + 1] - x[j])
+        half = 0.5 * g.h * float(_tau(np.arccos(np.clip(t0 @ t1, -1.0, 1.0))))
+        p0, p1 = x[j] - half * t0, x[j] + half * t1
+        return np.asarray((1.0 - sig) ** 2 * p0 + 2.0 * sig * (1.0 - sig) * x[j] + sig ** 2 * p1,
+                          dtype=float)
 
     def tip_speed(self) -> float:
         """Speed of the innermost tip [m/s] (vertex velocities interpolated as its position)."""
@@ -425,8 +441,13 @@ class FlexRodModel(RodModel):
         return out
 
     def _edge_points(self) -> NDArray[np.float64]:
+        """(N+1, 3) the tangent points of the edges, s = e h [m] (README, "Tangent polygon"):
+        h tau_e / 2 beyond vertex e (edge 0: the exit)."""
         x = np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float)
-        return 0.5 * (x[:-1] + x[1:])  # edge centres, s = e h
+        tau = _tangent_factors(x)
+        t = np.diff(x, axis=0)
+        t /= np.linalg.norm(t, axis=1)[:, None]
+        return x[:-1] + 0.5 * self.grid.h * tau[:-1, None] * t
 
     def to_xml(self) -> str:
         """MJCF of the model, with the current rest shapes as vertex body positions.
@@ -439,3 +460,27 @@ class FlexRodModel(RodModel):
                 body = self._spec.body(f"tube{i + 1}_v{j:03d}")
                 body.pos = self._rest[i, j].tolist()
         return str(self._spec.to_xml())
+
+
+def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(v / np.linalg.norm(v), dtype=float)
+
+
+def _tau(phi: NDArray[np.float64] | float) -> NDArray[np.float64]:
+    """tan(phi / 2) / (phi / 2): the tangent polygon's half-edge over the arc's half-length."""
+    half = 0.5 * np.asarray(phi, dtype=float)
+    small = np.abs(half) < 1e-4
+    safe = np.where(small, 1.0, half)
+    return np.asarray(np.where(small, 1.0 + half ** 2 / 3.0, np.tan(safe) / safe), dtype=float)
+
+
+def _tangent_factors(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N+2,) tau of the turning angle at every vertex of the polygon x (N+2, 3); 1 at the two
+    end vertices (no bending there)."""
+    t = np.diff(x, axis=0)
+    t /= np.linalg.norm(t, axis=1)[:, None]
+    cross = np.linalg.norm(np.cross(t[:-1], t[1:]), axis=1)
+    phi = np.arctan2(cross, np.einsum("ij,ij->i", t[:-1], t[1:]))
+    out = np.ones(x.shape[0])
+    out[1:-1] = _tau(phi)
+    return out
