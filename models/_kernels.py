@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 
 from solver.jit import njit
 
-__all__ = ["cell_fields_constant_kernel", "rest_polygon_kernel", "tube_twist_kernel"]
+__all__ = ["cell_fields_constant_kernel", "rest_polygon_kernel", "tangent_factors_kernel",
+           "tube_twist_kernel"]
 
 
 @njit
@@ -192,3 +193,26 @@ def cell_fields_constant_kernel(h: float, nc: int, tips: NDArray[np.float64],
                 curv[k, j, 1] = filled * v[k, 1] / w[k]
                 twist[k, j] = 1.0
     return bend, twist, curv, frac
+
+
+@njit
+def tangent_factors_kernel(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N+2,) tau = tan(phi / 2) / (phi / 2) of the turning angle phi at every vertex of the
+    polygon ``x`` (N+2, 3) [m]; 1 at the two end vertices (see
+    :func:`models.flex._tangent_factors`, the numpy reference)."""
+    nv = x.shape[0]
+    out = np.ones(nv)
+    t = np.empty((nv - 1, 3))
+    for e in range(nv - 1):
+        d0, d1, d2 = x[e + 1, 0] - x[e, 0], x[e + 1, 1] - x[e, 1], x[e + 1, 2] - x[e, 2]
+        n = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        t[e, 0], t[e, 1], t[e, 2] = d0 / n, d1 / n, d2 / n
+    for j in range(1, nv - 1):
+        a, b = t[j - 1], t[j]
+        c0 = a[1] * b[2] - a[2] * b[1]
+        c1 = a[2] * b[0] - a[0] * b[2]
+        c2 = a[0] * b[1] - a[1] * b[0]
+        half = 0.5 * math.atan2(math.sqrt(c0 * c0 + c1 * c1 + c2 * c2),
+                                a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
+        out[j] = 1.0 + half * half / 3.0 if half < 1e-4 else math.tan(half) / half
+    return out

@@ -440,7 +440,13 @@ class PhysicalFlexRodModel(FlexRodModel):
 
     def _after_step(self) -> None:
         """No integral corrections in physical time (they are a quasi-static device; the tie
-        gap scales with dt^2 / m and is ~1e-10 m at the physical time steps)."""
+        gap scales with dt^2 / m and is ~1e-10 m at the physical time steps); the edges follow
+        the tangent polygon's lengths at the current turning angles (README, "Tangent
+        polygon"), so that the arc stays inextensible as the rod bends."""
+        m = self._model
+        target = self._edge_targets()
+        for tb in self._tubes:
+            m.flexedge_length0[tb.edges] = target
 
     def settle(self, options: SettleOptions | None = None) -> Any:
         raise NotImplementedError(
@@ -486,6 +492,7 @@ def start_from_static(model: PhysicalFlexRodModel, static: FlexRodModel) -> None
         raise ValueError("the static model's rods differ from this model's (plastic state "
                          f"{ds.plastic.shape} vs {dp.plastic.shape})")
     dp.plastic[:] = ds.plastic
+    mp.flexedge_length0[:] = ms.flexedge_length0  # the settled tangent polygon's edges
     dp.qvel[:] = 0.0
     rot = static.rotations
     for i, q in model._chain_qpos.items():

@@ -55,7 +55,7 @@ from numpy.typing import NDArray
 
 from solver import Robot
 
-from ._kernels import tube_twist_kernel
+from ._kernels import tangent_factors_kernel, tube_twist_kernel
 from .base import RodModel, TubeIndex
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
 from .options import ModelOptions, tube_density
@@ -337,13 +337,18 @@ class FlexRodModel(RodModel):
         "Tangent polygon"): edge e of length h (tau_e + tau_{e+1}) / 2 at the current turning
         angles, the same for every tube (their vertices are tied). It also removes the fixed
         yield of the soft inextensibility constraints under axial force (README, "Loads")."""
-        m, d, g = self._model, self._data, self.grid
-        x = np.asarray(d.xpos[self._tubes[0].vbody], dtype=float)
-        tau = _tangent_factors(x)
-        target = 0.5 * g.h * (tau[:-1] + tau[1:])
+        m, d = self._model, self._data
+        target = self._edge_targets()
         for tb in self._tubes:
             sl = tb.edges
-            m.flexedge_length0[sl] += gain * (target[1:] - d.flexedge_length[sl])
+            m.flexedge_length0[sl] += gain * (target - d.flexedge_length[sl])
+
+    def _edge_targets(self) -> NDArray[np.float64]:
+        """(N,) lengths [m] of edges 1..N of the tangent polygon at the current turning angles,
+        h (tau_e + tau_{e+1}) / 2 (README, "Tangent polygon")."""
+        # compiled (models._kernels): this runs after every step
+        tau = tangent_factors_kernel(np.ascontiguousarray(self._data.xpos[self._tubes[0].vbody]))
+        return np.asarray(0.5 * self.grid.h * (tau[1:-1] + tau[2:]), dtype=float)
 
     def _apply_gravity(self) -> None:
         d, g = self._data, self.grid

@@ -191,11 +191,16 @@ def test_single_tube_exact_arc_and_rotation(backend):
 def _rest_tip(backend, m, tube):
     """The unrotated rest tip of a single tube's discretised rod."""
     g = m.grid
-    if backend == "flex":  # vertices at (j - 1/2) h on models.grid.rest_polygon, tip mid-edge
-        rest = grid.rest_polygon(g, grid.rest_curvature(g, tube, 0.0))
-        return 0.5 * (rest[-1] + rest[-2])
-    # cable: joints at (k - 1/2) h turning by kappa h, the last body half a segment long
     kappa = float(tube.precurvature)
+    if backend == "flex":
+        # the tangent polygon of the exact arc (edge-tangent points on it), except that the
+        # clamped first edge keeps its length h: the arc starts h (tau - 1) / 2 behind the exit,
+        # tau = tan(kappa h / 2) / (kappa h / 2)
+        half = 0.5 * kappa * g.h
+        length = g.s_max
+        arc = np.array([0.0, -(1 - np.cos(kappa * length)) / kappa, np.sin(kappa * length) / kappa])
+        return arc - np.array([0.0, 0.0, 0.5 * g.h * (np.tan(half) / half - 1.0)])
+    # cable: joints at (k - 1/2) h turning by kappa h, the last body half a segment long
     t, x = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5 * g.h])
     for k in range(g.segments):
         ang = kappa * g.h * (k + 1)

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from models import frames, grid
-from models._kernels import rest_polygon_kernel, tube_twist_kernel
+from models._kernels import rest_polygon_kernel, tangent_factors_kernel, tube_twist_kernel
+from models.flex import _tangent_factors
 from solver import Tube
 
 
@@ -116,3 +117,21 @@ def test_cell_fields_fast_paths_match_general_quadrature():
         for name in ("bend", "twist", "curvature", "fraction"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=1e-12,
                                        err_msg=name)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tangent_factors_kernel_matches_numpy(seed):
+    """tau = tan(phi / 2) / (phi / 2) per vertex, on a random polygon (turning angles up to
+    ~0.6 rad, against the numpy formula and the closed form at one vertex) and on a straight one
+    (the series branch below 1e-4 rad)."""
+    rng = np.random.default_rng(seed)
+    h = 0.01
+    x = rest_polygon_kernel(h, rng.normal(scale=30.0, size=(15, 2)))
+    tau = tangent_factors_kernel(x)
+    np.testing.assert_allclose(tau, _tangent_factors(x), rtol=0, atol=1e-12)
+    a, b = x[2] - x[1], x[3] - x[2]
+    phi = np.arccos(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
+    assert abs(tau[2] - np.tan(phi / 2) / (phi / 2)) < 1e-12
+    assert tau[0] == 1.0 and tau[-1] == 1.0
+    straight = np.stack([np.zeros(12), np.zeros(12), h * np.arange(12.0)], axis=1)
+    np.testing.assert_allclose(tangent_factors_kernel(straight), 1.0, rtol=0, atol=1e-12)

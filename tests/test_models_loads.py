@@ -1,13 +1,16 @@
 """The loaded solver against the MuJoCo flex model (40 segments): tip forces up to a deflection
 of 10 % of the exposed length, bending tip moments, gravity x1 and x20.
 
-Tolerance 0.06 mm: the model is second order in the segment length and its own error under load
-is what remains. Measured at N = 40 (tip, mm): Table 1 at theta0 = 90 deg force 10 % 0.055
-(0.221 / 0.055 / 0.014 at N = 20 / 40 / 80: order 2.0, the solver is the limit), moment 0.051,
-gravity x20 0.044 (unloaded there 0.041); three tubes <= 0.006; Table 2 <= 0.016. Before the
-edge-length correction of the flex model (models/flex.py, integral correction of the soft
-inextensibility under axial force) the 10 % force cases were 0.20 mm (Table 1) and 0.35 mm
-(Table 2, full overlap), growing with N: the edges shortened by a fixed ~4 um each.
+Tolerance 0.05 mm on the tip and along the backbone: the model is second order in the segment
+length and its own error under load is what remains. Measured at N = 40 (tip = largest along
+the backbone, mm): Table 1 at theta0 = 90 deg force 10 % 0.038 (0.151 / 0.038 / 0.0096 at
+N = 20 / 40 / 80: order 2.0, the solver is the limit), moment 0.033, gravity x20 0.012
+(unloaded there 0.004); Table 1 at 120 deg <= 0.032; three tubes <= 0.006; Table 2 <= 0.012.
+Before the rods were tangent polygons (edges of h tau, models/README.md "Tangent polygon") the
+Table 1 cases were 0.055 / 0.051 / 0.044 (unloaded 0.041): edges of length h with the turning
+angle kappa h put the edge centres on a circle of radius (1 - (kappa h)^2 / 12) / kappa. Before
+the edge-length correction under axial force the 10 % force cases were 0.20 mm (Table 1) and
+0.35 mm (Table 2, full overlap), growing with N: the edges shortened by a fixed ~4 um each.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import models
 from solver import Loads, Robot, Tube, solve
 
 STRICT = models.SettleOptions(tip_speed_tol=1e-7, residual_tol=1e-10, max_steps=40000)
-TOL = 0.06e-3
+TOL = 0.05e-3
 
 
 def _model_error(actuation: str, load: str, n: int = 40, backend: str = "flex",
@@ -51,6 +54,7 @@ def test_three_tube_tip_force_matches_flex():
 def test_loaded_solver_matches_flex(actuation, load):
     cmp, ref, defl = _model_error(actuation, load)
     assert cmp.tip_error < TOL, (cmp.tip_error, defl)
+    assert cmp.max_position_error < TOL, (cmp.max_position_error, defl)
     # theta(L) within 0.2 deg: 0.16 deg measured for Table 2 partial under a bending moment (its
     # axial part along the straight wire section is what the flex model under-twists, below)
     assert cmp.theta_tip_error < math.radians(0.2)
