@@ -44,7 +44,8 @@ class Backbone:
     s : (m,) ndarray
         Arc length [m] from the exit (0) to the innermost tip (the grid's edge centres up to it).
     positions : (m, 3) ndarray
-        Backbone points [m] (midpoints of the rod edges; the last one is the innermost tip).
+        Backbone points [m] at ``s`` (the backend's points on its rod's arc; the last one is the
+        innermost tip).
     twist : (n, m) ndarray
         psi_i(s) [rad]: angle of tube i's material x axis from the parallel-transport frame that
         is the world frame at s = 0; NaN beyond a tube's tip.

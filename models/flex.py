@@ -22,6 +22,13 @@ Topology (per tube ``i``, 1-based names; N segments, see :mod:`models.grid`):
   vertex (see :meth:`FlexRodModel._set_constraint_weights`).
 * cells (:func:`models.grid.cell_fields`): a cell that a tube tip cuts gets series-averaged
   bending factors, exact in bending to O(h^2).
+* tangent polygon: vertex j turns by the cell's angle phi_j = h u and edge e is
+  h (tau_e + tau_{e+1}) / 2 long, tau = tan(phi / 2) / (phi / 2), so that the edges are the arc's
+  tangents at s = e h and MuJoCo's curvature measure 2 tan(phi / 2) over the edge length is the
+  arc's curvature. The lengths follow the current angles (an integral correction of
+  ``flexedge_length0`` after every step, :meth:`FlexRodModel._correct_edges`); the backbone is
+  read at the tangent points. With edges of length h the rod's arc was short by phi^2 / 12 per
+  cell, the largest part of the model's h^2 error (models/README.md, "Tangent polygon").
 * the tail: tube 1's rod beyond the innermost tip (and every tube's vertices there) is not part
   of the robot. It keeps tube 1's full stiffness with a straight rest shape and has 1e-3 of the
   vertex mass. A load-free tail can always take its zero-energy shape, whatever the live part

@@ -28,7 +28,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 import models  # noqa: E402
-from models import frames, grid  # noqa: E402
+from models import frames  # noqa: E402
 from solver import presets, solve  # noqa: E402
 from solver.tubes import ActuationError, Robot, Tube  # noqa: E402
 from solver.units import DEG  # noqa: E402
