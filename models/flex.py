@@ -417,27 +417,20 @@ class FlexRodModel(RodModel):
         return float(max(np.max(gap[t * per:t * per + live]) for t in range(self.robot.n - 1)))
 
     def _point(self, s: float) -> NDArray[np.float64]:
-        """Point at arc length s on the arc of its vertex cell [m]: the quadratic Bezier on the
-        cell's two tangent points and its vertex (the circular arc to O(h phi^4))."""
-        g = self.grid
-        x = np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float)
-        j = int(np.clip(np.floor(s / g.h) + 1, 1, g.segments))
-        sig = float(np.clip(s / g.h - (j - 1), 0.0, 1.0))
-        t0, t1 = _unit(x[j] - x[j - 1]), _unit(x[j + 1] - x[j])
-        half = 0.5 * g.h * float(_tau(np.arccos(np.clip(t0 @ t1, -1.0, 1.0))))
-        p0, p1 = x[j] - half * t0, x[j] + half * t1
-        return np.asarray((1.0 - sig) ** 2 * p0 + 2.0 * sig * (1.0 - sig) * x[j] + sig ** 2 * p1,
-                          dtype=float)
+        """Point at arc length s on the arc of its vertex cell [m] (:func:`_arc_point`)."""
+        return _arc_point(np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float),
+                          self.grid.h, s)
 
     def tip_speed(self) -> float:
-        """Speed of the innermost tip [m/s] (vertex velocities interpolated as its position)."""
-        k, w = self._tip_bracket(float(self._translations[0] + self.robot.lengths[0]))
-        vd = self._tubes[0].vdof  # (N, 3) slide dofs of vertices 2.. (0 and 1 are fixed)
-        v = np.zeros((2, 3))
-        for r, j in enumerate((k, k + 1)):
-            if j >= 2:
-                v[r] = self._data.qvel[vd[j - 2]]
-        return float(np.linalg.norm((1.0 - w) * v[0] + w * v[1]))
+        """Speed of the innermost tip [m/s]: the tip point on the rod moved by dt times the
+        vertex velocities (what the next discrete step does), over dt."""
+        d, dt = self._data, self._model.opt.timestep
+        x = np.asarray(d.xpos[self._tubes[0].vbody], dtype=float)
+        moved = x.copy()
+        moved[2:] += dt * np.asarray(d.qvel[self._tubes[0].vdof])  # vertices 0, 1 are fixed
+        s = float(self._translations[0] + self.robot.lengths[0])
+        h = self.grid.h
+        return float(np.linalg.norm(_arc_point(moved, h, s) - _arc_point(x, h, s)) / dt)
 
     def _twist_rows(self) -> NDArray[np.float64]:
         """(n, N+1) psi_i at every edge centre [rad] (solver convention, unwrapped)."""
@@ -476,6 +469,20 @@ class FlexRodModel(RodModel):
 
 def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(v / np.linalg.norm(v), dtype=float)
+
+
+def _arc_point(x: NDArray[np.float64], h: float, s: float) -> NDArray[np.float64]:
+    """Point at arc length s [m] of the rod with vertices x (N+2, 3) [m] and cell length h [m]:
+    the quadratic Bezier of the cell's two tangent points and its vertex (the circular arc to
+    O(h phi^4); models/README.md, "Tangent polygon")."""
+    nseg = x.shape[0] - 2
+    j = int(np.clip(np.floor(s / h) + 1, 1, nseg))
+    sig = float(np.clip(s / h - (j - 1), 0.0, 1.0))
+    t0, t1 = _unit(x[j] - x[j - 1]), _unit(x[j + 1] - x[j])
+    half = 0.5 * h * float(_tau(np.arccos(np.clip(t0 @ t1, -1.0, 1.0))))
+    p0, p1 = x[j] - half * t0, x[j] + half * t1
+    return np.asarray((1.0 - sig) ** 2 * p0 + 2.0 * sig * (1.0 - sig) * x[j] + sig ** 2 * p1,
+                      dtype=float)
 
 
 def _tau(phi: NDArray[np.float64] | float) -> NDArray[np.float64]:

@@ -314,10 +314,9 @@ def test_drifted_free_twist_beyond_a_tip_does_not_kick_when_the_tube_extends():
 
 
 def test_tip_speed_reads_the_vertex_velocities(table1):
-    """The flex tip speed comes from the slide-joint velocities, interpolated as the tip position;
-    under the discrete integrator the vertices move in the next mj_step by dt times the
-    velocities read now, so it equals the finite-difference speed over that step (measured to
-    1e-15 relative)."""
+    """The flex tip speed comes from the slide-joint velocities: the tip point of the rod moved by
+    dt times them; under the discrete integrator the vertices move in the next mj_step by dt
+    times the velocities read now, so it equals the finite-difference speed over that step."""
     m = models.build(table1.robot, segments_per_tube=10, rotations=[1.0, 0.0])
     m.step(3)
     speed = m.tip_speed()

@@ -265,7 +265,7 @@ def test_table1_accuracy_20(table1, backend_name, theta0_deg):
 @pytest.mark.parametrize(("backend_name", "theta0_deg"), _params(
     {"flex": (0.0, 60.0, 120.0, 170.0), "cable": (0.0, 60.0, 120.0, 170.0)}, slow=("flex",)))
 def test_table1_accuracy_40(table1, backend_name, theta0_deg):
-    """N = 40: tip <= 0.1 mm and theta(L) <= 0.1 deg (measured flex <= 0.047 mm, <= 0.016 deg;
+    """N = 40: tip <= 0.1 mm and theta(L) <= 0.1 deg (measured flex <= 0.025 mm, <= 0.016 deg;
     cable <= 0.05 mm, <= 0.03 deg)."""
     _available(backend_name)
     rot = [-theta0_deg * DEG, 0.0]
