@@ -44,7 +44,8 @@ class Backbone:
     s : (m,) ndarray
         Arc length [m] from the exit (0) to the innermost tip (the grid's edge centres up to it).
     positions : (m, 3) ndarray
-        Backbone points [m] (midpoints of the rod edges; the last one is the innermost tip).
+        Backbone points [m] at ``s`` (the backend's points on its rod's arc; the last one is the
+        innermost tip).
     twist : (n, m) ndarray
         psi_i(s) [rad]: angle of tube i's material x axis from the parallel-transport frame that
         is the world frame at s = 0; NaN beyond a tube's tip.
@@ -143,7 +144,12 @@ def compare(backbone: Backbone, result: Any) -> Comparison:
     pos_ref = np.asarray(result.positions)
     tip_err = float(np.linalg.norm(backbone.tube_tips[0] - result.tip_position))
     tube_err = np.linalg.norm(backbone.tube_tips - result.tube_tips, axis=1)
-    ref_at = np.stack([np.interp(backbone.s, s_ref, pos_ref[:, k]) for k in range(3)], axis=1)
+    at = getattr(result, "positions_at", None)
+    if at is not None:  # the solver's own interpolant (linear between its nodes: h^2 kappa / 8)
+        ref_at = np.asarray(at(np.clip(backbone.s, s_ref[0], s_ref[-1])))
+    else:
+        ref_at = np.stack([np.interp(backbone.s, s_ref, pos_ref[:, k]) for k in range(3)],
+                          axis=1)
     max_pos = float(np.max(np.linalg.norm(backbone.positions - ref_at, axis=1)))
     theta_err = 0.0
     if backbone.twist.shape[0] > 1:  # at the solver's tip node

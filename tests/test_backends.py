@@ -28,7 +28,7 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 
 import models  # noqa: E402
-from models import frames, grid  # noqa: E402
+from models import frames  # noqa: E402
 from solver import presets, solve  # noqa: E402
 from solver.tubes import ActuationError, Robot, Tube  # noqa: E402
 from solver.units import DEG  # noqa: E402
@@ -191,11 +191,16 @@ def test_single_tube_exact_arc_and_rotation(backend):
 def _rest_tip(backend, m, tube):
     """The unrotated rest tip of a single tube's discretised rod."""
     g = m.grid
-    if backend == "flex":  # vertices at (j - 1/2) h on models.grid.rest_polygon, tip mid-edge
-        rest = grid.rest_polygon(g, grid.rest_curvature(g, tube, 0.0))
-        return 0.5 * (rest[-1] + rest[-2])
-    # cable: joints at (k - 1/2) h turning by kappa h, the last body half a segment long
     kappa = float(tube.precurvature)
+    if backend == "flex":
+        # the tangent polygon of the exact arc (edge-tangent points on it), except that the
+        # clamped first edge keeps its length h: the arc starts h (tau - 1) / 2 behind the exit,
+        # tau = tan(kappa h / 2) / (kappa h / 2)
+        half = 0.5 * kappa * g.h
+        length = g.s_max
+        arc = np.array([0.0, -(1 - np.cos(kappa * length)) / kappa, np.sin(kappa * length) / kappa])
+        return arc - np.array([0.0, 0.0, 0.5 * g.h * (np.tan(half) / half - 1.0)])
+    # cable: joints at (k - 1/2) h turning by kappa h, the last body half a segment long
     t, x = np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.5 * g.h])
     for k in range(g.segments):
         ang = kappa * g.h * (k + 1)
@@ -260,7 +265,7 @@ def test_table1_accuracy_20(table1, backend_name, theta0_deg):
 @pytest.mark.parametrize(("backend_name", "theta0_deg"), _params(
     {"flex": (0.0, 60.0, 120.0, 170.0), "cable": (0.0, 60.0, 120.0, 170.0)}, slow=("flex",)))
 def test_table1_accuracy_40(table1, backend_name, theta0_deg):
-    """N = 40: tip <= 0.1 mm and theta(L) <= 0.1 deg (measured flex <= 0.047 mm, <= 0.016 deg;
+    """N = 40: tip <= 0.1 mm and theta(L) <= 0.1 deg (measured flex <= 0.025 mm, <= 0.016 deg;
     cable <= 0.05 mm, <= 0.03 deg)."""
     _available(backend_name)
     rot = [-theta0_deg * DEG, 0.0]
