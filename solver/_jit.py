@@ -7,6 +7,7 @@ as plain Python (identical results, about 100x slower).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -86,6 +87,16 @@ def njit_parallel(fn: Callable[..., Any]) -> Callable[..., Any]:
     if HAVE_NUMBA:
         return numba.njit(cache=True, parallel=True)(fn)
     return fn
+
+
+def parallel_chunksize(size: int) -> contextlib.AbstractContextManager[Any]:
+    """Context in which the loops of :func:`njit_parallel` kernels hand out ``size`` iterations at
+    a time to whichever thread is free (dynamic scheduling); numba's default gives each thread
+    one equal share up front, so on shared cores the thread that loses its core sets the wall
+    time. Without numba: no effect."""
+    if HAVE_NUMBA:
+        return numba.parallel_chunksize(size)  # type: ignore[attr-defined]
+    return contextlib.nullcontext()
 
 
 # Argument types for :func:`njit_sig` (C-contiguous float64 arrays of 1 to 4 dimensions); None

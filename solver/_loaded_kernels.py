@@ -481,17 +481,36 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
     unknown by more than ``max_jump`` (scaled: rad) in total is stopped with status SINGULAR: it
     left the branch it started on.
     """
+    ny = 15 + 2 * EI.size
+    return newton_core(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
+                       Mtip, tip_index, tol, maxiter, max_jump, False, False, np.zeros((1, ny)))
+
+
+@njit
+def newton_core(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                tip_index, tol, maxiter, max_jump, lazy, store, Y):
+    """:func:`newton`, optionally storing each shot's node states in Y (M+1, ny) and skipping
+    the sensitivities of a last step predicted to converge.
+
+    With ``store`` the last shot is the returned x's whenever the status is SUCCESS, so Y holds
+    its states (the state does not depend on the sensitivities: the same numbers as
+    :func:`stored`). With ``lazy``, when quadratic convergence predicts the full step to land
+    below ``tol`` (next residual ~ e_k^3 / e_(k-1)^2, with a factor 10 to spare), that step is
+    shot without sensitivities first: if it converges and passes the line-search test it is
+    the answer, else it is shot again with them and Newton goes on unchanged. The iterates, x,
+    status, residual and iterations are those of the plain Newton either way; only the returned
+    Jacobian is then the previous iterate's.
+    """
     n = EI.size
     nx = n + 2
     ny = 15 + 2 * n
     S0 = np.zeros((ny, nx))
     dn = np.zeros((1, nx, 3))
     jumps = np.zeros((1, nx))
-    Y = np.zeros((1, ny))
     wr, ws = weights_of(s, EI, GJ, present)
     x = x0.copy()
     r, J, _, _ = shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                       tip_index, nx, S0, dn, False, jumps, False, True, False, Y)
+                       tip_index, nx, S0, dn, False, jumps, False, True, store, Y)
     g = np.empty(nx)
     Jg = np.empty((nx, nx))
     norm = 0.0
@@ -501,6 +520,7 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
         if not np.isfinite(g[a]):
             ok = False
         norm = max(norm, abs(g[a]))
+    prev = np.inf
     it = 0
     status = K.STATUS_MAXITER
     trial = np.empty(nx)
@@ -528,23 +548,25 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
         accepted = False
         rt = r
         Jt = J
-        for _ls in range(30):
+        if lazy and prev < np.inf and norm * norm * norm < 0.1 * tol * prev * prev:
             for a in range(nx):
-                trial[a] = x[a] + t * step[a] / ws[a]
-            rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans,
-                                 nn, nm, Mtip, tip_index, nx, S0, dn, False, jumps, False, True,
-                                 False, Y)
-            nt = 0.0
-            okt = True
-            for a in range(nx):
-                v = wr[a] * rt[a]
-                if not np.isfinite(v):
-                    okt = False
-                nt = max(nt, abs(v))
-            if okt and nt <= (1.0 - 1e-4 * t) * norm:
-                accepted = True
-                break
-            t *= 0.5
+                trial[a] = x[a] + step[a] / ws[a]
+            rt, _, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset,
+                                trans, nn, nm, Mtip, tip_index, nx, S0, dn, False, jumps, False,
+                                False, store, Y)
+            nt = _weighted_norm(rt, wr)
+            accepted = nt < tol and nt <= (1.0 - 1e-4) * norm
+        if not accepted:
+            for _ls in range(30):
+                for a in range(nx):
+                    trial[a] = x[a] + t * step[a] / ws[a]
+                rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset,
+                                     trans, nn, nm, Mtip, tip_index, nx, S0, dn, False, jumps,
+                                     False, True, store, Y)
+                if _weighted_norm(rt, wr) <= (1.0 - 1e-4 * t) * norm:
+                    accepted = True
+                    break
+                t *= 0.5
         it += 1
         if not accepted:
             status = K.STATUS_SINGULAR
@@ -555,6 +577,7 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
             moved = max(moved, abs(x[a] - x0[a]) * ws[a])
         r = rt
         J = Jt
+        prev = norm
         norm = 0.0
         for a in range(nx):
             g[a] = wr[a] * r[a]
@@ -563,6 +586,18 @@ def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm
             status = K.STATUS_SINGULAR
             break
     return x, status, norm, it, J
+
+
+@njit
+def _weighted_norm(r, wr):
+    """max |wr r| [rad], inf if any entry is not finite (NaN fails every comparison)."""
+    nt = 0.0
+    for a in range(r.size):
+        v = wr[a] * r[a]
+        if not np.isfinite(v):
+            return np.inf
+        nt = max(nt, abs(v))
+    return nt
 
 
 @njit
@@ -615,13 +650,26 @@ def solve_from(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
                tol, maxiter):
     """Newton at full load from x0; if it fails or leaves the branch, load continuation from
     x0 taken as the solution at zero load (lam = 0)."""
-    x, st, res, its, _ = newton(x0, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
-                                nn, nm, Mtip, tip_index, tol, maxiter, 2.0)
+    ny = 15 + 2 * EI.size
+    x, st, res, its, _ = solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                           trans, nn, nm, Mtip, tip_index, tol, maxiter, False,
+                                           np.zeros((1, ny)))
+    return x, st, res, its
+
+
+@njit
+def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                      tip_index, tol, maxiter, store, Y):
+    """:func:`solve_from`; with ``store`` also the node states of the answer in Y (M+1, ny)
+    when the full-load Newton found it. Returns (x, status, residual, iterations, stored)."""
+    x, st, res, its, _ = newton_core(x0, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                     trans, nn, nm, Mtip, tip_index, tol, maxiter, 2.0, True,
+                                     store, Y)
     if st == K.STATUS_SUCCESS:
-        return x, st, res, its
+        return x, st, res, its, store
     x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                        nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
-    return x2, st2, res2, its + its2
+    return x2, st2, res2, its + its2, False
 
 
 @njit
@@ -715,7 +763,8 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         if k == 0:
             break
         h = s[k - 1] - s[k]
-        _rk4(y, S, ncol, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
+        # the columns of tubes not yet started are zero and stay zero: integrate the others
+        _rk4(y, S, 2 + started, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
              present[k - 1], comp[k - 1], EI, GJ, nn[k], nm[k - 1], nn[k - 1], 1.0, dn[0], False,
              kk, KK, yt, St, wx, wy)
     # A positive determinant only says that an even number of eigenvalues crossed zero: two
@@ -724,7 +773,8 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
     # eigenvalues are checked: a negative real one means a conjugate point was passed.
     for k in range(M):
         dip = k == 0 or (dets[k] <= dets[k - 1] and dets[k] <= dets[k + 1])
-        if dip and _negative_real_eigenvalue(Cs[k], sizes[k]):
+        if dip and not _right_half_plane(Cs[k], sizes[k]) and _negative_real_eigenvalue(
+                Cs[k], sizes[k]):
             return False, -dets[k]
     last = 0.0
     for q in range(1, 17):
@@ -736,9 +786,40 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         last = det_lu(C, ncol)
         if not last > 0.0:
             return False, last
-    if trans != 0.0 and _negative_real_eigenvalue(C, ncol):
+    if trans != 0.0 and not _right_half_plane(C, ncol) and _negative_real_eigenvalue(C, ncol):
         return False, -last
     return True, last
+
+
+@njit
+def _right_half_plane(C, m):
+    """Whether every eigenvalue of the leading m x m block of C provably has a positive real part.
+
+    The real part of an eigenvalue lies in the numerical range of the symmetric part
+    H = (C + C^T) / 2, so H - delta I positive definite (Cholesky) bounds them below by delta.
+    delta = 1e-8 ||C||_F is far above the backward error of the eigenvalue solver (~1e-15
+    ||C||), so :func:`_negative_real_eigenvalue` would say False too: it need not run.
+    """
+    f = 0.0
+    for a in range(m):
+        for c in range(m):
+            f += C[a, c] * C[a, c]
+    delta = 1e-8 * math.sqrt(f)
+    L = np.zeros((m, m))
+    for a in range(m):
+        for c in range(a + 1):
+            v = 0.5 * (C[a, c] + C[c, a])
+            if a == c:
+                v -= delta
+            for q in range(c):
+                v -= L[a, q] * L[c, q]
+            if a == c:
+                if not v > 0.0:
+                    return False
+                L[a, a] = math.sqrt(v)
+            else:
+                L[a, c] = v / L[c, c]
+    return True
 
 
 @njit
@@ -884,17 +965,6 @@ def energy(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, weights, fd,
 
 
 @njit
-def tip_state(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index):
-    """End state (ny,) of the solution x (no storage)."""
-    n = EI.size
-    ny = 15 + 2 * n
-    _, _, y, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                       tip_index, 1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False,
-                       np.zeros((1, 1)), False, False, False, np.zeros((1, ny)))
-    return y
-
-
-@njit
 def tip_index_of(s, tips):
     n = tips.size
     out = np.empty(n, dtype=np.int64)
@@ -915,17 +985,65 @@ def base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
     return x
 
 
+@njit
+def unloaded_start(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, tol, maxiter,
+                   phi_guess, use_guess):
+    """Base unknowns x0 (n + 2,) of the unloaded equilibrium a loaded batch row starts from.
+
+    From the guess: Newton from it. Else :func:`solver._kernels.solve_default`'s rule: Newton
+    from the torsion-free distal angles, kept if stable; its one stored pass gives both the
+    conjugate-point test and tau(0) (no tip pose: the loaded solve gives the tip). Rows whose
+    torsion-free start fails or is unstable run ``solve_default`` itself. The grid is the
+    unloaded one: without loads the all-straight sections are exact in one step.
+    Returns (x0, distal angles, status, residual).
+    """
+    n = offset.size
+    x0 = np.zeros(n + 2)
+    if use_guess:
+        phi, st, res, _ = K.newton(phi_guess.copy(), s, present, comp, ustar, EI, GJ, beta,
+                                   offset, trans, tol, maxiter)
+    else:
+        phi, st, res, _ = K.newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset,
+                                   trans, tol, maxiter)
+        if st == K.STATUS_SUCCESS:
+            _, tau, det, Sp, St = K.stored_pass(phi, s, present, comp, ustar, EI, GJ, beta,
+                                                offset, trans)
+            stab, _ = K.stability_from(Sp, St, det, beta, trans)
+            if stab:
+                for i in range(n):
+                    x0[2 + i] = tau[i, 0]
+                return x0, phi, st, res
+        phi, st, res, _, _, _, _, _ = K.solve_default(s, present, comp, ustar, EI, GJ, beta,
+                                                      alpha, offset, trans, tol, maxiter)
+    if st == K.STATUS_SUCCESS:
+        x0 = base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+    return x0, phi, st, res
+
+
+@njit
+def node_states(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                tip_index, Y):
+    """States of the solution x at the nodes into Y (M+1, ny): one pass, no sensitivities."""
+    ny = 15 + 2 * EI.size
+    shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+          1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False, np.zeros((1, 1)), False, False, True,
+          Y)
+
+
 @njit_parallel
 def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
                       trans, tol, maxiter, phi_guess, use_guess, check_stability, weights, fdc,
                       has_fd, F, Mtip):
     """Batched loaded solves for constant precurvature and a constant distributed force fdc (3,).
 
-    Each row: the unloaded equilibrium (from the guess or the default strategy), then Newton at
-    full load from it, with load continuation if needed. Returns tip positions, frames, the
-    unloaded distal angles of the branch, status, residual and stability.
+    Each row: the unloaded equilibrium (:func:`unloaded_start`: from the guess or the default
+    rule), then Newton at full load from it, with load continuation if needed
+    (:func:`solve_from_stored`, whose last shot leaves the node states for the stability test
+    and the tip). Returns tip positions, frames, the unloaded distal angles of the branch,
+    status, residual and stability.
     """
     B, n = alpha.shape
+    ny = 15 + 2 * n
     tips = np.zeros((B, 3))
     frames = np.zeros((B, 3, 3))
     phis = np.zeros((B, n))
@@ -945,36 +1063,28 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                         fd[k, j, c] = fdc[c]
         nn, nm = internal_force(s, present, weights, fd, has_fd, F)
         tip_index = tip_index_of(s, beta[b] + lengths)
-        if use_guess:
-            phi, st, res, _ = K.newton(phi_guess[b].copy(), s, present, comp, ustar, EI, GJ,
-                                       beta[b], offset, trans, tol, maxiter)
-        else:
-            phi, st, res, _, _, _, _, _ = K.solve_default(s, present, comp, ustar, EI, GJ,
-                                                          beta[b], alpha[b], offset, trans, tol,
-                                                          maxiter)
+        x0, phi, st, res = unloaded_start(s0, present0, comp0, ustar0, EI, GJ, beta[b], alpha[b],
+                                          offset, trans, tol, maxiter, phi_guess[b], use_guess)
         phis[b] = phi
-        x = np.zeros(n + 2)
+        Y = np.empty((M + 1, ny))
         if st == K.STATUS_SUCCESS:
-            x0 = base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta[b], offset, trans)
-            x, st, res, _ = solve_from(x0, s, present, comp, ustar, EI, GJ, beta[b], offset,
-                                       trans, nn, nm, Mtip, tip_index, tol, maxiter)
+            x, st, res, _, have = solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta[b],
+                                                    offset, trans, nn, nm, Mtip, tip_index, tol,
+                                                    maxiter, True, Y)
+            if st == K.STATUS_SUCCESS and not have:
+                node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm,
+                            Mtip, tip_index, Y)
         status[b] = st
         resid[b] = res
         if st == K.STATUS_SUCCESS:
             if check_stability:
-                Y, _, _ = stored(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
-                                 nm, Mtip, tip_index)
                 stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans, nn, nm,
                                     Mtip, tip_index)
                 stable[b] = stab
-                y = Y[M]
-            else:
-                y = tip_state(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm,
-                              Mtip, tip_index)
             for c in range(3):
-                tips[b, c] = y[IP + c]
+                tips[b, c] = Y[M, IP + c]
                 for q in range(3):
-                    frames[b, c, q] = y[3 * c + q]
+                    frames[b, c, q] = Y[M, 3 * c + q]
         else:
             for c in range(3):
                 tips[b, c] = np.nan

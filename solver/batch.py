@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
+from ._jit import parallel_chunksize
 from .problem import DEFAULT_MAX_STEP, _validate_numerics, auto_step, build_problem, model_code
 from .solve import solve
 from .tubes import ActuationError, Robot, warn_if_degrees
@@ -20,6 +21,9 @@ __all__ = ["BatchResult", "solve_batch", "validate_actuations"]
 
 #: Largest default step [m] of :func:`solve_batch` (``solve`` caps at 4 mm for dense output).
 BATCH_STEP_CAP = 1e-2
+#: Rows a thread of the loaded batch takes at a time (dynamic scheduling: a loaded row costs
+#: ~0.5 ms, so the hand-out costs nothing, and a thread slowed by a busy core takes fewer).
+LOADED_CHUNK = 16
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,12 +147,13 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         weights = np.array([t.linear_density * np.array(loads.gravity) for t in robot.tubes])
         fdc = np.zeros(3) if loads.distributed_force is None else np.array(
             loads.distributed_force, dtype=float)
-        tips, frames, phis, status, resid, stable = LK.solve_batch_const(
-            a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
-            robot.torsional_stiffness, code, float(max_step), int(min_steps),
-            0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
-            bool(check_stability), weights, fdc, loads.distributed_force is not None,
-            np.array(loads.tip_force), np.array(loads.tip_moment))
+        with parallel_chunksize(LOADED_CHUNK):
+            tips, frames, phis, status, resid, stable = LK.solve_batch_const(
+                a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
+                robot.torsional_stiffness, code, float(max_step), int(min_steps),
+                0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
+                bool(check_stability), weights, fdc, loads.distributed_force is not None,
+                np.array(loads.tip_force), np.array(loads.tip_moment))
     elif robot.all_constant and not loaded:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
         tips, frames, phis, status, resid, stable = K.solve_batch_const(
