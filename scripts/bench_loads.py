@@ -9,7 +9,14 @@ Measures, in one run and interleaved so that both see the same machine load:
        (``guess=``): unloaded and loaded, median / p90 wall time and their ratio;
   (ii) ``solver.solve_batch`` throughput [solves/s] for B random valid actuations with the loads
        and without, default strategy (no guess), and the loaded batch warm-started from the
-       previous batch's distal angles.
+       previous batch's distal angles; besides the wall-clock rate, the rate per CPU second of
+       the process (both threads) times the cores, what an idle machine would give: on shared
+       cores the wall rate falls with the other processes' load, the CPU rate much less.
+
+  (iii) the split of a loaded batch row's cost (``--profile``, default on): the row of
+       ``solver._loaded_kernels.solve_batch_const`` run serially in one compiled loop up to each
+       of its stages (grid and loads, unloaded Newton, unloaded stored pass and test, full-load
+       Newton, stability), best of ``--profile-reps`` runs, differenced.
 
 Writes loads.json and loads.md to ``--out`` (default: a fresh temporary folder) or, with
 ``--update``, to benchmarks/; prints the table.
@@ -28,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from solver import Loads, presets, solve, solve_batch, validate_actuation
+from solver._jit import HAVE_NUMBA
 from solver.tubes import ActuationError
 from workbench.machine import load, machine, other_busy_processes
 from workbench.scipy_reference import sample_translations
@@ -79,20 +87,99 @@ def bench_single(robot, loads, path):
     return np.array(tu), np.array(tl), fails
 
 
+def _timed(fn):
+    """(result, wall seconds, CPU seconds of the process: all its threads)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = fn()
+    return res, time.perf_counter() - t0, time.process_time() - c0
+
+
 def bench_batch(robot, loads, A, B):
     solve_batch(robot, A[:8], B[:8], loads=loads)  # warm-up (numba compile / cache load)
     solve_batch(robot, A[:8], B[:8])
     out = {}
-    t0 = time.perf_counter()
-    ru = solve_batch(robot, A, B)
-    out["unloaded"] = (time.perf_counter() - t0, float(ru.success.mean()))
-    t0 = time.perf_counter()
-    rl = solve_batch(robot, A, B, loads=loads)
-    out["loaded"] = (time.perf_counter() - t0, float(rl.success.mean()))
-    t0 = time.perf_counter()
-    rw = solve_batch(robot, A, B, loads=loads, guess=rl.distal_angles)
-    out["loaded, warm"] = (time.perf_counter() - t0, float(rw.success.mean()))
+    ru, t, c = _timed(lambda: solve_batch(robot, A, B))
+    out["unloaded"] = (t, c, float(ru.success.mean()))
+    rl, t, c = _timed(lambda: solve_batch(robot, A, B, loads=loads))
+    out["loaded"] = (t, c, float(rl.success.mean()))
+    rw, t, c = _timed(lambda: solve_batch(robot, A, B, loads=loads, guess=rl.distal_angles))
+    out["loaded, warm"] = (t, c, float(rw.success.mean()))
     return out
+
+
+PROFILE_STAGES = ("grid and internal force", "unloaded Newton (torsion-free start)",
+                  "unloaded stored pass: stability test, tau(0)",
+                  "full-load Newton (5 sensitivity columns, stores the states)",
+                  "loaded stability (Jacobi fields from the tips)")
+
+
+def _profile_kernel():
+    """The loaded batch row up to stage ``stage`` (0..4), serially over the rows."""
+    from numba import njit
+
+    from solver import _kernels as K
+    from solver import _loaded_kernels as LK
+
+    @njit
+    def rows(stage, alpha, beta, lengths, straight, ucon, EI, GJ, max_step, tol, maxiter,
+             weights, F, Mtip):
+        acc = 0.0
+        ny = 15 + 2 * alpha.shape[1]
+        for b in range(alpha.shape[0]):
+            s0, p0, c0, u0, offset = K.grid_and_offset_const(
+                alpha[b], beta[b], lengths, straight, ucon, 0, max_step, 2)
+            s, present, comp, ustar = LK.refine_grid(s0, p0, c0, u0, max_step)
+            M = s.size - 1
+            nn, nm = LK.internal_force(s, present, weights, np.zeros((M, 3, 3)), False, F)
+            tip_index = LK.tip_index_of(s, beta[b] + lengths)
+            if stage == 0:
+                acc += nn[0, 0] + tip_index[0]
+                continue
+            if stage == 1:
+                phi, _, _, _ = K.newton(offset.copy(), s0, p0, c0, u0, EI, GJ, beta[b], offset,
+                                        1.0, tol, maxiter)
+                acc += phi[0]
+                continue
+            x0, _, _, _ = LK.unloaded_start(s0, p0, c0, u0, EI, GJ, beta[b], alpha[b], offset,
+                                            1.0, tol, maxiter, alpha[b], False)
+            if stage == 2:
+                acc += x0[2]
+                continue
+            Y = np.empty((M + 1, ny))
+            x, _, _, _, _ = LK.solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta[b],
+                                                 offset, 1.0, nn, nm, Mtip, tip_index, tol,
+                                                 maxiter, True, Y)
+            if stage == 3:
+                acc += x[0]
+                continue
+            stab, _ = LK.stability(Y, s, present, comp, ustar, EI, GJ, beta[b], 1.0, nn, nm,
+                                   Mtip, tip_index)
+            acc += stab
+        return acc
+
+    return rows
+
+
+def bench_profile(robot, loads, A, B, reps):
+    """Per-row cost [s] of each stage of the loaded batch row (serial, one core)."""
+    from solver.batch import BATCH_STEP_CAP
+    from solver.loads import default_step
+
+    rows = _profile_kernel()
+    ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+    weights = np.array([t.linear_density * np.array(loads.gravity) for t in robot.tubes])
+    rest = (robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
+            robot.torsional_stiffness, default_step(robot, loads, cap=BATCH_STEP_CAP), 1e-10, 50,
+            weights, np.array(loads.tip_force), np.array(loads.tip_moment))
+    for st in range(len(PROFILE_STAGES)):
+        rows(st, A[:4], B[:4], *rest)  # compile
+    best = np.full(len(PROFILE_STAGES), np.inf)
+    for _ in range(reps):
+        for st in range(len(PROFILE_STAGES)):
+            t0 = time.perf_counter()
+            rows(st, A, B, *rest)
+            best[st] = min(best[st], time.perf_counter() - t0)
+    return np.diff(np.concatenate([[0.0], best])) / A.shape[0]
 
 
 def main(argv=None) -> int:
@@ -111,6 +198,12 @@ def main(argv=None) -> int:
     ap.add_argument("--shift-step", type=float, default=5e-4,
                     help="standard deviation of a translation step on the walk [m] "
                     "(default 5e-4)")
+    ap.add_argument("--profile", action=argparse.BooleanOptionalAction, default=True,
+                    help="split a loaded batch row's cost into its stages (default on)")
+    ap.add_argument("--profile-rows", type=int, default=1000,
+                    help="rows of the serial stage profile (default 1000)")
+    ap.add_argument("--profile-reps", type=int, default=3,
+                    help="runs of each profile stage, the fastest counts (default 3)")
     ap.add_argument("--seed", type=int, default=2010, help="random seed (default 2010)")
     ap.add_argument("--out", type=Path, default=None,
                     help="output folder for loads.json / loads.md (default: a new temporary "
@@ -128,6 +221,9 @@ def main(argv=None) -> int:
     A = rng.uniform(-np.pi, np.pi, (args.batch, robot.n))
     B = sample_translations(robot, rng, args.batch)
     batch = bench_batch(robot, loads, A, B)
+    # the split times compiled code: without numba there is nothing to split
+    split = (bench_profile(robot, loads, A[:args.profile_rows], B[:args.profile_rows],
+                           args.profile_reps) if args.profile and HAVE_NUMBA else None)
     load_after = load()
     res = {
         "machine": machine(), "load_before": load_before, "load_after": load_after,
@@ -139,9 +235,13 @@ def main(argv=None) -> int:
                    "loaded_p90_s": float(np.quantile(tl, 0.9)),
                    "ratio_median": float(np.median(tl) / np.median(tu)), "loaded_failures": fails,
                    "target_ratio": TARGET_RATIO},
-        "batch": {k: {"B": args.batch, "seconds": v[0], "per_s": args.batch / v[0],
-                      "success": v[1]} for k, v in batch.items()},
+        "batch": {k: {"B": args.batch, "seconds": v[0], "cpu_seconds": v[1],
+                      "per_s": args.batch / v[0],
+                      "per_cpu_s_times_cores": args.batch / v[1] * machine()["nproc"],
+                      "success": v[2]} for k, v in batch.items()},
         "target_batch_per_s": TARGET_BATCH,
+        "row_split_s": None if split is None else dict(zip(PROFILE_STAGES, split.tolist(),
+                                                            strict=True)),
     }
     s = res["single"]
     bt = res["batch"]
@@ -161,6 +261,9 @@ def main(argv=None) -> int:
         f"| `solve_batch`, B = {args.batch}, default strategy [solves/s] | "
         f"{bt['unloaded']['per_s']:.0f} | {bt['loaded']['per_s']:.0f} | "
         f"loaded >= {TARGET_BATCH:.0f} |",
+        f"| `solve_batch`, B = {args.batch}, per CPU second x {res['machine']['nproc']} cores "
+        f"[solves/s] | {bt['unloaded']['per_cpu_s_times_cores']:.0f} | "
+        f"{bt['loaded']['per_cpu_s_times_cores']:.0f} | (idle-machine rate) |",
         f"| `solve_batch` with loads, warm (guess = previous distal angles) [solves/s] | | "
         f"{bt['loaded, warm']['per_s']:.0f} | |",
         f"| batch success (unloaded / loaded / warm) | {bt['unloaded']['success']:.4f} | "
@@ -169,6 +272,20 @@ def main(argv=None) -> int:
         f"Other busy processes during the run: {', '.join(res['busy']) or 'none'}.",
         "",
     ])
+    if split is not None:
+        total = float(split.sum())
+        md += "\n".join([
+            "",
+            f"Cost of a loaded batch row by stage (`--profile`: {args.profile_rows} rows run "
+            f"serially in one compiled loop up to each stage, best of {args.profile_reps}, "
+            f"differenced): {1e6 * total:.0f} us per row on one core.",
+            "",
+            "| stage | us per row | share |",
+            "|---|---|---|",
+            *[f"| {name} | {1e6 * v:.1f} | {100 * v / total:.0f} % |"
+              for name, v in zip(PROFILE_STAGES, split, strict=True)],
+            "",
+        ])
     out = ROOT / "benchmarks" if args.update else (args.out or Path(tempfile.mkdtemp(
         prefix="bench_loads_")))
     out.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,7 @@ from solver import (
 )
 from solver.loads import solve_loaded_problem
 from solver.problem import build_problem
+from workbench.scipy_reference import sample_translations
 
 L0 = 0.1
 
@@ -273,6 +274,36 @@ def test_solve_batch_with_loads_matches_solve():
         assert br.stable[k] == r.stable
     again = solve_batch(p.robot, A, B, loads=L, guess=br.distal_angles)
     assert np.max(np.linalg.norm(again.tip_positions - br.tip_positions, axis=1)) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["table1", "table2", "three_tube"])
+def test_solve_batch_with_loads_matches_solve_row_by_row(name):
+    # The loaded batch solves each row's unloaded start on the unloaded grid with one stored
+    # pass for its stability test and tau(0), and takes the node states from the full-load
+    # Newton's last shot; solve runs the same Newton steps from the same start (equal up to
+    # rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1 rows in
+    # its multi-stable band (theta0 150-215 deg) have unstable torsion-free starts and take the
+    # full default strategy; the translations move the tubes' tips.
+    p = presets.get(name)
+    n = p.robot.n
+    th = np.radians(np.linspace(150.0, 215.0, 8))
+    rot = np.zeros((8, n))
+    rot[:, 0] = -th
+    tr = np.tile(p.beta(), (8, 1))
+    tr[4:] = sample_translations(p.robot, np.random.default_rng(3), 4)
+    L = Loads(tip_force=(0.05, 0.0, 0.02), gravity=(0.0, -9.81, 0.0))
+    br = solve_batch(p.robot, rot, tr, loads=L, max_step=4e-3)
+    tips = solve_batch(p.robot, rot, tr, loads=L, max_step=4e-3, check_stability=False)
+    for k in range(8):
+        r = solve(p.robot, rot[k], tr[k], loads=L, max_step=4e-3)
+        assert bool(br.success[k]) == r.success
+        if r.success:
+            assert np.linalg.norm(br.tip_positions[k] - r.tip_position) < 1e-11
+            np.testing.assert_allclose(br.tip_frames[k], r.tip_frame, atol=1e-10, rtol=0)
+            assert bool(br.stable[k]) == r.stable
+            assert np.linalg.norm(tips.tip_positions[k] - r.tip_position) < 1e-11
+        else:
+            assert np.all(np.isnan(br.tip_positions[k]))
 
 
 # ---- Jacobians ------------------------------------------------------------------------------
