@@ -276,22 +276,26 @@ def test_solve_batch_with_loads_matches_solve():
     assert np.max(np.linalg.norm(again.tip_positions - br.tip_positions, axis=1)) < 1e-7
 
 
-@pytest.mark.parametrize("name", ["table1", "table2", "three_tube"])
-def test_solve_batch_with_loads_matches_solve_row_by_row(name):
+@pytest.mark.parametrize("name, force", [("table1", 0.05), ("table2", 0.05), ("three_tube", 0.05),
+                                         ("table1", 0.5)])
+def test_solve_batch_with_loads_matches_solve_row_by_row(name, force):
     # The loaded batch solves each row's unloaded start on the unloaded grid with one stored
     # pass for its stability test and tau(0), and takes the node states from the full-load
     # Newton's last shot; solve runs the same Newton steps from the same start (equal up to
     # rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1 rows in
-    # its multi-stable band (theta0 150-215 deg) have unstable torsion-free starts and take the
-    # full default strategy; the translations move the tubes' tips.
+    # its multi-stable band (theta0 150-215 deg) have torsion-free starts that fail or are
+    # unstable and take the
+    # full default strategy; the translations move the tubes' tips. At 0.5 N on Table 1 the
+    # full-load Newton does not converge on the theta0 = 187 deg row, which the load
+    # continuation answers (its node states from one more shot).
     p = presets.get(name)
     n = p.robot.n
     th = np.radians(np.linspace(150.0, 215.0, 8))
     rot = np.zeros((8, n))
     rot[:, 0] = -th
     tr = np.tile(p.beta(), (8, 1))
-    tr[4:] = sample_translations(p.robot, np.random.default_rng(3), 4)
-    L = Loads(tip_force=(0.05, 0.0, 0.02), gravity=(0.0, -9.81, 0.0))
+    tr[5:] = sample_translations(p.robot, np.random.default_rng(3), 3)
+    L = Loads(tip_force=(force, 0.0, 0.02), gravity=(0.0, -9.81, 0.0))
     br = solve_batch(p.robot, rot, tr, loads=L, max_step=4e-3)
     tips = solve_batch(p.robot, rot, tr, loads=L, max_step=4e-3, check_stability=False)
     for k in range(8):
