@@ -284,10 +284,9 @@ def test_solve_batch_with_loads_matches_solve_row_by_row(name, force):
     # Newton's last shot; solve runs the same Newton steps from the same start (equal up to
     # rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1 rows in
     # its multi-stable band (theta0 150-215 deg) have torsion-free starts that fail or are
-    # unstable and take the
-    # full default strategy; the translations move the tubes' tips. At 0.5 N on Table 1 the
-    # full-load Newton does not converge on the theta0 = 187 deg row, which the load
-    # continuation answers (its node states from one more shot).
+    # unstable and take the full default strategy; the translations move the tubes' tips. At
+    # 0.5 N on Table 1 the full-load Newton does not converge on the theta0 = 187 deg row,
+    # which the load continuation answers (its node states from one more shot).
     p = presets.get(name)
     n = p.robot.n
     th = np.radians(np.linspace(150.0, 215.0, 8))
