@@ -31,6 +31,12 @@ from cannula_env.pretrained import POLICY_DIR, save_policy
 FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step")
 
 
+def _portable(command: str) -> str:
+    """A recorded command line without this machine's interpreter path."""
+    first, _, rest = command.strip().partition(" ")
+    return f"python {rest}" if Path(first).name.startswith("python") else command.strip()
+
+
 def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
     """The policy card of a run (see :mod:`cannula_env.pretrained`)."""
     kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "tolerance_curriculum"}
@@ -47,8 +53,8 @@ def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
         "algo": cfg["algo"], "backend": cfg.get("backend", "sb3"),
         "trained_steps": int(getattr(model, "num_timesteps", 0)),
         "seed": (args or {}).get("seed"), "run": run.name, "model": model_path.name,
-        "command": ((run / "command.txt").read_text().strip().splitlines()
-                    if (run / "command.txt").exists() else []),
+        "command": [_portable(c) for c in ((run / "command.txt").read_text().splitlines()
+                                           if (run / "command.txt").exists() else []) if c],
         "versions": (yaml.safe_load((run / "versions.yml").read_text())
                      if (run / "versions.yml").exists() else {}),
         "evaluation": {k: {f: v[f] for f in ("episodes", "seed", "success", "mean_error_mm",
