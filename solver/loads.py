@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
 from . import _loaded_kernels as LK
-from .problem import Problem, auto_step
+from .problem import Problem, auto_step, step_fractions
 from .solve import _MESSAGES, SolveResult
 from .tubes import Robot
 
@@ -525,10 +525,10 @@ def _precurvature_rate(robot: Robot, s: NDArray[np.float64], cst: NDArray[np.flo
         if not np.any(rows):
             continue
         lc = tube.curved_length
-        # the points build_problem samples (inside the step by 1e-9 of it where breaks are)
-        inward = (1e-9, 0.5, 1.0 - 1e-9) if tube.precurvature_breaks else (0.0, 0.5, 1.0)
         er = e[rows]
-        for st, (frac, side) in enumerate(zip(inward, (1.0, 0.0, -1.0), strict=True)):
+        # at the points build_problem samples
+        for st, (frac, side) in enumerate(zip(step_fractions(tube), (1.0, 0.0, -1.0),
+                                              strict=True)):
             t = np.clip(s[:-1][rows] + frac * h[rows] - cst[i], 0.0, lc)
             if side == 0.0:
                 d = ((tube.precurvature_at(t + er) - tube.precurvature_at(t - er))

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from .tubes import Robot, validate_actuation
+from .tubes import Robot, Tube, validate_actuation
 
 MODELS = {"torsion": K.MODEL_TORSION, "transmission": K.MODEL_TRANSMISSION,
           "bending": K.MODEL_BENDING, "planar": K.MODEL_BENDING}
@@ -100,6 +100,13 @@ def _validate_numerics(max_step: float, min_steps: int) -> None:
         raise ValueError(f"min_steps must be >= 1, got {min_steps!r}")
 
 
+def step_fractions(tube: Tube) -> tuple[float, float, float]:
+    """Where in each RK4 step (fractions of it) a tube's precurvature is sampled: start,
+    middle, end; with breaks the ends just inside the step (a break is a node, and each step
+    must see the precurvature of its own side of it: one-sided limits)."""
+    return (1e-9, 0.5, 1.0 - 1e-9) if tube.precurvature_breaks else (0.0, 0.5, 1.0)
+
+
 def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None,
                   model: str = "torsion", max_step: float | None = DEFAULT_MAX_STEP,
                   min_steps: int = 2) -> Problem:
@@ -124,17 +131,13 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
         offset = alpha + ucon[:, 2] * behind
     else:
         ustar = np.zeros((s.size - 1, 3, n, 3))
-        frac = np.array([0.0, 0.5, 1.0])
-        pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
         offset = alpha.copy()
-        # with breaks, the step ends are sampled just inside the step: a break is a node, and
-        # each step must see the precurvature of its own side of it (one-sided limits)
-        inward = np.array([1e-9, 0.5, 1.0 - 1e-9])
-        pts_in = s[:-1, None] + np.diff(s)[:, None] * inward[None, :]
         for i, tube in enumerate(robot.tubes):
             rows = curved[:, i] > 0.5
             if np.any(rows):
-                t = ((pts_in if tube.precurvature_breaks else pts)[rows] - cst[i]).ravel()
+                frac = np.array(step_fractions(tube))
+                pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
+                t = (pts[rows] - cst[i]).ravel()
                 u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
                 ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
             held = float(np.clip(min(0.0, float(tips[i])) - float(cst[i]), 0.0, None))
