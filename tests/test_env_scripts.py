@@ -9,6 +9,7 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import yaml  # noqa: E402
@@ -91,6 +92,38 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     assert (tmp_path / "lc.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="labels"):
         plot_training.main([str(run), "--labels", "a", "b"])
+
+    # killed after its final checkpoint and resumed there (no step left to train): the last
+    # report still carries the run's evaluations, and evaluations.npz keeps them
+    reports = []
+    args = train.build_parser().parse_args(["--resume", str(run), "-n", "300",
+                                            "--checkpoint-freq", "100", "--eval-freq", "100",
+                                            "--verbose", "0"])
+    training.train(args, on_checkpoint=lambda r, n, m: reports.append((n, m)))
+    assert [n for n, _ in reports] == [300]
+    assert reports[0][1]["eval_success"] == success[-1]
+    assert plot_training.read_evaluations(run)[0].tolist() == [100, 200]
+
+
+def test_resumed_evaluator_keeps_the_evaluations_up_to_its_step(tmp_path):
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    path = tmp_path / "evaluations.npz"
+    np.savez(path, timesteps=[100, 200, 300], results=[[-5.0, -7.0], [-1.0, -3.0], [-9.0, -9.0]],
+             ep_lengths=[[25, 25]] * 3, successes=[[0, 0], [1, 0], [1, 1]])
+    ev = EvalCallback(gym.make("CartPole-v1"), log_path=str(tmp_path))
+    training._restore_evaluations(ev, path, 200)  # 300 came after the checkpoint: dropped
+    assert ev.evaluations_timesteps == [100, 200]
+    assert ev.best_mean_reward == -2.0 and ev.last_mean_reward == -2.0
+    assert training.progress_metrics(_Model(), ev)["eval_success"] == 0.5
+    fresh = EvalCallback(gym.make("CartPole-v1"), log_path=str(tmp_path))
+    training._restore_evaluations(fresh, tmp_path / "missing.npz", 200)
+    assert fresh.evaluations_timesteps == [] and fresh.best_mean_reward == -np.inf
+
+
+class _Model:
+    num_timesteps = 200
+    ep_info_buffer: list = []
 
 
 def test_ppo_on_the_box_env(tmp_path):

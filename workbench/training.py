@@ -329,10 +329,11 @@ def algo_kwargs(cfg: dict) -> dict[str, Any]:
 
 
 def make_callbacks(run: Path, cfg: dict, args: argparse.Namespace, eval_env,
-                   on_checkpoint: CheckpointHook | None = None):
+                   on_checkpoint: CheckpointHook | None = None, resume_steps: int = 0):
     """Curriculum sync and episode statistics, checkpoints every ``--checkpoint-freq`` steps,
     periodic evaluation, and ``on_checkpoint`` after each checkpoint (and its evaluation, when
-    both fall on the same step)."""
+    both fall on the same step). A run resumed at ``resume_steps`` keeps its evaluations up
+    to that step (see :func:`_restore_evaluations`)."""
     from stable_baselines3.common.callbacks import (
         BaseCallback,
         CallbackList,
@@ -379,10 +380,13 @@ def make_callbacks(run: Path, cfg: dict, args: argparse.Namespace, eval_env,
                               save_path=str(run / "checkpoints"), name_prefix="model",
                               save_replay_buffer=cfg["algo"] != "ppo", save_vecnormalize=True))
     if eval_env is not None and args.eval_freq > 0:
-        cbs.append(EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
-                                eval_freq=max(1, args.eval_freq // n_envs),
-                                log_path=str(run), best_model_save_path=str(run / "best"),
-                                deterministic=True))
+        evaluator = EvalCallback(eval_env, n_eval_episodes=args.eval_episodes,
+                                 eval_freq=max(1, args.eval_freq // n_envs),
+                                 log_path=str(run), best_model_save_path=str(run / "best"),
+                                 deterministic=True)
+        if resume_steps:
+            _restore_evaluations(evaluator, run / "evaluations.npz", resume_steps)
+        cbs.append(evaluator)
     if on_checkpoint is not None and args.checkpoint_freq > 0:
         evaluator = cbs[-1] if isinstance(cbs[-1], EvalCallback) else None
 
@@ -397,6 +401,29 @@ def make_callbacks(run: Path, cfg: dict, args: argparse.Namespace, eval_env,
 
         cbs.append(Hook())
     return CallbackList(cbs)
+
+
+def _restore_evaluations(evaluator, path: Path, steps: int) -> None:
+    """Give a resumed run's ``EvalCallback`` the evaluations it made up to ``steps``.
+
+    A fresh callback would overwrite ``evaluations.npz`` with the new attempt's evaluations
+    only, call its first one a new best whatever the earlier ones were, and, when the run
+    resumes at its last step (killed after its final checkpoint), report no evaluation at
+    all. Evaluations after ``steps`` belong to the lost attempt and are dropped, as its
+    checkpoints are."""
+    if not path.exists():
+        return
+    with np.load(path) as data:
+        keep = np.asarray(data["timesteps"]) <= steps
+        evaluator.evaluations_timesteps = [int(t) for t in data["timesteps"][keep]]
+        evaluator.evaluations_results = [list(r) for r in data["results"][keep]]
+        evaluator.evaluations_length = [list(n) for n in data["ep_lengths"][keep]]
+        if "successes" in data:
+            evaluator.evaluations_successes = [list(x) for x in data["successes"][keep]]
+    if evaluator.evaluations_results:
+        means = [float(np.mean(r)) for r in evaluator.evaluations_results]
+        evaluator.best_mean_reward = max(means)
+        evaluator.last_mean_reward = means[-1]
 
 
 def progress_metrics(model, evaluator=None) -> dict[str, float]:
@@ -579,7 +606,7 @@ def train(args: argparse.Namespace, *, on_checkpoint: CheckpointHook | None = No
                                else ["csv", "tensorboard"]))
     if eval_env is not None and hasattr(venv, "obs_rms"):
         eval_env.obs_rms = venv.obs_rms  # EvalCallback syncs it during training too
-    callbacks = make_callbacks(run, cfg, args, eval_env, on_checkpoint)
+    callbacks = make_callbacks(run, cfg, args, eval_env, on_checkpoint, resume_steps)
     remaining = max(0, int(cfg["n_timesteps"]) - resume_steps)
     learn = dict(total_timesteps=remaining, callback=callbacks,
                  reset_num_timesteps=not args.resume, progress_bar=args.progress_bar)
