@@ -251,13 +251,15 @@ class CannulaReachBase(gym.Env):
         place the dynamics on it. Returns the domain-randomisation factors."""
         cfg, rng = self.config, self.np_random
         factors: dict[str, NDArray] = {}
+        nuisance = self._nuisance_rng() if cfg.domain_randomization or (
+            self._tip_load is not None and self._tip_load.random) else None
         if cfg.domain_randomization:
             self.robot, factors = randomize_robot(self.nominal_robot, cfg.domain_randomization,
-                                                  rng)
+                                                  nuisance)
         else:
             self.robot = self.nominal_robot
         if self._tip_load is not None and self._tip_load.random:
-            f, m = self._tip_load.sample(rng)
+            f, m = self._tip_load.sample(nuisance)
             self._loads = Loads(tip_force=f, tip_moment=m)
         given = "rotations" in options or "translations" in options
         for attempt in range(20):
@@ -284,6 +286,16 @@ class CannulaReachBase(gym.Env):
                     raise
         self._a, self._b = np.array(a, float), np.array(b, float)
         return factors
+
+    def _nuisance_rng(self) -> np.random.Generator:
+        """The generator of the episode's robot and tip-load draws: a child of the env's seed
+        sequence, so that these draws leave ``np_random``'s stream alone and one seed gives
+        the same start and goal with or without domain randomisation and loads (evaluations
+        of one policy under several conditions are then paired)."""
+        seq = getattr(self.np_random.bit_generator, "seed_seq", None)
+        if isinstance(seq, np.random.SeedSequence):
+            return np.random.default_rng(seq.spawn(1)[0])
+        return np.random.default_rng(self.np_random.integers(2**63))  # a generator set by hand
 
     def _reset_task(self, options: Mapping[str, Any]) -> dict[str, Any]:
         """Draw the episode's goal (after :meth:`_reset_robot`); returns extra reset info."""

@@ -377,6 +377,29 @@ def test_actuation_noise_is_applied():
     np.testing.assert_array_equal(info["translations"], p.beta())
 
 
+def test_robot_and_load_draws_leave_the_start_and_goal_of_a_seed_alone():
+    # paired evaluations: one seed, the same episode under every condition
+    # (a randomised robot's goal is its own tip at the same goal actuation: reachable)
+    plain = make(GOAL)
+    loaded = make(GOAL, tip_load={"random_force": 0.02})
+    varied = make(GOAL, domain_randomization={"youngs_modulus": 0.1, "precurvature": 0.1},
+                  tip_load={"random_force": 0.02})
+    for seed in (0, 7):
+        _, a = plain.reset(seed=seed)
+        _, b = varied.reset(seed=seed)
+        np.testing.assert_array_equal(a["goal"], loaded.reset(seed=seed)[1]["goal"])
+        for key in ("goal_rotations", "goal_translations", "rotations"):
+            np.testing.assert_array_equal(a[key], b[key])
+        np.testing.assert_array_equal(a["translations"], b["translations"])
+        assert np.linalg.norm(b["tip_force"]) > 0 and np.any(
+            b["domain_randomization"]["precurvature"] != 1.0)
+    # the draws themselves follow the seed
+    _, c = varied.reset(seed=7)
+    np.testing.assert_array_equal(c["tip_force"], b["tip_force"])
+    _, d = varied.reset()  # the next episode of the same stream: new draws
+    assert not np.array_equal(d["tip_force"], c["tip_force"])
+
+
 def test_domain_randomisation_changes_the_simulated_robot():
     w = {"youngs_modulus": 0.2, "shear_modulus": 0.2, "precurvature": 0.2}
     env = make(domain_randomization=w, initial_state="fixed")

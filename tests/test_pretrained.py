@@ -43,3 +43,34 @@ def test_shipped_policy_reaches_its_stated_success(env_id):
         hits.append(info["tip_error"] <= 1e-3)
     env.close()
     assert np.mean(hits) >= stated - 0.2, (np.mean(hits), stated)
+
+
+def test_robustness_script_runs_paired_conditions_and_writes_the_table(tmp_path):
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    import evaluate_robustness as rob
+
+    env_id = pretrained.available()[0]
+    conds = tmp_path / "conds.yml"
+    conds.write_text("conditions:\n  nominal: {}\n  noisy tip:\n"
+                     "    observation_noise_tip: 5.0e-4\n")
+    readme = tmp_path / "README.md"
+    readme.write_text("x\n<!-- sweep:robustness -->\nold\n<!-- /sweep:robustness -->\n")
+    text = rob.main(["--pretrained", env_id, "--conditions", str(conds), "--episodes", "2",
+                     "--max-episode-steps", "3", "--out", str(tmp_path / "out"),
+                     "--readme", str(readme)])
+    rows = json.loads((tmp_path / "out" / "robustness.json").read_text())
+    assert [r["condition"] for r in rows] == ["nominal", "noisy tip"]
+    assert rows[1]["env_kwargs"] == {"observation_noise_tip": 5e-4}
+    nominal, noisy = (json.loads((tmp_path / "out" / d / rob.slug(env_id) / "eval_solver.json")
+                              .read_text()) for d in ("nominal", "noisy_tip"))
+    assert nominal["episodes"] == noisy["episodes"] == 2
+    # the same seeded episodes under both conditions; the noisy observations change the
+    # actions, hence the final errors
+    assert nominal["errors_mm"] != noisy["errors_mm"]
+    assert "| nominal, solver | 1 x 2 |" in text and "old" not in readme.read_text()
+    with pytest.raises(SystemExit, match="unknown condition"):
+        rob.main(["--pretrained", env_id, "--conditions", str(conds), "--only", "nope"])
