@@ -8,6 +8,9 @@ Importing the package registers (``gym.make("cannula_env/<id>")``):
   (:class:`CannulaPathFollowEnv`; options :class:`PathConfig`).
 * ``cannula_env/CannulaReachPose-v0``: reach a tip position and direction, Dict observation for
   HER (:class:`CannulaReachPoseEnv`; options :class:`PoseConfig`).
+* ``cannula_env/CannulaReachConstrained-v0``: reach a goal with no part of the robot touching
+  obstacles (spheres, capsules) or leaving a channel, Dict observation for HER
+  (:class:`CannulaReachConstrainedEnv`; options :class:`ConstrainedConfig`).
 * ``cannula_env/CannulaReachSnap-v0``: the snapping benchmark, ``CannulaReachGoal-v0`` on the
   Table 1 pair (coupled past its bifurcation) with the equilibrium branch observed and snaps
   as ``info["cost"]``.
@@ -26,7 +29,15 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .actuation import ActuationLimits, LimitReport
-from .config import Curriculum, EnvConfig, PathConfig, PoseConfig, split_config
+from .config import (
+    ConstrainedConfig,
+    Curriculum,
+    EnvConfig,
+    PathConfig,
+    PoseConfig,
+    split_config,
+)
+from .constrained import CannulaReachConstrainedEnv
 from .dynamics import (
     Dynamics,
     DynamicsError,
@@ -41,7 +52,8 @@ from .snaps import SnapOptions
 from .tasks import CannulaPathFollowEnv, CannulaReachPoseEnv
 
 __all__ = ["CannulaReachEnv", "CannulaReachGoalEnv", "CannulaPathFollowEnv",
-           "CannulaReachPoseEnv", "EnvConfig", "PathConfig", "PoseConfig", "Curriculum",
+           "CannulaReachPoseEnv", "CannulaReachConstrainedEnv", "EnvConfig", "PathConfig",
+           "PoseConfig", "ConstrainedConfig", "Curriculum",
            "ActuationLimits", "LimitReport", "Dynamics", "DynamicsError", "SolverDynamics",
            "MujocoDynamics", "StepResult", "MujocoOptions", "SnapOptions", "dynamics_options",
            "ENV_IDS", "TASK_ENV_IDS", "SNAP_ENV_ID", "SNAP_KWARGS", "ALL_ENV_IDS",
@@ -53,7 +65,8 @@ MAX_EPISODE_STEPS = 100
 ENV_IDS = ("cannula_env/CannulaReach-v0", "cannula_env/CannulaReachGoal-v0")
 #: The task ids built on the reach machinery (options beyond EnvConfig's; ``gym.make_vec``
 #: gives Gymnasium's SyncVectorEnv).
-TASK_ENV_IDS = ("cannula_env/CannulaPathFollow-v0", "cannula_env/CannulaReachPose-v0")
+TASK_ENV_IDS = ("cannula_env/CannulaPathFollow-v0", "cannula_env/CannulaReachPose-v0",
+                "cannula_env/CannulaReachConstrained-v0")
 #: The snapping benchmark: ``CannulaReachGoal-v0`` on the Table 1 pair, which is coupled past
 #: its bifurcation (snaps where a branch ends), with the branch in the observation and snaps
 #: as ``info["cost"]`` (:data:`SNAP_KWARGS`; native vector env).
@@ -61,7 +74,8 @@ SNAP_ENV_ID = "cannula_env/CannulaReachSnap-v0"
 SNAP_KWARGS = {"robot": "table1", "observe_branch": True}
 ALL_ENV_IDS = ENV_IDS + TASK_ENV_IDS + (SNAP_ENV_ID,)
 
-_TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig}
+_TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig,
+                 TASK_ENV_IDS[2]: ConstrainedConfig}
 
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
@@ -97,6 +111,10 @@ def _register() -> None:
         gym.register(id=TASK_ENV_IDS[0], entry_point="cannula_env.tasks:CannulaPathFollowEnv")
     if TASK_ENV_IDS[1] not in gym.registry:
         gym.register(id=TASK_ENV_IDS[1], entry_point="cannula_env.tasks:CannulaReachPoseEnv",
+                     max_episode_steps=MAX_EPISODE_STEPS)
+    if TASK_ENV_IDS[2] not in gym.registry:
+        gym.register(id=TASK_ENV_IDS[2],
+                     entry_point="cannula_env.constrained:CannulaReachConstrainedEnv",
                      max_episode_steps=MAX_EPISODE_STEPS)
 
 

@@ -15,7 +15,8 @@ from typing import Any
 
 from solver.validation import check_number as _finite
 
-__all__ = ["EnvConfig", "Curriculum", "TipLoad", "PathConfig", "PoseConfig", "PATHS",
+__all__ = ["EnvConfig", "Curriculum", "TipLoad", "PathConfig", "PoseConfig", "ConstrainedConfig",
+           "PATHS", "COLLISION_MODES", "OBSTACLE_KINDS",
            "PLACEMENTS", "DR_KEYS", "DYNAMICS", "REWARD_TYPES",
            "INITIAL_STATES", "GOAL_SAMPLING", "STABILITY_TESTS"]
 
@@ -530,3 +531,128 @@ def split_config(kwargs: dict[str, Any], task: type, env_id: str,
     env_kw = {k: v for k, v in kwargs.items() if k not in names}
     task_kw = {k: v for k, v in kwargs.items() if k in names}
     return EnvConfig(**env_kw), task(**task_kw)
+
+
+#: How ``CannulaReachConstrained-v0`` treats a collision.
+COLLISION_MODES = ("penalty", "terminate")
+#: Obstacle kinds of ``CannulaReachConstrained-v0``: capsules the backbone must stay out of
+#: (``"spheres"``, ``"capsules"``) or a channel it must stay inside.
+OBSTACLE_KINDS = ("spheres", "capsules", "channel")
+
+
+def _range(name: str, v: Any, lo: float, hi: float, unit: str) -> tuple[float, float]:
+    """A [low, high] pair within [lo, hi] with low <= high, as a tuple."""
+    if not _is_pair(v):
+        raise ValueError(f"{name} must be a [low, high] pair{unit}, got {v!r}")
+    a = _finite(f"{name}[0]", v[0], lo, hi, unit=unit)
+    b = _finite(f"{name}[1]", v[1], lo, hi, unit=unit)
+    if a > b:
+        raise ValueError(f"{name} must have low <= high{unit}, got {v!r}")
+    return a, b
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConstrainedConfig:
+    """Task options of ``CannulaReachConstrained-v0`` (the robot's are :class:`EnvConfig`'s).
+
+    Clearances count the tubes' outer radii: the clearance of a tube from an obstacle is the
+    distance from its backbone polyline to the obstacle's surface minus the tube's outer radius.
+
+    Parameters
+    ----------
+    obstacles : {"spheres", "capsules", "channel"}
+        ``"spheres"`` (default) or ``"capsules"`` beside the straight path from the start tip to
+        the goal; or a ``"channel"`` (a tube of ``channel_radius`` around the goal's backbone)
+        that the whole backbone must stay inside.
+    count : [low, high] of int
+        Obstacles per episode, uniform in [low, high], within [1, 8]; default [1, 3]
+        (spheres and capsules).
+    radius : [low, high] of float
+        Sphere and capsule radii [m], within [1e-4, 0.05]; default [0.002, 0.006].
+    capsule_length : [low, high] of float
+        Capsule core lengths [m], within [0, 0.1]; default [0.01, 0.03].
+    path_clearance : [low, high] of float
+        Clearance of the straight tip path (start tip to goal, with the innermost tube's
+        radius) from each obstacle's surface [m], within [-0.02, 0.05]; default [0, 0.004]
+        (negative: the obstacle blocks the straight path).
+    path_fraction : [low, high] of float
+        Where along the straight tip path each obstacle stands (0 the start tip, 1 the goal),
+        within [0, 1]; default [0.2, 0.8].
+    margin : float
+        Least clearance [m] of every obstacle (or the channel's wall) from the start backbone
+        and from the goal's backbone (the solver's equilibrium at the goal actuation), in
+        [0, 0.02]; default 0.001. So the goal is reachable without collision, and the episode
+        starts without one.
+    channel_radius : float
+        Channel radius [m], in (0, 0.05]; default 0.005. It must exceed the outermost tube's
+        radius plus ``margin``.
+    channel_points : int
+        Points of the channel's centreline (equally spaced in arc length along the goal's
+        backbone), in [2, 64]; default 16.
+    channel_rotation_offset, channel_translation_offset : float
+        With a channel, the goal actuation is the start's plus offsets uniform in +-these per
+        tube [rad], [m] (stopped at the actuation limits), redrawn until the start backbone
+        fits in the channel with ``margin``; in [0, pi] and [0, 0.05]; defaults 0.6 rad, 10 mm
+        (goals a median 4.4 mm from the start tip, ~8 draws per reset on ``three_tube``).
+    collision : {"penalty", "terminate"}
+        A collision (clearance < 0 at the end of a step) costs ``collision_penalty`` for that
+        step (``"penalty"``, default) or also ends the episode (``"terminate"``).
+    collision_penalty : float
+        Reward per step in collision, >= 0 (reward_collision = -collision_penalty); default 1.
+        With ``"terminate"`` and the sparse reward it should exceed the steps left (e.g. 100),
+        or ending the episode early pays.
+    placement_tries : int
+        Goal and obstacle draws before reset gives up (RuntimeError), in [1, 10000]; default
+        200.
+    """
+
+    obstacles: str = "spheres"
+    count: Any = (1, 3)
+    radius: Any = (0.002, 0.006)
+    capsule_length: Any = (0.01, 0.03)
+    path_clearance: Any = (0.0, 0.004)
+    path_fraction: Any = (0.2, 0.8)
+    margin: float = 0.001
+    channel_radius: float = 0.005
+    channel_points: int = 16
+    channel_rotation_offset: float = 0.6
+    channel_translation_offset: float = 0.01
+    collision: str = "penalty"
+    collision_penalty: float = 1.0
+    placement_tries: int = 200
+
+    def __post_init__(self) -> None:
+        from solver.validation import check_integer
+
+        if self.obstacles not in OBSTACLE_KINDS:
+            raise ValueError(f"obstacles must be one of {OBSTACLE_KINDS}, got "
+                             f"{self.obstacles!r}")
+        if self.collision not in COLLISION_MODES:
+            raise ValueError(f"collision must be one of {COLLISION_MODES}, got "
+                             f"{self.collision!r}")
+        if not _is_pair(self.count):
+            raise ValueError(f"count must be a [low, high] pair of integers, got {self.count!r}")
+        lo = check_integer("count[0]", self.count[0], 1, 8)
+        hi = check_integer("count[1]", self.count[1], 1, 8)
+        if lo > hi:
+            raise ValueError(f"count must have low <= high, got {self.count!r}")
+        object.__setattr__(self, "count", (lo, hi))
+        for name, a, b, unit in (("radius", 1e-4, 0.05, " [m]"),
+                                 ("capsule_length", 0.0, 0.1, " [m]"),
+                                 ("path_clearance", -0.02, 0.05, " [m]"),
+                                 ("path_fraction", 0.0, 1.0, "")):
+            object.__setattr__(self, name, _range(name, getattr(self, name), a, b, unit))
+        _finite("margin", self.margin, 0.0, 0.02, unit=" [m]")
+        _finite("channel_radius", self.channel_radius, 0.0, 0.05, lo_open=True, unit=" [m]")
+        check_integer("channel_points", self.channel_points, 2, 64)
+        _finite("channel_rotation_offset", self.channel_rotation_offset, 0.0, math.pi,
+                unit=" [rad]")
+        _finite("channel_translation_offset", self.channel_translation_offset, 0.0, 0.05,
+                unit=" [m]")
+        _finite("collision_penalty", self.collision_penalty, 0.0)
+        check_integer("placement_tries", self.placement_tries, 1, 10000)
+
+    @property
+    def rows(self) -> int:
+        """Obstacle rows of the observation: the most obstacles, or the channel's segments."""
+        return self.channel_points - 1 if self.obstacles == "channel" else self.count[1]

@@ -601,16 +601,17 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         return reward
 
 
-def _info_terms(info: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
-    """Sum of the goal-independent reward terms in info (dict, or array/sequence of dicts)."""
+def _info_terms(info: Any, shape: tuple[int, ...],
+                keys: Sequence[str] = _GOAL_INDEPENDENT_TERMS) -> NDArray[np.float64]:
+    """Sum of the info entries ``keys`` (default the goal-independent reward terms; missing
+    ones count 0) of info (dict, or array/sequence of dicts), broadcast to ``shape``."""
     if info is None:
         return np.zeros(shape)
     if isinstance(info, Mapping):
-        return np.full(shape, float(sum(float(info.get(k, 0.0))
-                                        for k in _GOAL_INDEPENDENT_TERMS)))
+        return np.full(shape, float(sum(float(info.get(k, 0.0)) for k in keys)))
     if isinstance(info, np.ndarray | Sequence):
         flat = np.asarray(info, dtype=object).reshape(-1)
-        vals = np.array([sum(float(i.get(k, 0.0)) for k in _GOAL_INDEPENDENT_TERMS)
+        vals = np.array([sum(float(i.get(k, 0.0)) for k in keys)
                          if isinstance(i, Mapping) else 0.0 for i in flat])
         return vals.reshape(shape) if vals.size == int(np.prod(shape)) else \
             np.broadcast_to(vals, shape).copy()

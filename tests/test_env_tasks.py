@@ -15,7 +15,7 @@ import cannula_env
 from cannula_env.tasks import angle_between
 from solver import jacobian, solve
 
-PATH, POSE = cannula_env.TASK_ENV_IDS
+PATH, POSE = cannula_env.TASK_ENV_IDS[:2]
 
 
 def make(env_id: str, **kw):
