@@ -398,7 +398,8 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
 
     def _get_obs(self) -> dict[str, NDArray[np.float32]]:
         c = np.clip(self._clearances.min(), -self._ob_bound, self._ob_bound)
-        rows = np.clip(self.obstacles.features(self._rows), -self._ob_bound, self._ob_bound)
+        rows = self.obstacles.features(self._rows)
+        rows[:, :6] = np.clip(rows[:, :6], -self._ob_bound, self._ob_bound)
         ag, dg = self._reward_points()
         return {
             "observation": np.concatenate([self._joint_obs(), self._meas_tip, [c],

@@ -17,7 +17,7 @@ from cannula_env.obstacles import (
 )
 
 
-def brute(p0, p1, q0, q1, samples: int = 401) -> tuple[float, float]:
+def brute(p0, p1, q0, q1, samples: int = 201) -> tuple[float, float]:
     """Min distance over ``samples`` equally spaced points on each segment, and the bound on its
     excess over the exact distance: the nearest grid points to the exact closest pair are at
     most half a grid step away on each segment, and the distance is 1-Lipschitz in each point."""

@@ -1,0 +1,330 @@
+"""CannulaReachConstrained-v0: checkers on both dynamics, seeded scenes and their guarantees, the
+reported clearance (closed form on a straight robot), collisions on and off the backbone, the
+terminate option, and rewards (compute_reward batched, HER relabelling)."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import gymnasium as gym
+import gymnasium.utils.env_checker
+import numpy as np
+import pytest
+
+import cannula_env
+from cannula_env.constrained import backbones
+from cannula_env.obstacles import Obstacles, clearances, point_segment_distance
+from solver import jacobian, solve
+
+ENV = "cannula_env/CannulaReachConstrained-v0"
+KINDS = ("spheres", "capsules", "channel")
+
+
+def make(**kw):
+    kw.setdefault("dynamics", "solver")
+    return gym.make(ENV, **kw)
+
+
+def check(env) -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def toward_goal(env) -> np.ndarray:
+    """One step of the tasks tests' Jacobian controller: least squares on the solver's tip
+    Jacobian (position rows, per action unit) toward the goal, clipped to the action box."""
+    u = env.unwrapped
+    a, b = u.dynamics.tracker.actuation
+    res = solve(u.robot, a, b, guess=u.dynamics.tracker.distal_angles)
+    J = jacobian(res).actuation[:3] * u._scale
+    dp = u._goal - u.dynamics.tip_position
+    return np.clip(np.linalg.lstsq(J, dp, rcond=None)[0], -1, 1).astype(np.float32)
+
+
+# ---------------------------------------------------------------------- registration, checkers
+def test_registered_and_listed():
+    assert ENV in cannula_env.TASK_ENV_IDS and ENV in cannula_env.ALL_ENV_IDS
+    assert gym.spec(ENV).max_episode_steps == cannula_env.MAX_EPISODE_STEPS
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_check_env_solver(kind):
+    check(make(obstacles=kind))
+
+
+def test_check_env_mujoco():
+    pytest.importorskip("mujoco")
+    env = make(dynamics="mujoco", initial_state="fixed")  # settled start cached
+    check(env)
+    obs, info = env.reset(seed=1)
+    # the clearance is the rod's own backbone's
+    rod = env.unwrapped.dynamics.tube_polylines()
+    assert info["min_clearance"] == clearances(env.unwrapped.obstacles, rod,
+                                               env.unwrapped.tube_radii).min()
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert info["dynamics_ok"] and "collision" in info
+    env.close()
+
+
+# ---------------------------------------------------------------------- scenes
+@pytest.mark.parametrize("kind", KINDS)
+def test_seeded_reset_is_deterministic(kind):
+    a, b = make(obstacles=kind), make(obstacles=kind)
+    oa, ia = a.reset(seed=7)
+    ob, ib = b.reset(seed=7)
+    assert gym.utils.env_checker.data_equivalence(oa, ob)
+    assert np.array_equal(ia["obstacles"].starts, ib["obstacles"].starts)
+    act = a.action_space.sample()
+    assert gym.utils.env_checker.data_equivalence(a.step(act), b.step(act))
+    oc, _ = b.reset(seed=8)
+    assert not np.array_equal(oc["observation"], oa["observation"])
+
+
+@pytest.mark.parametrize("kind", ("spheres", "capsules"))
+def test_obstacles_beside_the_path_and_clear_of_start_and_goal(kind):
+    env = make(obstacles=kind, count=[2, 4], path_clearance=[0.001, 0.003])
+    u = env.unwrapped
+    r_in = u.tube_radii[0]
+    for seed in range(6):
+        obs, info = env.reset(seed=seed)
+        obst = info["obstacles"]
+        assert 2 <= len(obst) <= 4 and obst.kind == kind
+        assert np.array_equal(obs["observation"][3 * u.n + 4:].reshape(4, 8)[:, 7],
+                              np.arange(4) < len(obst))
+        goal = solve(u.robot, info["goal_rotations"], info["goal_translations"])
+        assert np.allclose(goal.tip_position, info["goal"], atol=1e-12)
+        # the goal's backbone and the start's clear every obstacle by the 1 mm margin
+        assert clearances(obst, backbones(goal), u.tube_radii).min() >= 1e-3
+        assert info["min_clearance"] >= 1e-3 and not info["collision"]
+        # the straight tip path passes within path_clearance of each surface (counted with
+        # the innermost radius): exactly its offset for a sphere, at least it for a capsule
+        d = point_segment_distance(obst.starts, info["tip_position"], info["goal"]) \
+            if kind == "spheres" else np.array([
+                point_segment_distance(np.linspace(obst.starts[k], obst.ends[k], 200),
+                                       info["tip_position"], info["goal"]).min()
+                for k in range(len(obst))])
+        gap = d - obst.radii - r_in
+        assert np.all(gap >= 0.001 - 1e-12)
+        if kind == "spheres":
+            assert np.all(gap <= 0.003 + 1e-12)
+
+
+def test_channel_holds_start_and_goal():
+    env = make(obstacles="channel", channel_points=12)
+    u = env.unwrapped
+    for seed in range(4):
+        obs, info = env.reset(seed=seed)
+        ch = info["obstacles"]
+        assert len(ch) == 11 and np.all(ch.radii == 0.005)
+        goal = solve(u.robot, info["goal_rotations"], info["goal_translations"])
+        # the centreline runs along the goal's backbone from the exit to the goal tip
+        assert np.allclose(ch.starts[0], 0.0, atol=1e-15)
+        assert np.allclose(ch.ends[-1], goal.tip_position, atol=1e-12)
+        assert clearances(ch, backbones(goal), u.tube_radii)[0] >= 1e-3
+        assert info["min_clearance"] >= 1e-3
+        # the goal actuation is the start's within the offsets
+        assert np.all(np.abs(info["goal_rotations"] - info["rotations"]) <= 0.6 + 1e-12)
+        assert np.all(np.abs(info["goal_translations"] - info["translations"]) <= 0.01 + 1e-12)
+
+
+def test_reported_clearance_straight_robot_closed_form(tmp_path):
+    # two straight tubes along z: the outer (radius 0.95 mm) to 30 mm, the inner (0.4 mm) to
+    # 50 mm; the solver's backbone is the z axis exactly (zero curvature)
+    tube = {"youngs_modulus": 6e10, "poisson_ratio": 0.33, "curved_length": 0.0,
+            "precurvature": 0.0}
+    robot = {"name": "straight", "tubes": [
+        {"outer_diameter": 0.8e-3, "inner_diameter": 0.5e-3, "straight_length": 0.2, **tube},
+        {"outer_diameter": 1.9e-3, "inner_diameter": 1.5e-3, "straight_length": 0.15, **tube}],
+        "translations": {"default": [-0.15, -0.12]}}
+    path = tmp_path / "straight.json"
+    path.write_text(json.dumps(robot))
+    env = make(robot_file=str(path), initial_state="fixed")
+    x0, rad, r_in, r_out = 0.006, 0.002, 0.4e-3, 0.95e-3
+    # beside the outer tube, beside the inner tube only, and ahead of the tip (off the axis)
+    sph = Obstacles.spheres([[x0, 0, 0.02], [0, x0, 0.04], [0.003, 0, 0.056]], [rad, rad, 0.001])
+    obs, info = env.reset(seed=0, options={"obstacles": sph, "goal": [0, 0, 0.05]})
+    cap = [np.hypot(0.003, 0.056 - z) - 0.001 - r_in for z in (0.05, 0.052, 0.054)]
+    expect = [x0 - rad - r_out, x0 - rad - r_in, cap[0]]  # the tip's end cap for the third
+    assert np.allclose(info["clearances"], expect, rtol=0, atol=1e-15)
+    assert info["min_clearance"] == pytest.approx(expect[0], abs=1e-15)
+    assert obs["observation"][6 + 3] == np.float32(info["min_clearance"])
+    # extend the inner tube 2 mm per step: the third sphere's clearance follows the tip cap
+    for k in (1, 2):
+        _, _, _, _, info = env.step(np.array([0, 0, 1, 0], np.float32))
+        assert info["tip_position"][2] == pytest.approx(0.05 + 0.002 * k, abs=1e-12)
+        assert np.allclose(info["clearances"], expect[:2] + [cap[k]], rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- collisions
+def _replay(env, seed, actions, **reset_options):
+    env.reset(seed=seed, options=reset_options or None)
+    return [env.step(a) for a in actions]
+
+
+def _on_later_backbone(env, seed, actions) -> np.ndarray:
+    """The point of the inner backbone after ``actions`` farthest from the start body."""
+    env.reset(seed=seed)
+    u = env.unwrapped
+    start = u.dynamics.tube_polylines()
+    for a in actions:
+        env.step(a)
+    inner = u.dynamics.tube_polylines()[0]
+    gap = clearances(Obstacles.spheres(inner, np.full(len(inner), 1e-9)), start, u.tube_radii)
+    assert gap.max() > 2e-3  # the robot moved away from the start there
+    return inner[int(np.argmax(gap))]
+
+
+def test_collision_on_the_backbone_and_never_far():
+    env = make()
+    actions = [np.array([1, -1, 0.5, 1, 0.5, 0.2], np.float32)] * 12
+    point = _on_later_backbone(env, 3, actions)
+    on = Obstacles.spheres([point], [0.001])
+    out = _replay(env, 3, actions, obstacles=on)
+    last = out[-1][4]
+    # the sphere's centre lies on the backbone: overlap by its radius plus a tube's radius
+    assert last["collision"] and last["cost"] == 1.0
+    assert last["min_clearance"] <= -0.001 - env.unwrapped.tube_radii[0] + 1e-12
+    assert last["reward_collision"] == -1.0 and not last["is_success"]
+    assert last["episode_collisions"] == sum(o[4]["collision"] for o in out) >= 1
+    # far away (0.3 m off, beyond every tube's reach): never a collision
+    far = Obstacles.spheres([[0.3, 0.3, 0.3]], [0.01])
+    out = _replay(env, 3, actions, obstacles=far)
+    assert not any(o[4]["collision"] for o in out)
+    assert all(o[4]["cost"] == 0.0 and o[4]["min_clearance"] > 0.2 for o in out)
+
+
+def test_terminate_option_ends_the_episode_at_the_first_collision():
+    env = make(collision="terminate", collision_penalty=100.0)
+    actions = [np.array([1, -1, 0.5, 1, 0.5, 0.2], np.float32)] * 12
+    on = Obstacles.spheres([_on_later_backbone(env, 3, actions)], [0.001])
+    env.reset(seed=3, options={"obstacles": on})
+    steps = 0
+    for a in actions:
+        _, reward, terminated, truncated, info = env.step(a)
+        steps += 1
+        assert terminated == info["collision"]
+        if terminated:
+            break
+    assert terminated and not truncated
+    assert info["reward_collision"] == -100.0 and reward == -101.0  # sparse -1, not reached
+    # penalty mode: the same steps go on through the collision (the first one at `steps`)
+    out = _replay(make(), 3, actions, obstacles=on)
+    assert not any(o[2] for o in out)
+    assert [o[4]["collision"] for o in out[:steps]] == [False] * (steps - 1) + [True]
+
+
+def test_obstacles_blocking_the_path_stop_a_greedy_controller():
+    # spheres on the straight tip path (negative path clearance): the Jacobian controller
+    # heads straight for the goal and runs into them; the goal itself stays collision-free
+    env = make(path_clearance=[-0.004, -0.002], count=[2, 2], radius=[0.004, 0.006],
+               max_episode_steps=60)
+    hits = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        while True:
+            _, _, terminated, truncated, info = env.step(toward_goal(env))
+            if terminated or truncated:
+                break
+        hits += info["episode_collisions"] > 0
+        if info["episode_collisions"]:
+            assert not info["is_success"]
+    # measured: 3 of these 6 episodes collide (the others skirt the spheres: the tip's path
+    # under a clipped least-squares step is not the straight line)
+    assert hits >= 2
+
+
+# ---------------------------------------------------------------------- rewards
+def test_success_needs_a_clean_episode():
+    env = make()
+    u = env.unwrapped
+    g = np.array([0.0, 0.01, 0.07])
+    assert u.compute_reward(g, g, {"episode_collisions": 0}) == 0.0
+    assert u.compute_reward(g, g, {"episode_collisions": 2}) == -1.0
+    assert u.compute_reward(g, g, None) == 0.0
+    dense = make(reward_type="dense", reward_success_bonus=5.0).unwrapped
+    assert dense.compute_reward(g, g, {"episode_collisions": 0}) == 5.0
+    assert dense.compute_reward(g, g + [0.001, 0, 0], {"episode_collisions": 1,
+                                                       "reward_collision": -1.0}) == \
+        pytest.approx(-0.1 - 1.0, rel=1e-14)
+
+
+def test_compute_reward_batched_and_her_relabelled_equal_the_envs():
+    kw = dict(reward_ctrl_weight=0.1, collision_penalty=2.0, path_clearance=[-0.004, -0.002],
+              count=[2, 2], radius=[0.004, 0.006], goal_tolerance=3e-3)
+    env = make(**kw)
+    u = env.unwrapped
+    obs, info0 = env.reset(seed=3)  # collides (the greedy controller test above)
+    start = {"rotations": info0["rotations"], "translations": info0["translations"]}
+    actions, ag, dg, infos, rewards = [], [], [], [], []
+    for _ in range(40):
+        a = toward_goal(env)
+        obs, reward, _, _, info = env.step(a)
+        assert reward == u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        actions.append(a)
+        ag.append(obs["achieved_goal"])
+        dg.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+    assert any(i["collision"] for i in infos)  # the relabelling meets the collision terms
+    ag, dg, infos = np.array(ag), np.array(dg), np.array(infos)
+    assert np.array_equal(u.compute_reward(ag, dg, infos), rewards)
+    assert np.array_equal(u.compute_reward(ag.reshape(4, 10, 3), dg.reshape(4, 10, 3),
+                                           infos.reshape(4, 10)).reshape(-1), rewards)
+    # HER: relabel with achieved goals (a reached step among them), then replay the episode
+    # with that goal in the same scene: the env's rewards are the relabelled ones
+    for k in (5, 39):
+        goal = ag[k].astype(np.float64)
+        relabelled = u.compute_reward(ag, np.broadcast_to(ag[k], ag.shape), infos)
+        replayed = _replay(make(**kw), 3, actions, obstacles=info0["obstacles"], goal=goal,
+                           **start)
+        assert np.array_equal([o[1] for o in replayed], relabelled)
+        assert relabelled[k] == (0.0 if infos[k]["episode_collisions"] == 0 else -1.0) \
+            - 0.1 * float(np.sum(actions[k].astype(float) ** 2)) - 2.0 * infos[k]["collision"]
+
+
+# ---------------------------------------------------------------------- options
+@pytest.mark.parametrize(("kw", "field"), [
+    ({"obstacles": "boxes"}, "obstacles"),
+    ({"count": [0, 2]}, "count"),
+    ({"count": [3, 2]}, "count"),
+    ({"count": [1, 9]}, "count"),
+    ({"radius": [0.01, 0.001]}, "radius"),
+    ({"radius": 0.01}, "radius"),
+    ({"path_fraction": [0.5, 1.5]}, "path_fraction"),
+    ({"margin": -1e-3}, "margin"),
+    ({"channel_radius": 0.0}, "channel_radius"),
+    ({"obstacles": "channel", "channel_radius": 0.0015}, "channel_radius"),
+    ({"channel_points": 1}, "channel_points"),
+    ({"collision": "stop"}, "collision"),
+    ({"collision_penalty": -1.0}, "collision_penalty"),
+    ({"goal_sampling": "fixed", "goal": [0, 0, 0.1]}, "goal_sampling"),
+])
+def test_bad_options_name_the_field(kw, field):
+    with pytest.raises(ValueError, match=field):
+        make(**kw)
+    if "channel_radius" not in kw or kw["channel_radius"] == 0.0:
+        if "goal_sampling" not in kw:
+            with pytest.raises(ValueError, match=field):
+                cannula_env.validate_env_kwargs(ENV, dict(kw))
+
+
+def test_reset_options():
+    env = make()
+    with pytest.raises(ValueError, match="needs obstacles"):
+        env.reset(seed=0, options={"goal": [0, 0, 0.1]})
+    on_exit = Obstacles.spheres([[0, 0, 0.001]], [0.002])
+    with pytest.raises(ValueError, match="collide with the start"):
+        env.reset(seed=0, options={"obstacles": on_exit})
+    with pytest.raises(ValueError, match="rows"):
+        env.reset(seed=0, options={"obstacles": Obstacles.spheres(np.ones((4, 3)),
+                                                                   np.ones(4))})
+    far = Obstacles.spheres([[0.3, 0.3, 0.3]], [0.01])
+    obs, info = env.reset(seed=0, options={"obstacles": far.as_dict()})
+    assert np.array_equal(info["obstacles"].starts, far.starts)
+    assert np.allclose(obs["observation"][3 * 3 + 4:3 * 3 + 12],
+                       [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.01, 1.0])
