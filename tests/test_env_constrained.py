@@ -5,17 +5,22 @@ terminate option, and rewards (compute_reward batched, HER relabelling)."""
 from __future__ import annotations
 
 import json
-import warnings
+import sys
+from pathlib import Path
 
 import gymnasium as gym
 import gymnasium.utils.env_checker
 import numpy as np
 import pytest
+from test_env_tasks import check  # Gymnasium's check_env with no warnings allowed
 
 import cannula_env
 from cannula_env.constrained import backbones
 from cannula_env.obstacles import Obstacles, clearances, point_segment_distance
-from solver import jacobian, solve
+from solver import solve
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+from constrained_baseline import greedy_action  # noqa: E402 - the scripted baseline
 
 ENV = "cannula_env/CannulaReachConstrained-v0"
 KINDS = ("spheres", "capsules", "channel")
@@ -24,26 +29,6 @@ KINDS = ("spheres", "capsules", "channel")
 def make(**kw):
     kw.setdefault("dynamics", "solver")
     return gym.make(ENV, **kw)
-
-
-def check(env) -> None:
-    from gymnasium.utils.env_checker import check_env
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-    assert [str(w.message) for w in caught] == []
-
-
-def toward_goal(env) -> np.ndarray:
-    """One step of the tasks tests' Jacobian controller: least squares on the solver's tip
-    Jacobian (position rows, per action unit) toward the goal, clipped to the action box."""
-    u = env.unwrapped
-    a, b = u.dynamics.tracker.actuation
-    res = solve(u.robot, a, b, guess=u.dynamics.tracker.distal_angles)
-    J = jacobian(res).actuation[:3] * u._scale
-    dp = u._goal - u.dynamics.tip_position
-    return np.clip(np.linalg.lstsq(J, dp, rcond=None)[0], -1, 1).astype(np.float32)
 
 
 # ---------------------------------------------------------------------- registration, checkers
@@ -219,15 +204,16 @@ def test_terminate_option_ends_the_episode_at_the_first_collision():
 
 
 def test_obstacles_blocking_the_path_stop_a_greedy_controller():
-    # spheres on the straight tip path (negative path clearance): the Jacobian controller
-    # heads straight for the goal and runs into them; the goal itself stays collision-free
+    # spheres on the straight tip path (negative path clearance): the scripted baseline's
+    # Jacobian controller heads straight for the goal and runs into them; the goal itself
+    # stays collision-free
     env = make(path_clearance=[-0.004, -0.002], count=[2, 2], radius=[0.004, 0.006],
                max_episode_steps=60)
     hits = 0
     for seed in range(6):
         env.reset(seed=seed)
         while True:
-            _, _, terminated, truncated, info = env.step(toward_goal(env))
+            _, _, terminated, truncated, info = env.step(greedy_action(env))
             if terminated or truncated:
                 break
         hits += info["episode_collisions"] > 0
@@ -262,7 +248,7 @@ def test_compute_reward_batched_and_her_relabelled_equal_the_envs():
     start = {"rotations": info0["rotations"], "translations": info0["translations"]}
     actions, ag, dg, infos, rewards = [], [], [], [], []
     for _ in range(40):
-        a = toward_goal(env)
+        a = greedy_action(env)
         obs, reward, _, _, info = env.step(a)
         assert reward == u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
         actions.append(a)
