@@ -112,7 +112,8 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
     As ``CannulaReach-v0``. ``reset(options=...)``: ``rotations``, ``translations`` (the start
     actuation), ``obstacles`` (an :class:`cannula_env.obstacles.Obstacles` or its
     :meth:`~cannula_env.obstacles.Obstacles.as_dict`: the goal is then drawn clear of them)
-    and ``goal`` (3,) [m] (needs ``obstacles``). Given obstacles must clear the start backbone.
+    and ``goal`` (3,) [m] (needs ``obstacles``; a given channel needs its ``goal``). Given
+    obstacles must clear the start backbone.
 
     ## Episode End
     * Truncation: the time limit (``max_episode_steps``, 100), or a dynamics failure.
@@ -285,6 +286,9 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
                 raise ValueError(f"reset option obstacles collide with the start backbone "
                                  f"(clearance {c:.6g} m); give a start (rotations, "
                                  f"translations) clear of them")
+        if given is not None and given.kind == "channel" and "goal" not in options:
+            raise ValueError("reset option obstacles: a given channel needs its goal too "
+                             "(reset(options={'goal': ..., 'obstacles': ...}))")
         if "goal" in options:
             if given is None:
                 raise ValueError("reset option goal needs obstacles (the scene of that goal)")

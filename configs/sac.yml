@@ -97,6 +97,33 @@ cannula_env/CannulaReachPose-v0:
   learning_starts: 1000
   policy_kwargs: {net_arch: [256, 256]}
 
+cannula_env/CannulaReachConstrained-v0:
+  # Reach with spheres beside the straight approach (default scene) and HER as for
+  # CannulaReachPose-v0; a collision costs 1 per step (info["cost"]) and success needs a clean
+  # episode. The greedy Jacobian controller: 30 % success, 50 % of episodes collide
+  # (cannula_env/README.md). Untuned.
+  n_timesteps: 400000
+  policy: MultiInputPolicy
+  n_envs: 1
+  normalize: {norm_obs: true, norm_reward: false}
+  max_episode_steps: 100
+  env_kwargs:
+    dynamics: solver
+    obstacles: spheres
+    reward_type: dense
+    reward_success_bonus: 1.0
+    collision_penalty: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
+  learning_rate: 0.001
+  buffer_size: 1000000
+  batch_size: 256
+  gamma: 0.95
+  tau: 0.05
+  learning_starts: 1000
+  policy_kwargs: {net_arch: [256, 256]}
+
 cannula_env/CannulaReachSnap-v0:
   # The snapping benchmark (Table 1 pair, branch observed): the CannulaReachGoal-v0 settings
   # with a penalty of 1 per snap (the reward's unit is the success bonus), so that the policy

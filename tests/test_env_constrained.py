@@ -309,6 +309,16 @@ def test_reset_options():
     with pytest.raises(ValueError, match="rows"):
         env.reset(seed=0, options={"obstacles": Obstacles.spheres(np.ones((4, 3)),
                                                                    np.ones(4))})
+    channel = make(obstacles="channel")
+    _, info = channel.reset(seed=0)
+    with pytest.raises(ValueError, match="needs its goal"):
+        channel.reset(seed=0, options={"obstacles": info["obstacles"]})
+    with pytest.raises(ValueError, match="rows of channel"):
+        channel.reset(seed=0, options={"obstacles": Obstacles.spheres([[0.3, 0, 0]], [0.01])})
+    # the same channel and goal again: the same scene
+    again, _ = channel.reset(seed=0, options={"obstacles": info["obstacles"].as_dict(),
+                                              "goal": info["goal"]})
+    assert np.array_equal(again["desired_goal"], info["goal"].astype(np.float32))
     far = Obstacles.spheres([[0.3, 0.3, 0.3]], [0.01])
     obs, info = env.reset(seed=0, options={"obstacles": far.as_dict()})
     assert np.array_equal(info["obstacles"].starts, far.starts)
