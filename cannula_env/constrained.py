@@ -162,7 +162,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         ob = self._pos_bound + 2 * (t.radius[1] + max(abs(x) for x in t.path_clearance)
                                     + t.capsule_length[1]) + float(self.tube_radii[0])
         self._ob_bound = ob
-        rmax = max(t.radius[1], t.channel_radius)
+        rmax = self._radius_bound = max(t.radius[1], t.channel_radius)
         row_lo = np.concatenate([np.full(6, -ob), [0.0, 0.0]])
         row_hi = np.concatenate([np.full(6, ob), [rmax, 1.0]])
         lo = np.concatenate([jlo, -p, [-ob], np.tile(row_lo, self._rows)])
@@ -191,7 +191,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         return self._obstacles
 
     # ------------------------------------------------------------------ clearance
-    def clearances(self, polylines: list[NDArray] | None = None) -> NDArray[np.float64]:
+    def body_clearances(self, polylines: list[NDArray] | None = None) -> NDArray[np.float64]:
         """Clearances [m] of the robot (its current backbone, or ``polylines``) from the
         episode's obstacles (see :func:`cannula_env.obstacles.clearances`)."""
         if polylines is None:
@@ -199,7 +199,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         return clearances(self.obstacles, polylines, self.tube_radii)
 
     def _check(self) -> None:
-        self._clearances = self.clearances()
+        self._clearances = self.body_clearances()
         self._collided = bool(self._clearances.min() < 0.0)
 
     # ------------------------------------------------------------------ scenes
@@ -241,7 +241,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
                     p0, p1 = center - half, center + half
                 else:
                     p0 = p1 = center
-                one = Obstacles(t.obstacles, [p0], [p1], [radius])
+                one = Obstacles(t.obstacles, p0[None], p1[None], np.array([radius]))
                 if self._clear(one, start, goal_bb):
                     starts.append(p0)
                     ends.append(p1)
@@ -249,7 +249,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
                     break
             else:
                 return None
-        return Obstacles(t.obstacles, starts, ends, radii)
+        return Obstacles(t.obstacles, np.array(starts), np.array(ends), np.array(radii))
 
     def _channel(self, start: list[NDArray]
                  ) -> tuple[Obstacles, NDArray, NDArray, NDArray] | None:
@@ -404,6 +404,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         c = np.clip(self._clearances.min(), -self._ob_bound, self._ob_bound)
         rows = self.obstacles.features(self._rows)
         rows[:, :6] = np.clip(rows[:, :6], -self._ob_bound, self._ob_bound)
+        rows[:, 6] = np.minimum(rows[:, 6], self._radius_bound)  # given obstacles may be larger
         ag, dg = self._reward_points()
         return {
             "observation": np.concatenate([self._joint_obs(), self._meas_tip, [c],

@@ -124,7 +124,7 @@ class Obstacles:
     def spheres(cls, centers: ArrayLike, radii: ArrayLike) -> Obstacles:
         """Spheres with centres (k, 3) [m] and radii (k,) [m]."""
         c = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-        return cls("spheres", c, c, radii)
+        return cls("spheres", c, c, np.asarray(radii, dtype=np.float64))
 
     @classmethod
     def channel(cls, centerline: ArrayLike, radius: float) -> Obstacles:
