@@ -162,7 +162,8 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         ob = self._pos_bound + 2 * (t.radius[1] + max(abs(x) for x in t.path_clearance)
                                     + t.capsule_length[1]) + float(self.tube_radii[0])
         self._ob_bound = ob
-        rmax = self._radius_bound = max(t.radius[1], t.channel_radius)
+        # the largest radius the options allow (given obstacles may exceed it: clipped)
+        rmax = self._radius_bound = 0.05
         row_lo = np.concatenate([np.full(6, -ob), [0.0, 0.0]])
         row_hi = np.concatenate([np.full(6, ob), [rmax, 1.0]])
         lo = np.concatenate([jlo, -p, [-ob], np.tile(row_lo, self._rows)])
@@ -404,7 +405,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         c = np.clip(self._clearances.min(), -self._ob_bound, self._ob_bound)
         rows = self.obstacles.features(self._rows)
         rows[:, :6] = np.clip(rows[:, :6], -self._ob_bound, self._ob_bound)
-        rows[:, 6] = np.minimum(rows[:, 6], self._radius_bound)  # given obstacles may be larger
+        rows[:, 6] = np.minimum(rows[:, 6], self._radius_bound)
         ag, dg = self._reward_points()
         return {
             "observation": np.concatenate([self._joint_obs(), self._meas_tip, [c],
