@@ -324,3 +324,32 @@ def test_reset_options():
     assert np.array_equal(info["obstacles"].starts, far.starts)
     assert np.allclose(obs["observation"][3 * 3 + 4:3 * 3 + 12],
                        [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.01, 1.0])
+
+
+@pytest.mark.slow  # ~10 s: SAC construction and 60 steps with updates
+def test_consistent_her_buffer_rewards_are_compute_reward_of_stored_infos():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from cannula_env.sb3 import ConsistentHerReplayBuffer
+
+    env = make(collision_penalty=2.0, path_clearance=[-0.004, -0.002], count=[2, 2],
+               radius=[0.004, 0.006], max_episode_steps=20)
+    model = sb3.SAC("MultiInputPolicy", env, replay_buffer_class=ConsistentHerReplayBuffer,
+                    replay_buffer_kwargs={"n_sampled_goal": 4,
+                                          "goal_selection_strategy": "future"},
+                    learning_starts=40, batch_size=16, train_freq=20, gradient_steps=1,
+                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
+    model.learn(60)
+    buf = model.replay_buffer
+    n = buf.pos if not buf.full else buf.buffer_size
+    infos = buf.infos[:n, 0]
+    # the stored step infos carry the terms compute_reward reads
+    assert all("episode_collisions" in i and "reward_collision" in i for i in infos)
+    samples = buf.sample(64, env=None)
+    r = samples.rewards.cpu().numpy().reshape(-1)
+    ag = samples.next_observations["achieved_goal"].cpu().numpy()
+    dg = samples.observations["desired_goal"].cpu().numpy()
+    # sparse goal term in {-1, 0} plus a collision term in {-2, 0}; every sample is one of
+    # these sums, and it is 0 only when the relabelled goal is reached in a clean episode
+    assert set(np.round(r, 6)) <= {0.0, -1.0, -2.0, -3.0}
+    reached = np.linalg.norm(ag - dg, axis=1) <= env.unwrapped.tolerance
+    assert np.all(r[~reached] <= -1.0)
