@@ -62,6 +62,10 @@ class ActuationLimits:
         exactly at the exit.
     """
 
+    #: Least share of valid candidates in the per-tube translation box for :meth:`sample` to
+    #: draw from it (else from the nesting box).
+    BOX_ACCEPTANCE = 0.05
+
     def __init__(self, robot: Robot, rotation_limits: ArrayLike | None = None,
                  translation_limits: ArrayLike | None = None, min_extension: float = 1e-3):
         n = robot.n
@@ -205,7 +209,14 @@ class ActuationLimits:
         """Uniform random valid actuations.
 
         Rotations uniform in the rotation box (or [-rotation_range, rotation_range] where it is
-        unlimited); translations uniform over the valid set (rejection from the box).
+        unlimited); translations uniform over the valid set, by rejection from one of two boxes
+        of candidates: the per-tube translation box, or the nesting box (the outermost base in
+        its box, each inner base behind the next one by up to the pair's length difference:
+        a shear of unit Jacobian, so uniform candidates stay uniform, and without translation
+        limits every candidate is valid). The per-tube box is used where it holds at least
+        :data:`BOX_ACCEPTANCE` of valid candidates (the presets: their seeded streams), the
+        nesting box where the valid set is a sliver of the per-tube box (four long tubes with
+        short length differences).
 
         Returns (rotations, translations) of shape (n,) or (count, n).
         """
@@ -215,10 +226,23 @@ class ActuationLimits:
         rot = rng.uniform(lo, hi, (k, self.n))
         out = np.empty((k, self.n))
         got = 0
+        L = self.lengths
+        gaps = L[:-1] - L[1:]
+        box = np.prod(self.trans_high - self.trans_low)
+        nested = np.all(gaps > 0) and (self.trans_high[-1] - self.trans_low[-1]) * np.prod(
+            gaps) < self.BOX_ACCEPTANCE * box
         for _ in range(200):
-            cand = rng.uniform(self.trans_low, self.trans_high, (max(64, 4 * k), self.n))
-            L = self.lengths
-            ok = np.ones(len(cand), dtype=bool)
+            m = max(64, 4 * k)
+            if nested:
+                cand = np.empty((m, self.n))
+                cand[:, -1] = rng.uniform(self.trans_low[-1], self.trans_high[-1], m)
+                back = rng.uniform(0.0, 1.0, (m, self.n - 1)) * gaps
+                for i in range(self.n - 2, -1, -1):
+                    cand[:, i] = cand[:, i + 1] - back[:, i]
+                ok = np.all((cand >= self.trans_low) & (cand <= self.trans_high), axis=1)
+            else:
+                cand = rng.uniform(self.trans_low, self.trans_high, (m, self.n))
+                ok = np.ones(len(cand), dtype=bool)
             for i in range(self.n - 1):
                 ok &= cand[:, i] <= cand[:, i + 1]
                 ok &= cand[:, i] + L[i] >= cand[:, i + 1] + L[i + 1]

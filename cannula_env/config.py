@@ -15,6 +15,8 @@ from typing import Any
 
 from solver.validation import check_number as _finite
 
+from .family import FAMILY, FamilyConfig
+
 __all__ = ["EnvConfig", "Curriculum", "TipLoad", "PathConfig", "PoseConfig", "PATHS",
            "PLACEMENTS", "DR_KEYS", "DYNAMICS", "REWARD_TYPES",
            "INITIAL_STATES", "GOAL_SAMPLING", "STABILITY_TESTS"]
@@ -144,6 +146,12 @@ class EnvConfig:
         robot : preset name (``solver.presets.NAMES``), default ``"three_tube"``.
         robot_file : path of a JSON robot file (overrides ``robot``; see
             :func:`solver.presets.load_file`).
+        robot="family" : a new robot each episode from the seeded random design family
+            (:mod:`cannula_env.family`), spaces padded to 4 tubes with the tube parameters and
+            a tube mask in the observation; options in ``family``.
+        family : None or a dict of :class:`cannula_env.family.FamilyConfig` fields (tube
+            counts, ``split`` "train"/"heldout", design seed, number of designs, snap-free
+            coupling bound); only with ``robot="family"``.
         dynamics : ``"mujoco"`` (MuJoCo rod model) or ``"solver"`` (quasi-static equilibria with
             branch following).
         segments_per_tube : MuJoCo rod resolution (segments over the longest exposed length),
@@ -210,6 +218,7 @@ class EnvConfig:
 
     robot: str = "three_tube"
     robot_file: str | None = None
+    family: Any = None
     dynamics: str = "mujoco"
     segments_per_tube: int = 20
     mujoco_substeps: int = 6
@@ -252,9 +261,14 @@ class EnvConfig:
     def __post_init__(self) -> None:
         from solver import presets
 
-        if self.robot_file is None and self.robot not in presets.NAMES:
-            raise ValueError(f"robot must be one of {presets.NAMES} (or give robot_file), "
-                             f"got {self.robot!r}")
+        if self.robot_file is None and self.robot not in presets.NAMES + (FAMILY,):
+            raise ValueError(f"robot must be one of {presets.NAMES + (FAMILY,)} (or give "
+                             f"robot_file), got {self.robot!r}")
+        if self.robot == FAMILY and self.robot_file is None:
+            self._check_family()
+        elif self.family is not None:
+            raise ValueError(f"family is only used with robot={FAMILY!r}; got family="
+                             f"{self.family!r} with robot={self.robot!r}")
         if self.robot_file is not None and not isinstance(self.robot_file, str):
             raise ValueError(f"robot_file must be a path string, got {self.robot_file!r}")
         self._choice("dynamics", DYNAMICS)
@@ -324,6 +338,28 @@ class EnvConfig:
             norm = _sub_config("tip_load", self.tip_load, TipLoad)
             object.__setattr__(self, "tip_load", {k: list(v) if isinstance(v, tuple) else v
                                                   for k, v in norm.items()})
+
+    def _check_family(self) -> None:
+        """Options that name one robot's tubes cannot apply to a family of tube counts."""
+        object.__setattr__(self, "family", _sub_config("family", self.family or {},
+                                                       FamilyConfig))
+        fixed = {"initial_rotations": None, "initial_translations": "default",
+                 "translation_limits": None}
+        for name, default in fixed.items():
+            if getattr(self, name) != default:
+                raise ValueError(f"{name} names one robot's tubes; robot={FAMILY!r} draws "
+                                 f"robots of 2-4 tubes (leave it at {default!r})")
+        if self.initial_state != "random":
+            raise ValueError(f"robot={FAMILY!r} needs initial_state='random' (a fixed start "
+                             f"names one robot's tubes), got {self.initial_state!r}")
+        if self.rotation_limits is not None and not _is_pair(self.rotation_limits):
+            raise ValueError(f"with robot={FAMILY!r} rotation_limits must be one [low, high] "
+                             f"pair for every tube [rad], got {self.rotation_limits!r}")
+
+    @property
+    def family_config(self) -> FamilyConfig | None:
+        """The robot family's options (``robot="family"``), or None."""
+        return None if self.family is None else FamilyConfig(**self.family)
 
     def _choice(self, name: str, options: tuple[str, ...]) -> None:
         v = getattr(self, name)

@@ -19,6 +19,7 @@ from solver import Loads
 from .actuation import ActuationLimits
 from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
+from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
 from .goals import sample_goal
 from .robots import load_robot, randomize_robot
 
@@ -45,14 +46,25 @@ class CannulaReachBase(gym.Env):
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
         self.config = cfg = self._make_config(kwargs)
-        self.robot_spec = load_robot(cfg.robot, cfg.robot_file)
-        self.nominal_robot = self.robot = self.robot_spec.robot
-        n = self.n = self.robot.n
-        self.limits = ActuationLimits(self.robot, cfg.rotation_limits, cfg.translation_limits,
-                                     cfg.min_tube_extension)
+        self._renderer = None
+        fam = cfg.family_config
+        #: The robot family of ``robot="family"`` (None for one robot).
+        self.family = None if fam is None else RobotFamily(fam, cfg.min_tube_extension)
+        if self.family is None:
+            self.robot_spec = load_robot(cfg.robot, cfg.robot_file)
+            self._use_robot(self.robot_spec.robot)
+        else:  # the spaces do not depend on the robot; every reset draws one
+            self.robot_spec = None
+            self._use_robot(self.family.design(0))
+        n = self.n
+        #: Tube slots of the action and observation spaces (the robot's tubes, or MAX_TUBES).
+        self.slots = n if self.family is None else MAX_TUBES
+        self._design_key: int | None = None
         self._init_rot = (np.zeros(n) if cfg.initial_rotations is None
                           else np.asarray(cfg.initial_rotations, float))
-        if isinstance(cfg.initial_translations, str):
+        if self.robot_spec is None:  # random starts only (EnvConfig checks it)
+            self._init_trans = np.zeros(n)
+        elif isinstance(cfg.initial_translations, str):
             try:
                 self._init_trans = self.robot_spec.beta(
                     None if cfg.initial_translations == "default" else cfg.initial_translations)
@@ -67,29 +79,25 @@ class CannulaReachBase(gym.Env):
             if bad:
                 raise ValueError("initial_rotations/initial_translations break the actuation "
                                  "limits: " + "; ".join(bad))
-        options = dynamics_options(
-            cfg, max_exposed_length=float(self.limits.trans_high[0] + self.robot.lengths[0]),
-            build_translations=self.robot_spec.beta())
+        if self.robot_spec is None:  # the MuJoCo model is rebuilt for each robot at its start
+            options = dynamics_options(cfg)
+        else:
+            options = dynamics_options(
+                cfg, max_exposed_length=float(self.limits.trans_high[0] + self.robot.lengths[0]),
+                build_translations=self.robot_spec.beta())
         self.dynamics: Dynamics = make_dynamics(cfg.dynamics, options)
         self._curriculum = cfg.curriculum
         self._curriculum_step = 0
         self._tolerance = (cfg.goal_tolerance if self._curriculum is None
                            else self._curriculum.tolerance(0))
-        self._scale = np.concatenate([np.full(n, cfg.max_rotation_step),
-                                      np.full(n, cfg.max_translation_step)])
-        self._act_noise = np.concatenate([np.full(n, cfg.actuation_noise_rotation),
-                                          np.full(n, cfg.actuation_noise_translation)])
-        self.action_space = spaces.Box(-1.0, 1.0, (2 * n,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (2 * self.slots,), dtype=np.float32)
         # observation bounds: tips lie within the longest tube's length of the exit
-        self._reach = float(self.robot.lengths.max())
-        margin_t = 10 * cfg.observation_noise_translation + 1e-3
-        self._trans_lo = self.limits.trans_low - margin_t
-        self._trans_hi = self.limits.trans_high + margin_t
+        self._reach = (float(self.robot.lengths.max()) if self.family is None
+                       else max_design_length())
         self._pos_bound = self._reach + 10 * cfg.observation_noise_tip + 1e-2
         self._a = self._init_rot.copy()
         self._b = self._init_trans.copy()
         self._goal: NDArray[np.float64] | None = None
-        self._renderer = None
         self._episode_snaps = 0
         self._tip_load = cfg.load
         self._loads: Loads | None = None
@@ -99,6 +107,43 @@ class CannulaReachBase(gym.Env):
     def _make_config(self, kwargs: dict[str, Any]) -> EnvConfig:
         """The robot's options from the keyword arguments (task envs split off their own)."""
         return EnvConfig(**kwargs)
+
+    def _use_robot(self, robot) -> None:
+        """Make ``robot`` the nominal robot: its tube count, actuation limits and the per-tube
+        action scales (at construction, and at each reset that draws a family robot)."""
+        cfg = self.config
+        self.nominal_robot = self.robot = robot
+        n = self.n = robot.n
+        self.limits = ActuationLimits(robot, cfg.rotation_limits, cfg.translation_limits,
+                                      cfg.min_tube_extension)
+        self._scale = np.concatenate([np.full(n, cfg.max_rotation_step),
+                                      np.full(n, cfg.max_translation_step)])
+        self._act_noise = np.concatenate([np.full(n, cfg.actuation_noise_rotation),
+                                          np.full(n, cfg.actuation_noise_translation)])
+        if self.family is not None:  # (MAX_TUBES, features) and (MAX_TUBES,) mask
+            self._tube_features, self._tube_mask = tube_features(robot)
+        margin_t = 10 * cfg.observation_noise_translation + 1e-3
+        self._trans_lo = self.limits.trans_low - margin_t
+        self._trans_hi = self.limits.trans_high + margin_t
+        if self._renderer is not None:  # drawn with the previous robot's tube radii
+            self._renderer.close()
+            self._renderer = None
+
+    def _pad(self, x: NDArray, fill: float = 0.0, slots: int | None = None) -> NDArray:
+        """Per-tube values (n,) in the spaces' tube slots (``slots``, default :attr:`slots`),
+        absent tubes ``fill``."""
+        slots = self.slots if slots is None else slots
+        x = np.asarray(x)
+        if x.shape[0] == slots:
+            return x.copy()
+        out = np.full(slots, fill, dtype=x.dtype)
+        out[: x.shape[0]] = x
+        return out
+
+    def _pad_pairs(self, x: NDArray) -> NDArray:
+        """(2n,) rotation and translation entries in the (2 slots,) action layout."""
+        n = self.n
+        return np.concatenate([self._pad(x[:n]), self._pad(x[n:])])
 
     # ------------------------------------------------------------------ tolerance
     @property
@@ -178,16 +223,30 @@ class CannulaReachBase(gym.Env):
             self._meas_branch = phi[1:] - phi[0]
 
     def _joint_obs(self) -> NDArray[np.float64]:
-        parts = [np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b]
+        if self.family is None:
+            parts = [np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b]
+            if self.config.observe_branch:
+                parts += [np.cos(self._meas_branch), np.sin(self._meas_branch)]
+            return np.concatenate(parts)
+        parts = [self._pad(np.cos(self._meas_a)), self._pad(np.sin(self._meas_a)),
+                 self._pad(self._meas_b)]
         if self.config.observe_branch:
-            parts += [np.cos(self._meas_branch), np.sin(self._meas_branch)]
-        return np.concatenate(parts)
+            k = self.slots - 1
+            parts += [self._pad(np.cos(self._meas_branch), slots=k),
+                      self._pad(np.sin(self._meas_branch), slots=k)]
+        return np.concatenate(parts + [self._tube_features.ravel(), self._tube_mask])
 
     def _joint_bounds(self) -> tuple[NDArray, NDArray]:
-        n = self.n
-        k = 2 * (n - 1) if self.config.observe_branch else 0
-        lo = np.concatenate([-np.ones(2 * n), self._trans_lo, -np.ones(k)])
-        hi = np.concatenate([np.ones(2 * n), self._trans_hi, np.ones(k)])
+        m = self.slots
+        k = 2 * (m - 1) if self.config.observe_branch else 0
+        if self.family is None:
+            t_lo, t_hi, f = self._trans_lo, self._trans_hi, 0
+        else:  # any family robot: bases within the longest tube's length behind the exit
+            margin_t = 10 * self.config.observation_noise_translation + 1e-3
+            t_lo, t_hi = np.full(m, -max_design_length() - margin_t), np.full(m, margin_t)
+            f = self._tube_features.size + m  # tube parameters and mask, in [0, 1]
+        lo = np.concatenate([-np.ones(2 * m), t_lo, -np.ones(k), np.zeros(f)])
+        hi = np.concatenate([np.ones(2 * m), t_hi, np.ones(k), np.ones(f)])
         return lo, hi
 
     def _get_obs(self):  # pragma: no cover - defined by subclasses
@@ -205,8 +264,8 @@ class CannulaReachBase(gym.Env):
             "tolerance": float(self._tolerance),
             "tip_position": true_tip,
             "goal": self._goal.copy(),
-            "rotations": self._a.copy(),
-            "translations": self._b.copy(),
+            "rotations": self._pad(self._a),
+            "translations": self._pad(self._b),
             **dict(zip(("tip_force", "tip_moment"), self.tip_wrench(), strict=True)),
         }
 
@@ -230,10 +289,13 @@ class CannulaReachBase(gym.Env):
         """
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - set(self._reset_options)
+        allowed = self._reset_options + (("design",) if self.family is not None else ())
+        unknown = set(options) - set(allowed)
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: "
-                             + ", ".join(self._reset_options))
+                             + ", ".join(allowed))
+        if self.family is not None:
+            self._draw_family_robot(options)
         factors = self._reset_robot(options)
         task_info = self._reset_task(options)
         self._episode_snaps = 0
@@ -241,10 +303,42 @@ class CannulaReachBase(gym.Env):
         info = self._info(self._meas_tip)
         info.update(task_info)
         if factors:
-            info["domain_randomization"] = {k: v.copy() for k, v in factors.items()}
+            info["domain_randomization"] = {k: self._pad(v, 1.0) for k, v in factors.items()}
+        if self.family is not None:
+            for k in ("goal_rotations", "goal_translations"):
+                if k in info:
+                    info[k] = self._pad(info[k])
+            info.update(self.family_info())
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), info
+
+    def _draw_family_robot(self, options: Mapping[str, Any]) -> None:
+        """The episode's family robot: design ``options["design"]`` or a key from
+        ``np_random``."""
+        fam = self.family
+        assert fam is not None
+        if "design" in options:
+            from solver.validation import check_integer
+
+            size = fam.config.size
+            key = check_integer("reset option design", options["design"], 0,
+                                (size - 1) if size is not None else 2**63 - 2)
+        else:
+            key = fam.sample_key(self.np_random)
+        robot = fam.design(key)
+        if robot is not self.nominal_robot:
+            self._use_robot(robot)
+        self._design_key = key
+
+    def family_info(self) -> dict[str, Any]:
+        """The episode's family robot (``robot="family"``): ``design`` (its key), ``n_tubes``,
+        ``tube_mask`` (MAX_TUBES,), ``robot_name``; empty for one robot."""
+        if self.family is None:
+            return {}
+        return {"design": self._design_key, "n_tubes": self.n,
+                "tube_mask": self._tube_mask.copy(),
+                "robot_name": self.nominal_robot.name}
 
     def _reset_robot(self, options: Mapping[str, Any]) -> dict[str, NDArray]:
         """Draw the episode's robot (domain randomisation), tip load and start actuation, and
@@ -315,12 +409,14 @@ class CannulaReachBase(gym.Env):
         if self._goal is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         act = np.asarray(action, dtype=np.float64).reshape(-1)
-        n = self.n
-        if act.shape != (2 * n,):
-            raise ValueError(f"action must have {2 * n} entries (rotations then translations, "
+        n, m = self.n, self.slots
+        if act.shape != (2 * m,):
+            raise ValueError(f"action must have {2 * m} entries (rotations then translations, "
                              f"innermost first), got shape {np.shape(action)}")
         if not np.all(np.isfinite(act)):
             raise ValueError(f"action must be finite, got {act.tolist()}")
+        if m != n:  # the absent tubes' slots are ignored
+            act = np.concatenate([act[:n], act[m:m + n]])
         cmd = np.clip(act, -1.0, 1.0)
         outside = bool(np.any(cmd != act))
         delta = cmd * self._scale
@@ -349,9 +445,9 @@ class CannulaReachBase(gym.Env):
         info.update(terms)
         info.update({
             "action_out_of_bounds": outside,
-            "applied_action": applied,
+            "applied_action": self._pad_pairs(applied),
             "actuation_limited": report.any,
-            "limit_hits": report.hit,
+            "limit_hits": self._pad_pairs(report.hit),
             "limit_messages": report.messages,
             "snapped": result.snaps > 0,
             "snaps": int(result.snaps),
@@ -365,6 +461,7 @@ class CannulaReachBase(gym.Env):
         if self._curriculum is not None:  # training progress, not episode state
             info["curriculum_step"] = int(self._curriculum_step)
         info.update(info_extra)
+        info.update(self.family_info())
         if self._task_truncated() and not truncated:
             truncated = True
             info["truncation_reason"] = "end of the task"

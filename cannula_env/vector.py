@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from solver import BatchTracker, Robot
 
 from .dynamics import Dynamics, DynamicsError, MujocoDynamics, polylines
+from .family import FAMILY
 from .reach import (
     _GOAL_INDEPENDENT_TERMS,
     CannulaReachBase,
@@ -135,6 +136,13 @@ class CannulaReachVectorEnv(VectorEnv):
                          "render_fps": CannulaReachBase.metadata["render_fps"]}
         self.render_mode = render_mode
         self.max_episode_steps = max_episode_steps
+        if kwargs.get("robot") == FAMILY:
+            raise ValueError(
+                f"robot={FAMILY!r} is not supported by the native vector env (its rows share "
+                "one tube count and one set of actuation limits; family robots have 2-4 tubes, "
+                "a new robot per episode): use gym.make_vec(id, num_envs, "
+                "vectorization_mode='sync') or 'async', or scripts/train.py --vec-env dummy / "
+                "subproc")
         cls = CannulaReachGoalEnv if goal_conditioned else CannulaReachEnv
         self.goal_conditioned = bool(goal_conditioned)
         self.envs: list[CannulaReachBase] = [cls(render_mode=render_mode, **kwargs)
