@@ -597,6 +597,22 @@ class CannulaReachEnv(CannulaReachBase, utils.EzPickle):
     ``mujoco_options`` (``models.ModelOptions``
     fields), ``render_width``, ``render_height``.
 
+    ## Robot family
+    ``robot="family"`` (options ``family``, :class:`cannula_env.family.FamilyConfig`) draws a
+    new robot at every reset from the seeded random design family (2-4 nested stock Nitinol
+    tubes; a finite set with ``family={"size": K}``, ``reset(options={"design": k})`` picks
+    one); ``family={"split": "heldout"}`` draws from tube sets disjoint from the training ones
+    (:func:`cannula_env.family.design_split`). Precurvatures are scaled so that every design is
+    snap-free over its actuation range (``max_coupling``). The spaces are those of four tubes
+    whatever the robot (tube slot i = tube i, innermost first): actions ``Box(-1, 1, (8,))``,
+    of which the absent tubes' slots are ignored (no effect on the robot or the reward; 0 in
+    ``info["applied_action"]``); in the observation the actuation block holds 4 slots each (0
+    for absent tubes), followed by the normalised tube parameters (4 x 5:
+    :data:`cannula_env.family.TUBE_FEATURES`) and the tube mask (4), before the tip, goal and
+    error. Per-tube ``info`` entries are padded to 4 (8 for the action-shaped ones), and
+    ``info`` holds ``design`` (the key), ``n_tubes``, ``tube_mask`` and ``robot_name``. Not with
+    the native vector env (use ``vectorization_mode="sync"``).
+
     ## Version History
     * v0: initial version.
     """
@@ -632,7 +648,9 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
     | achieved_goal   | measured tip position (3)                              | m     |
     | desired_goal    | goal position (3)                                      | m     |
 
-    Nothing in ``observation`` depends on the desired goal, so HER may relabel it.
+    Nothing in ``observation`` depends on the desired goal, so HER may relabel it. With
+    ``robot="family"`` the padded actuation block, the tube parameters and the tube mask are
+    in ``observation`` (see ``CannulaReach-v0``); the goals stay tip positions.
 
     ## Rewards
     As ``CannulaReach-v0``, computed from ``achieved_goal`` and ``desired_goal`` by

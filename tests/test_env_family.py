@@ -103,8 +103,21 @@ def test_check_env_solver(env_id):
     assert [str(w.message) for w in caught] == []
 
 
-@pytest.mark.slow
-def test_check_env_mujoco():
+@pytest.mark.parametrize("env_id", ["cannula_env/CannulaPathFollow-v0",
+                                    "cannula_env/CannulaReachPose-v0"])
+def test_task_envs_take_the_family(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make(env_id)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in caught] == []
+    counts = {env.reset(seed=s)[1]["n_tubes"] for s in range(6)}
+    assert len(counts) > 1
+
+
+def test_check_env_mujoco():  # ~2 s on a quiet core, 7 s at load 7
     from gymnasium.utils.env_checker import check_env
 
     env = make(dynamics="mujoco", family={"size": 4})
@@ -305,10 +318,12 @@ def test_goals_are_tips_of_sampled_valid_actuations():
 
 def test_family_designs_snap_free():
     """The pairwise estimate with margin 0.9 holds at 40 fresh random translations per design,
-    and every sampled actuation has exactly one stable equilibrium (solver.equilibria)."""
+    and anti-aligned rotations (tubes alternately at 0 and pi, where extra equilibria appear
+    first) have exactly one stable equilibrium (solver.equilibria). Without the scaling
+    (max_coupling=None) 33 of 48 such actuations of 16 designs have two or more."""
     fam = RobotFamily(FamilyConfig(size=10))
     rng = np.random.default_rng(2)
-    for k in range(6):
+    for k in range(8):
         robot = fam.design(k)
         lim = ActuationLimits(robot)
         _, betas = lim.sample(rng, count=40)
@@ -316,9 +331,10 @@ def test_family_designs_snap_free():
         assert chi < 0.9
         for b in nesting_corners(lim):
             assert designs.coupling(robot, b).max_ratio < 0.9
-        a, b = lim.sample(rng)
-        stable = [e for e in equilibria(robot, a, b) if e.stable]
-        assert len(stable) == 1, (robot.name, a, b)
+        a = np.pi * (np.arange(robot.n) % 2)
+        for b in betas[:2]:
+            stable = [e for e in equilibria(robot, a, b) if e.stable]
+            assert len(stable) == 1, (robot.name, b)
 
 
 def test_without_max_coupling_precurvatures_are_the_family_s():
