@@ -24,7 +24,8 @@ needs.
 
 Snap-free. Most designs of the random family are coupled past their bifurcation somewhere in
 their actuation range (chi >= 0.9 for 36 of 50 two-tube designs, 44 of 50 three-tube and 49 of
-50 four-tube ones: ``scripts/bench_family.py``), so rejecting them would leave few designs and hardly any with four tubes.
+50 four-tube ones: ``scripts/bench_family.py``), so rejecting them would leave few designs and
+hardly any with four tubes.
 Instead, with ``max_coupling`` (default 0.9) every precurvature of a design is scaled by one
 factor f <= 1, the largest for which its pairwise coupling ratio chi = lambda / lambda* (paper
 eq. 32 and 45, with the transmissions' torsional compliance; :func:`solver.designs.coupling`)

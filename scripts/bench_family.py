@@ -77,8 +77,9 @@ def bench_env(dynamics: str, episodes: int, steps: int, robot: str = "family") -
             env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
         step_times.append((time.perf_counter() - t) / steps)
     env.close()
-    return (f"| {dynamics} | {robot} | {episodes} ({', '.join(f'{counts.count(n)}x{n}' for n in (2, 3, 4))}"
-            f" tubes) | {1e3 * np.mean(resets):.0f} | {1e3 * np.max(resets):.0f} | "
+    tally = ", ".join(f"{counts.count(n)}x{n}" for n in (2, 3, 4))
+    return (f"| {dynamics} | {robot} | {episodes} ({tally} tubes) | "
+            f"{1e3 * np.mean(resets):.0f} | {1e3 * np.max(resets):.0f} | "
             f"{1e6 * np.mean(step_times):.0f} | {load():.1f} |")
 
 
