@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import pickle
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from _checkers import check_env_clean
 
 import cannula_env
 from cannula_env import EnvConfig
@@ -89,42 +89,21 @@ def test_native_vector_env_refuses_family_sync_works():
 # ---------------------------------------------------------------------- checkers
 @pytest.mark.parametrize("env_id", cannula_env.ENV_IDS)
 def test_check_env_solver(env_id):
-    from gymnasium.utils.env_checker import check_env
-
-    env = make(env_id)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-    assert [str(w.message) for w in caught] == []
-    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        sb3.check_env(env.unwrapped, warn=True)
-    assert [str(w.message) for w in caught] == []
+    check_env_clean(make(env_id))
 
 
 @pytest.mark.parametrize("env_id", ["cannula_env/CannulaPathFollow-v0",
                                     "cannula_env/CannulaReachPose-v0"])
 def test_task_envs_take_the_family(env_id):
-    from gymnasium.utils.env_checker import check_env
-
     env = make(env_id)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-    assert [str(w.message) for w in caught] == []
+    check_env_clean(env, sb3=False)
     counts = {env.reset(seed=s)[1]["n_tubes"] for s in range(6)}
     assert len(counts) > 1
 
 
 def test_check_env_mujoco():  # ~2 s on a quiet core, 7 s at load 7
-    from gymnasium.utils.env_checker import check_env
-
     env = make(dynamics="mujoco", family={"size": 4})
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        check_env(env.unwrapped, skip_render_check=True)
-    assert [str(w.message) for w in caught] == []
+    check_env_clean(env, sb3=False)
     u = env.unwrapped
     seen = set()
     for seed in range(4):  # the model is rebuilt for each new robot
@@ -399,3 +378,14 @@ def test_tube_features_pad_and_scale():
     feats, mask = tube_features(robot)
     assert feats.shape == (M, F) and mask.tolist() == [1, 1, 0, 0]
     assert np.all(feats[2:] == 0.0)
+
+
+def test_render_follows_the_robot():
+    env = make("cannula_env/CannulaReach-v0", render_mode="rgb_array", render_width=64,
+               render_height=64, family={"size": 40})
+    u = env.unwrapped
+    for n, keys in sorted(keys_by_count(u.family).items()):
+        env.reset(seed=0, options={"design": keys[0]})
+        frame = env.render()
+        assert frame.shape == (64, 64, 3) and u._renderer.n == n  # one tube drawn per tube
+    env.close()
