@@ -18,18 +18,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import cannula_env  # noqa: E402,F401
-from cannula_env.family import FamilyConfig, RobotFamily  # noqa: E402
-from solver import designs  # noqa: E402
+import cannula_env  # noqa: F401 - registers the ids
+from cannula_env.family import FamilyConfig, RobotFamily
+from solver import designs
 
 
 def load() -> float:
