@@ -285,7 +285,9 @@ class CannulaReachBase(gym.Env):
         """Start an episode.
 
         ``options`` may hold ``goal`` (3,) [m], ``rotations`` (n,) [rad] and ``translations``
-        (n,) [m] (a valid start actuation), overriding the configured sampling.
+        (n,) [m] (a valid start actuation), overriding the configured sampling; with
+        ``robot="family"`` also ``design`` (the key of the family design to use; n is then its
+        tube count).
         """
         super().reset(seed=seed)
         options = dict(options or {})
