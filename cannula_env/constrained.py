@@ -16,6 +16,7 @@ from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
 from solver import solve
+from solver.designs import STOCK_TUBES
 
 from .config import ConstrainedConfig, EnvConfig, split_config
 from .goals import sample_goal
@@ -141,6 +142,11 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
 
     _reset_options = ("goal", "obstacles", "rotations", "translations")
 
+    @property
+    def tube_radii(self) -> NDArray[np.float64]:
+        """(n,) outer radii of the current robot's tubes [m] (the family draws new tubes)."""
+        return np.array([0.5 * tube.outer_diameter for tube in self.robot.tubes])
+
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         kwargs.setdefault("reward_type", "sparse")
         utils.EzPickle.__init__(self, render_mode=render_mode, **kwargs)
@@ -149,10 +155,12 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         if self.config.goal_sampling != "workspace":
             raise ValueError("goal_sampling must be 'workspace' for CannulaReachConstrained-v0 "
                              "(fixed scenes: reset(options={'goal': ..., 'obstacles': ...}))")
-        self.tube_radii = np.array([0.5 * tube.outer_diameter for tube in self.robot.tubes])
-        if t.obstacles == "channel" and t.channel_radius <= self.tube_radii.max() + t.margin:
+        # with robot="family" every episode has other tubes: bound by the stock sizes
+        rmax_tube = (0.5 * max(od for od, _ in STOCK_TUBES) if self.family is not None
+                     else float(self.tube_radii.max()))
+        if t.obstacles == "channel" and t.channel_radius <= rmax_tube + t.margin:
             raise ValueError(f"channel_radius must exceed the outermost tube's radius plus "
-                             f"margin ({self.tube_radii.max() + t.margin:.6g} m), got "
+                             f"margin ({rmax_tube + t.margin:.6g} m), got "
                              f"{t.channel_radius!r}")
         self._rows = t.rows
         jlo, jhi = self._joint_bounds()
@@ -160,7 +168,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         # obstacles lie beside the path between two tips (or along a backbone): within the
         # tip bounds plus their size and offsets
         ob = self._pos_bound + 2 * (t.radius[1] + max(abs(x) for x in t.path_clearance)
-                                    + t.capsule_length[1]) + float(self.tube_radii[0])
+                                    + t.capsule_length[1]) + rmax_tube
         self._ob_bound = ob
         # the largest radius the options allow (given obstacles may exceed it: clipped)
         rmax = self._radius_bound = 0.05

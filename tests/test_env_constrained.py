@@ -56,6 +56,24 @@ def test_check_env_mujoco():
     env.close()
 
 
+@pytest.mark.parametrize("kind", ("spheres", "channel"))
+def test_family_robots_get_scenes_for_their_own_tubes(kind):
+    env = make(robot="family", obstacles=kind)
+    check(env)
+    counts = set()
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        u = env.unwrapped
+        counts.add(info["n_tubes"])
+        radii = np.array([0.5 * t.outer_diameter for t in u.robot.tubes])
+        np.testing.assert_array_equal(u.tube_radii, radii)  # this episode's tubes
+        # the scene is clear of the start backbone with the margin, for these tubes
+        start = u.dynamics.tube_polylines()
+        assert len(start) == info["n_tubes"] == u.robot.n
+        assert clearances(u.obstacles, start, radii).min() >= u.task.margin - 1e-12
+    assert len(counts) >= 2
+
+
 # ---------------------------------------------------------------------- scenes
 @pytest.mark.parametrize("kind", KINDS)
 def test_seeded_reset_is_deterministic(kind):
