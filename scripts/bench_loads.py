@@ -108,7 +108,7 @@ def bench_batch(robot, loads, A, B):
 
 
 PROFILE_STAGES = ("grid and internal force", "unloaded Newton (torsion-free start)",
-                  "unloaded stored pass: stability test, tau(0)",
+                  "stability test, tau(0) from the Newton's stored shots",
                   "full-load Newton (5 sensitivity columns, stores the states)",
                   "loaded stability (Jacobi fields from the tips)")
 

@@ -380,26 +380,28 @@ def _reduced(r, J, g, Jg):
     return norm, ok
 
 
-@njit_sig((f8_1, *_PROB, f8, i8))
-def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
-    """Newton's method with backtracking on the n - 1 relative distal angles.
-
-    Returns (phi, status, residual, iterations, Jg): Jg (max(n-1, 1), max(n-1, 1)) is the
-    reduced Jacobian at the last iterate (1 for one tube), which the environments' branch
-    follower uses for its stability sign and its next predictor.
-    """
+@njit_sig((f8_1, *_PROB, f8, i8, b1, f8_2, f8_2, f8_1))
+def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter, store,
+                psi_out, tau_out, det_out):
+    """:func:`newton_jac`; with ``store`` every shot stores its nodes (as :func:`shoot`), so on
+    SUCCESS psi_out, tau_out (n, M+1) and det_out (M+1,) hold the last shot's, and the returned
+    Sp, St (n, n) are its d psi(0) / d phi, d tau(0) / d phi: the stored pass of the solution up
+    to its common rotation (the equations see only differences of the twist angles, eq. 18 and
+    23-24, so psi shifts by that rotation and tau, Sp, St and the determinants do not change).
+    Returns (phi, status, residual, iterations, Jg, Sp, St)."""
     n = phi0.size
-    dummy2 = np.zeros((1, 1))
-    dummy1 = np.zeros(1)
     phi = phi0.copy()
     if n == 1:
-        r, J, _, _ = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
-                           dummy2, dummy2, dummy1)
+        r, J, Sp, St = shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, store,
+                             store, psi_out, tau_out, det_out)
         one = np.ones((1, 1))
         if not np.isfinite(r[0]):
-            return phi, STATUS_NONFINITE, np.inf, 0, one
+            return phi, STATUS_NONFINITE, np.inf, 0, one, Sp, St
         phi[0] -= r[0]
-        return phi, STATUS_SUCCESS, 0.0, 1, one
+        if store:
+            for k in range(s.size):
+                psi_out[0, k] -= r[0]
+        return phi, STATUS_SUCCESS, 0.0, 1, one, Sp, St
     m = n - 1
     d = np.empty(m)
     for j in range(m):
@@ -413,8 +415,8 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
     trial = np.zeros(n)
     for j in range(m):
         trial[j + 1] = d[j]
-    r, J, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, False,
-                       dummy2, dummy2, dummy1)
+    r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, store,
+                         psi_out, tau_out, det_out)
     norm, ok = _reduced(r, J, g, Jg)
     r0 = r[0]
     status = STATUS_MAXITER
@@ -444,8 +446,8 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
         for _ls in range(LINE_SEARCH_HALVINGS):
             for j in range(m):
                 trial[j + 1] = d[j] + t * step[j]
-            rt, JJ, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
-                                 False, dummy2, dummy2, dummy1)
+            rt, JJ, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                   True, store, psi_out, tau_out, det_out)
             nt, okt = _reduced(rt, JJ, gt, Jt)
             if okt and nt <= (1.0 - 1e-4 * t) * norm:
                 accepted = True
@@ -465,6 +467,25 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
     phi[0] = -r0
     for j in range(m):
         phi[j + 1] = d[j] - r0
+    if store:
+        for i in range(n):
+            for k in range(s.size):
+                psi_out[i, k] -= r0
+    return phi, status, norm, it, Jg, Sp, St
+
+
+@njit_sig((f8_1, *_PROB, f8, i8))
+def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Newton's method with backtracking on the n - 1 relative distal angles.
+
+    Returns (phi, status, residual, iterations, Jg): Jg (max(n-1, 1), max(n-1, 1)) is the
+    reduced Jacobian at the last iterate (1 for one tube), which the environments' branch
+    follower uses for its stability sign and its next predictor.
+    """
+    d2 = np.zeros((1, 1))
+    phi, status, norm, it, Jg, _, _ = newton_core(phi0, s, present, comp, ustar, EI, GJ, beta,
+                                                  offset, trans, tol, maxiter, False, d2, d2,
+                                                  np.zeros(1))
     return phi, status, norm, it, Jg
 
 

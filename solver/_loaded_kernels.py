@@ -453,14 +453,10 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
         if store:
             for j in range(ny):
                 Y[node, j] = y[j]
-    # distal end: (R^T (m - lam M))_xy = 0, GJ_1 tau_1 - (R^T lam M)_z = 0
+    _distal_rows(y, lam, Mtip, GJ, r)
     d0 = y[IM] - lam * Mtip[0]
     d1 = y[IM + 1] - lam * Mtip[1]
     d2 = y[IM + 2] - lam * Mtip[2]
-    for a in range(2):
-        r[a] = y[a] * d0 + y[3 + a] * d1 + y[6 + a] * d2
-    mbz = lam * (y[2] * Mtip[0] + y[5] * Mtip[1] + y[8] * Mtip[2])
-    r[2] = GJ[0] * y[IPSI + n] - mbz
     if sens:
         for q in range(ncol):
             for a in range(2):
@@ -469,6 +465,32 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
             Jr[2, q] = GJ[0] * S[IPSI + n, q] - lam * (S[2, q] * Mtip[0] + S[5, q] * Mtip[1]
                                                       + S[8, q] * Mtip[2])
     return r, Jr, y, S
+
+
+@njit
+def _distal_rows(y, lam, Mtip, GJ, r):
+    """Rows 0..2 of the residual at the distal end state y: (R^T (m - lam M))_xy = 0 and
+    GJ_1 tau_1 - (R^T lam M)_z = 0."""
+    n = GJ.size
+    d0 = y[IM] - lam * Mtip[0]
+    d1 = y[IM + 1] - lam * Mtip[1]
+    d2 = y[IM + 2] - lam * Mtip[2]
+    for a in range(2):
+        r[a] = y[a] * d0 + y[3 + a] * d1 + y[6 + a] * d2
+    mbz = lam * (y[2] * Mtip[0] + y[5] * Mtip[1] + y[8] * Mtip[2])
+    r[2] = GJ[0] * y[IPSI + n] - mbz
+
+
+@njit
+def residual_of(Y, GJ, Mtip, tip_index):
+    """Distal residual (n + 2,) [N m] at full load of node states Y (M+1, ny): :func:`shoot`'s r
+    of the pass that stored them (zero torsion at the outer tubes' tips, the distal rows)."""
+    n = GJ.size
+    r = np.zeros(n + 2)
+    for i in range(1, n):
+        r[2 + i] = GJ[i] * Y[tip_index[i], IPSI + n + i]
+    _distal_rows(Y[Y.shape[0] - 1], 1.0, Mtip, GJ, r)
+    return r
 
 
 @njit
@@ -516,11 +538,11 @@ def newton_core(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, n
     the sensitivities of a last step predicted to converge.
 
     With ``store`` the last shot is the returned x's whenever the status is SUCCESS, so Y holds
-    its states (the state does not depend on the sensitivities: the same numbers as
-    :func:`stored`). With ``lazy``, when quadratic convergence predicts the full step to land
-    below ``tol`` (next residual ~ e_k^3 / e_(k-1)^2, with a factor 10 to spare), that step is
-    shot without sensitivities first: if it converges and passes the line-search test it is
-    the answer, else it is shot again with them and Newton goes on unchanged. The iterates, x,
+    its states (the state does not depend on the sensitivities). With ``lazy``, when quadratic
+    convergence predicts the full step to land below ``tol`` (next residual ~ e_k^3 / e_(k-1)^2,
+    with a factor 10 to spare), that step is shot without sensitivities first: if it converges
+    and passes the line-search test it is the answer, else it is shot again with them and
+    Newton goes on unchanged. The iterates, x,
     status, residual and iterations are those of the plain Newton either way; only the returned
     Jacobian is then the previous iterate's.
     """
@@ -669,22 +691,12 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
 
 
 @njit
-def solve_from(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
-               tol, maxiter):
-    """Newton at full load from x0; if it fails or leaves the branch, load continuation from
-    x0 taken as the solution at zero load (lam = 0)."""
-    ny = 15 + 2 * EI.size
-    x, st, res, its, _ = solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset,
-                                           trans, nn, nm, Mtip, tip_index, tol, maxiter, False,
-                                           np.zeros((1, ny)))
-    return x, st, res, its
-
-
-@njit
 def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                       tip_index, tol, maxiter, store, Y):
-    """:func:`solve_from`; with ``store`` also the node states of the answer in Y (M+1, ny)
-    when the full-load Newton found it. Returns (x, status, residual, iterations, stored)."""
+    """Newton at full load from x0; if it fails or leaves the branch, load continuation from
+    x0 taken as the solution at zero load (lam = 0). With ``store`` also the node states of the
+    answer in Y (M+1, ny) when the full-load Newton found it. Returns (x, status, residual,
+    iterations, stored)."""
     x, st, res, its, _ = newton_core(x0, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
                                      trans, nn, nm, Mtip, tip_index, tol, maxiter, 2.0, True,
                                      store, Y)
@@ -861,19 +873,6 @@ def _negative_real_eigenvalue(C, m):
 
 
 @njit
-def stored(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index):
-    """States at the nodes (M+1, ny) of the solution x, its residual and dr/dx."""
-    n = EI.size
-    ny = 15 + 2 * n
-    nx = n + 2
-    Y = np.empty((s.size, ny))
-    r, J, _, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                       tip_index, nx, np.zeros((ny, nx)), np.zeros((1, nx, 3)), False,
-                       np.zeros((1, nx)), False, True, True, Y, ustar, -1)
-    return Y, r, J
-
-
-@njit
 def curvature_at_nodes(Y, s, present, ustar, EI):
     """Bishop curvature (M+1, 3) [1/m] at the nodes (step k's coefficients at node k)."""
     n = EI.size
@@ -1014,30 +1013,37 @@ def unloaded_start(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, 
     """Base unknowns x0 (n + 2,) of the unloaded equilibrium a loaded batch row starts from.
 
     From the guess: Newton from it. Else :func:`solver._kernels.solve_default`'s rule: Newton
-    from the torsion-free distal angles, kept if stable; its one stored pass gives both the
-    conjugate-point test and tau(0) (no tip pose: the loaded solve gives the tip). Rows whose
-    torsion-free start fails or is unstable run ``solve_default`` itself. The grid is the
-    unloaded one: without loads the all-straight sections are exact in one step.
-    Returns (x0, distal angles, status, residual).
+    from the torsion-free distal angles, kept if stable; its shots store their nodes, so the
+    converged one gives both the conjugate-point test and tau(0) (no tip pose: the loaded solve
+    gives the tip). Rows whose torsion-free start fails or is unstable run ``solve_default``
+    itself. The grid is the unloaded one: without loads the all-straight sections are exact in
+    one step. Returns (x0, distal angles, status, residual).
     """
     n = offset.size
     x0 = np.zeros(n + 2)
+    M = s.size - 1
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    det = np.empty(M + 1)
     if use_guess:
-        phi, st, res, _ = K.newton(phi_guess.copy(), s, present, comp, ustar, EI, GJ, beta,
-                                   offset, trans, tol, maxiter)
-    else:
-        phi, st, res, _ = K.newton(offset.copy(), s, present, comp, ustar, EI, GJ, beta, offset,
-                                   trans, tol, maxiter)
+        phi, st, res, _, _, _, _ = K.newton_core(phi_guess.copy(), s, present, comp, ustar, EI,
+                                                 GJ, beta, offset, trans, tol, maxiter, True,
+                                                 psi, tau, det)
         if st == K.STATUS_SUCCESS:
-            _, tau, det, Sp, St = K.stored_pass(phi, s, present, comp, ustar, EI, GJ, beta,
-                                                offset, trans)
-            stab, _ = K.stability_from(Sp, St, det, beta, trans)
-            if stab:
-                for i in range(n):
-                    x0[2 + i] = tau[i, 0]
-                return x0, phi, st, res
-        phi, st, res, _, _, _, _, _ = K.solve_default(s, present, comp, ustar, EI, GJ, beta,
-                                                      alpha, offset, trans, tol, maxiter)
+            for i in range(n):
+                x0[2 + i] = tau[i, 0]
+        return x0, phi, st, res
+    phi, st, res, _, _, Sp, St = K.newton_core(offset.copy(), s, present, comp, ustar, EI, GJ,
+                                               beta, offset, trans, tol, maxiter, True, psi, tau,
+                                               det)
+    if st == K.STATUS_SUCCESS:
+        stab, _ = K.stability_from(Sp, St, det, beta, trans)
+        if stab:
+            for i in range(n):
+                x0[2 + i] = tau[i, 0]
+            return x0, phi, st, res
+    phi, st, res, _, _, _, _, _ = K.solve_default(s, present, comp, ustar, EI, GJ, beta, alpha,
+                                                  offset, trans, tol, maxiter)
     if st == K.STATUS_SUCCESS:
         x0 = base_unknowns(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
     return x0, phi, st, res

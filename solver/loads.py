@@ -269,12 +269,17 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
     args = lp.args()
     x: NDArray[np.float64] | None = None
     status, iters = K.STATUS_MAXITER, 0
+    # the Newton's shots store the node states: the answer's last shot leaves them in Y
+    Y = np.empty((prob.s.size, 15 + 2 * n))
+    have = False
     if isinstance(guess, SolveResult) and guess.success and guess.loads is not None:
         x0 = unknowns_of(guess)
         if x0.shape == (n + 2,) and np.all(np.isfinite(x0)):
-            xn, status, _, iters, _ = LK.newton(x0, 1.0, *args, float(tol), int(maxiter), 1.0)
+            xn, status, _, iters, _ = LK.newton_core(x0, 1.0, *args, float(tol), int(maxiter),
+                                                     1.0, True, True, Y)
             if status == K.STATUS_SUCCESS:
                 x = xn
+                have = True
     if x is None:
         if isinstance(guess, SolveResult):
             phi = guess.distal_angles if guess.success else None
@@ -287,20 +292,29 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
         x0, st0, its0 = _unloaded_start(prob, phi, tol, maxiter)
         iters += its0
         if st0 == K.STATUS_SUCCESS:
-            x, status, _, its1 = LK.solve_from(x0, *args, float(tol), int(maxiter))
+            x, status, _, its1, have = LK.solve_from_stored(x0, *args, float(tol), int(maxiter),
+                                                            True, Y)
             iters += its1
         else:
             x, status = x0, st0
-    return loaded_result(lp, x, status, iters, tol=tol, check_stability=check_stability)
+    return loaded_result(lp, x, status, iters, tol=tol, check_stability=check_stability,
+                         states=Y if have else None)
 
 
 def loaded_result(lp: LoadedProblem, x: NDArray[np.float64], status: int, iters: int, *,
-                  tol: float = 1e-10, check_stability: bool = True) -> SolveResult:
-    """The :class:`SolveResult` of base unknowns x on a loaded problem."""
+                  tol: float = 1e-10, check_stability: bool = True,
+                  states: NDArray[np.float64] | None = None) -> SolveResult:
+    """The :class:`SolveResult` of base unknowns x on a loaded problem; ``states`` (M+1, ny):
+    the node states of x if a shot already gave them (else one pass without sensitivities)."""
     prob = lp.base
     n = prob.robot.n
     m = prob.s.size
-    Y, r, _ = LK.stored(np.asarray(x, float), *lp.args())
+    if states is None:
+        Y = np.empty((m, 15 + 2 * n))
+        LK.node_states(np.asarray(x, float), *lp.args(), Y)
+    else:
+        Y = states
+    r = LK.residual_of(Y, prob.GJ, lp.Mtip, lp.tip_index)
     residual = lp.weighted(r)
     if status == K.STATUS_SUCCESS and not residual <= 10 * tol + 1e-13:
         status = K.STATUS_MAXITER
@@ -610,7 +624,8 @@ class _LoadedTracker:
         if st != K.STATUS_SUCCESS:
             return None
         p = lp.base
-        Y, _, _ = LK.stored(new, *lp.args())
+        Y = np.empty((p.s.size, 15 + 2 * p.robot.n))
+        LK.node_states(new, *lp.args(), Y)
         stable, _ = LK.stability(Y, p.s, p.present, p.comp, p.ustar, p.EI, p.GJ, p.translations,
                                  p.trans, lp.nn, lp.nm, lp.Mtip, lp.tip_index)
         return new if stable else None

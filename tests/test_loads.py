@@ -280,12 +280,12 @@ def test_solve_batch_with_loads_matches_solve():
 @pytest.mark.parametrize("name, force", [("table1", 0.05), ("table2", 0.05), ("three_tube", 0.05),
                                          ("table1", 0.5)])
 def test_solve_batch_with_loads_matches_solve_row_by_row(name, force):
-    # The loaded batch solves each row's unloaded start on the unloaded grid with one stored
-    # pass for its stability test and tau(0), and takes the node states from the full-load
-    # Newton's last shot; solve runs the same Newton steps from the same start (equal up to
-    # rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1 rows in
-    # its multi-stable band (theta0 150-215 deg) have torsion-free starts that fail or are
-    # unstable and take the full default strategy; the translations move the tubes' tips. At
+    # The loaded batch solves each row's unloaded start on the unloaded grid, its Newton's
+    # stored last shot giving the stability test and tau(0), and takes the node states from the
+    # full-load Newton's last shot; solve runs the same Newton steps from the same start (equal
+    # up to rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1
+    # rows in its multi-stable band (theta0 150-215 deg) have torsion-free starts that fail or
+    # are unstable and take the full default strategy; the translations move the tubes' tips. At
     # 0.5 N on Table 1 the full-load Newton does not converge on the theta0 = 187 deg row,
     # which the load continuation answers (its node states from one more shot).
     p = presets.get(name)
@@ -308,6 +308,50 @@ def test_solve_batch_with_loads_matches_solve_row_by_row(name, force):
             assert np.linalg.norm(tips.tip_positions[k] - r.tip_position) < 1e-11
         else:
             assert np.all(np.isnan(br.tip_positions[k]))
+
+
+def test_stored_newton_shot_is_the_stored_pass_of_the_solution():
+    # The unloaded Newton's last shot is at the solution before its common rotation is fixed;
+    # the equations see only differences of the twist angles, so that shot's torsion, Jacobi
+    # matrices and determinants are the stored pass's at the returned angles and its twist is
+    # theirs shifted back, up to rounding (1e-12 of the O(1) entries: about 1e4 ulp of slack
+    # for the trigonometry of angles that differ by the rotation).
+    from solver import _kernels as K
+
+    p = presets.get("three_tube")
+    prob = build_problem(p.robot, np.array([0.3, 1.0, -0.5]), p.beta(), "torsion", 4e-3)
+    a = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations,
+         prob.offset, prob.trans)
+    m = prob.s.size
+    psi, tau, det = np.empty((3, m)), np.empty((3, m)), np.empty(m)
+    phi, st, _, its, _, Sp, St = K.newton_core(prob.offset.copy(), *a, 1e-10, 50, True, psi,
+                                               tau, det)
+    assert st == K.STATUS_SUCCESS and its >= 2
+    psi2, tau2, det2, Sp2, St2 = K.stored_pass(phi, *a)
+    for got, want in ((psi, psi2), (tau, tau2), (det, det2), (Sp, Sp2), (St, St2)):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, np.nanmax(abs(want))))
+    plain = K.newton(prob.offset.copy(), *a, 1e-10, 50)
+    np.testing.assert_array_equal(plain[0], phi)
+
+
+def test_residual_from_the_node_states_is_the_shot_residual():
+    # The loaded result's residual is read from the stored node states (torsion at the outer
+    # tips, the distal rows): the same arithmetic as the shot that stored them, bit for bit.
+    from solver import _loaded_kernels as LK
+    from solver.loads import loaded_problem
+
+    p = presets.get("three_tube")
+    prob = build_problem(p.robot, np.array([0.3, 1.0, -0.5]), p.beta(), "torsion", 4e-3)
+    lp = loaded_problem(prob, Loads(tip_force=(0.05, 0.0, 0.02), tip_moment=(1e-3, 0.0, 2e-3),
+                                    gravity=(0.0, -9.81, 0.0)), 4e-3)
+    x = np.array([1e-3, -2e-3, 0.5, -0.3, 0.2])
+    Y = np.empty((lp.base.s.size, 21))
+    LK.node_states(x, *lp.args(), Y)
+    r, _, _, _ = LK.shoot(x, 1.0, *lp.args(), 1, np.zeros((21, 1)), np.zeros((1, 1, 3)), False,
+                          np.zeros((1, 1)), False, False, False, np.zeros((1, 21)),
+                          lp.base.ustar, -1)
+    assert np.all(r != 0.0)
+    np.testing.assert_array_equal(LK.residual_of(Y, lp.base.GJ, lp.Mtip, lp.tip_index), r)
 
 
 # ---- Jacobians ------------------------------------------------------------------------------
