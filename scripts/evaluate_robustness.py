@@ -23,79 +23,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
-import sys
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "scripts"))
+from workbench.distributed import update_markdown_block
+from workbench.evaluation import (
+    DEFAULT_CONDITIONS,
+    evaluate_conditions,
+    load_conditions,
+    markdown,
+    slug,
+)
 
-import evaluate  # noqa: E402
-import rl_results  # noqa: E402
-import yaml  # noqa: E402
-
-from workbench.distributed import update_markdown_block  # noqa: E402
-
-DEFAULT_CONDITIONS = ROOT / "configs" / "robustness.yml"
-
-
-def load_conditions(path: Path, only: list[str] | None = None) -> dict[str, dict]:
-    """The named conditions of a YAML file (``conditions: {name: {env_kwarg: value}}``)."""
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    conds = data.get("conditions")
-    if not isinstance(conds, dict) or not conds:
-        raise SystemExit(f"{path}: expected a non-empty mapping 'conditions: {{name: kwargs}}'")
-    for name, kw in conds.items():
-        if kw is not None and not isinstance(kw, dict):
-            raise SystemExit(f"{path}: condition {name!r} must map env_kwargs to values, "
-                             f"got {kw!r}")
-    conds = {str(k): dict(v or {}) for k, v in conds.items()}
-    if only:
-        missing = [k for k in only if k not in conds]
-        if missing:
-            raise SystemExit(f"unknown condition(s) {missing}; {path} has {list(conds)}")
-        conds = {k: conds[k] for k in only}
-    return conds
-
-
-def slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_")
-
-
-def run_all(policies: list[str], conditions: dict[str, dict], dynamics: list[str], *,
-            pretrained: bool, episodes: int, seed: int, out: Path,
-            max_episode_steps: int | None = None) -> list[dict]:
-    """Evaluate every policy under every condition and dynamics; one table row per
-    (condition, dynamics) with the policies as seeds."""
-    rows = []
-    total = len(conditions) * len(dynamics) * len(policies)
-    done, t0 = 0, time.perf_counter()
-    for name, kw in conditions.items():
-        for dyn in dynamics:
-            results = []
-            for pol in policies:
-                done += 1
-                env_kwargs = {**kw, "dynamics": dyn}
-                folder = out / slug(name) / slug(Path(pol).name if not pretrained else pol)
-                print(f"[{done}/{total}, {time.perf_counter() - t0:.0f} s] {name} / {dyn} / "
-                      f"{pol}", flush=True)
-                if pretrained:
-                    res = evaluate.evaluate_pretrained(pol, episodes, seed, env_kwargs,
-                                                       max_episode_steps=max_episode_steps,
-                                                       out=folder)
-                else:
-                    res = evaluate.evaluate(Path(pol), episodes, seed, env_kwargs,
-                                            max_episode_steps=max_episode_steps,
-                                            tag=f"robustness_{slug(name)}_{dyn}")
-                    folder.mkdir(parents=True, exist_ok=True)
-                    (folder / f"eval_{dyn}.json").write_text(json.dumps(res, indent=2))
-                results.append(res)
-            label = f"{name}, {'MuJoCo' if dyn == 'mujoco' else 'solver'}"
-            row = rl_results.group_row(label, results)
-            row.update(condition=name, dynamics=dyn, env_kwargs=kw)
-            rows.append(row)
-    return rows
+__all__ = ["main", "slug"]
 
 
 def main(argv: list[str] | None = None) -> str:
@@ -125,10 +64,11 @@ def main(argv: list[str] | None = None) -> str:
     print(f"{len(conditions)} conditions x {len(args.dynamics)} dynamics x {len(policies)} "
           f"policies = {n} evaluations of {args.episodes} episodes; results in {args.out}")
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = run_all(policies, conditions, list(args.dynamics), pretrained=bool(args.pretrained),
-                   episodes=args.episodes, seed=args.seed, out=args.out,
-                   max_episode_steps=args.max_episode_steps)
-    text = rl_results.markdown(rows)
+    rows = evaluate_conditions(policies, conditions, list(args.dynamics),
+                               pretrained=bool(args.pretrained), episodes=args.episodes,
+                               seed=args.seed, out=args.out,
+                               max_episode_steps=args.max_episode_steps)
+    text = markdown(rows)
     print(text)
     (args.out / "robustness.md").write_text(text)
     (args.out / "robustness.json").write_text(json.dumps(rows, indent=2))

@@ -23,62 +23,10 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
 from workbench.distributed import update_markdown_block
-from workbench.stats import hierarchical_bootstrap_ci, iqm, wilson_interval
+from workbench.evaluation import group_row, load_group, markdown
 
-TOLERANCES_MM = (0.5, 1.0, 2.0)
-
-
-def load_group(files: list[str]) -> list[dict]:
-    """The evaluation results of one group; each must carry per-episode errors."""
-    out = []
-    for f in files:
-        res = json.loads(Path(f).read_text())
-        if "errors_mm" not in res:
-            raise SystemExit(f"{f}: no per-episode errors ('errors_mm'); evaluate the run again "
-                             "with the current scripts/evaluate.py")
-        out.append(res)
-    if not out:
-        raise SystemExit("a --group needs at least one eval_*.json file")
-    return out
-
-
-def group_row(label: str, results: list[dict], seed: int = 0) -> dict:
-    """Statistics of one group (fractions, not percentages)."""
-    errs = [np.asarray(r["errors_mm"], dtype=float) for r in results]
-    row: dict = {"label": label, "seeds": len(errs), "episodes": [int(e.size) for e in errs],
-                 "mean_error_mm": float(np.mean([e.mean() for e in errs])),
-                 "snaps_per_episode": float(np.mean([np.mean(r.get("snaps_per_episode", [0]))
-                                                     for r in results]))}
-    for tol in TOLERANCES_MM:
-        hits = [(e <= tol).astype(float) for e in errs]
-        per_seed = np.array([h.mean() for h in hits])
-        k, n = int(sum(h.sum() for h in hits)), int(sum(h.size for h in hits))
-        row[f"{tol} mm"] = {
-            "mean": float(per_seed.mean()), "per_seed": per_seed.tolist(),
-            "bootstrap": hierarchical_bootstrap_ci(hits, seed=seed),
-            "wilson": wilson_interval(k, n), "iqm": iqm(per_seed)}
-    return row
-
-
-def markdown(rows: list[dict]) -> str:
-    head = ("| result | seeds x episodes | " + " | ".join(
-        f"success @ {t} mm [bootstrap] [Wilson]" for t in TOLERANCES_MM)
-        + " | IQM @ 1 mm | mean error [mm] |\n")
-    out = [head, "|---" * (4 + len(TOLERANCES_MM)) + "|\n"]
-    for r in rows:
-        cells = []
-        for t in TOLERANCES_MM:
-            c = r[f"{t} mm"]
-            b, w = c["bootstrap"], c["wilson"]
-            cells.append(f"{100 * c['mean']:.1f} % [{100 * b[0]:.1f}, {100 * b[1]:.1f}] "
-                         f"[{100 * w[0]:.1f}, {100 * w[1]:.1f}]")
-        eps = "/".join(str(e) for e in sorted(set(r["episodes"])))
-        out.append(f"| {r['label']} | {r['seeds']} x {eps} | " + " | ".join(cells)
-                   + f" | {100 * r['1.0 mm']['iqm']:.1f} % | {r['mean_error_mm']:.3f} |\n")
-    return "".join(out)
+__all__ = ["group_row", "load_group", "markdown", "main"]
 
 
 def main(argv: list[str] | None = None) -> str:

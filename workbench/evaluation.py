@@ -1,0 +1,282 @@
+"""Evaluation of trained policies and the tables of their results.
+
+``rollouts`` runs seeded episodes of a policy (obs -> action): goals from
+``reset(seed=SEED + k)``, deterministic actions, the true final tip error
+(``info["tip_error"]``, without sensor noise) at the end of each episode (the time limit, or
+termination on success). :func:`evaluate` does it for the model of a training run (its
+``config.yml`` environment without the tolerance curriculum), :func:`evaluate_pretrained` for a
+shipped policy, :func:`evaluate_conditions` for a set of policies under named conditions (env
+kwargs on top of the training environment; ``configs/robustness.yml``). :func:`group_row` and
+:func:`markdown` summarise the results of several training seeds with their intervals
+(rl-baselines3-zoo / rliable style: the two-stage bootstrap over seeds and episodes, the Wilson
+interval of the pooled episodes, the IQM over seeds). The entry points are
+``scripts/evaluate.py``, ``scripts/evaluate_robustness.py`` and ``scripts/rl_results.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import yaml
+from tqdm.auto import tqdm
+
+import cannula_env
+
+from .stats import hierarchical_bootstrap_ci, iqm, wilson_interval
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONDITIONS = ROOT / "configs" / "robustness.yml"
+
+__all__ = ["THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained", "table",
+           "write_video", "load_group", "group_row", "markdown", "load_conditions", "slug",
+           "evaluate_conditions", "DEFAULT_CONDITIONS"]
+
+THRESHOLDS_MM = (0.5, 1.0, 2.0)
+
+
+def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int = 1_000_000,
+             max_episode_steps: int | None = None, video: Path | None = None,
+             video_episodes: int = 1, desc: str = "evaluating", progress: bool = True) -> dict:
+    """Run ``episodes`` seeded episodes of ``act`` (obs -> action) and collect the statistics
+    (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``."""
+    steps = int(max_episode_steps or cannula_env.MAX_EPISODE_STEPS)
+    env = gym.make(env_id, max_episode_steps=steps,
+                   render_mode="rgb_array" if video else None, **env_kwargs)
+    errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
+    t0 = time.perf_counter()
+    nsteps = 0
+    bar = tqdm(range(episodes), desc=f"{desc} ({env_kwargs.get('dynamics', 'mujoco')})",
+               unit="episode", disable=not progress)
+    for k in bar:
+        obs, info = env.reset(seed=seed + k)
+        record = video is not None and k < video_episodes
+        if record:
+            frames.append(env.render())
+        done, n, closest, nsnap = False, 0, info["tip_error"], 0
+        while not done:
+            obs, _, term, trunc, info = env.step(act(obs))
+            n += 1
+            nsnap += int(info.get("snaps", 0))
+            closest = min(closest, info["tip_error"])
+            done = term or trunc
+            if record:
+                frames.append(env.render())
+        errors.append(info["tip_error"])
+        best.append(closest)
+        lengths.append(n)
+        snaps.append(nsnap)
+        truncs.append(info.get("truncation_reason", ""))
+        nsteps += n
+        bar.set_postfix(error_mm=f"{1e3 * errors[-1]:.2f}",
+                        success_1mm=f"{np.mean(np.array(errors) <= 1e-3):.0%}")
+    wall = time.perf_counter() - t0
+    fps = env.metadata.get("render_fps", 20)
+    env.close()
+    e = np.array(errors)
+    res = {
+        "env_id": env_id, "env_kwargs": env_kwargs,
+        "episodes": episodes, "seed": seed, "max_episode_steps": steps,
+        "success": {f"{t} mm": float(np.mean(e <= t * 1e-3)) for t in THRESHOLDS_MM},
+        "mean_error_mm": float(1e3 * e.mean()), "median_error_mm": float(1e3 * np.median(e)),
+        "max_error_mm": float(1e3 * e.max()),
+        "mean_closest_error_mm": float(1e3 * np.mean(best)),
+        "mean_episode_length": float(np.mean(lengths)), "snaps": int(np.sum(snaps)),
+        "errors_mm": [float(1e3 * x) for x in e], "snaps_per_episode": [int(x) for x in snaps],
+        "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
+        "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
+    }
+    if video is not None and frames:
+        res["video"] = str(write_video(video, frames, fps=fps))
+    return res
+
+
+def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
+             env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
+             max_episode_steps: int | None = None, model_path: Path | None = None,
+             tag: str | None = None, progress: bool = True) -> dict:
+    """Evaluate the policy of a run folder (see the module docstring); returns the results."""
+    from .training import load_normalizer, load_run_model
+
+    with open(run / "config.yml") as f:
+        cfg = yaml.safe_load(f)
+    kw = dict(cfg.get("env_kwargs") or {})
+    kw.pop("tolerance_curriculum", None)
+    kw.update(env_kwargs or {})
+    steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
+    model, used = load_run_model(run, cfg, kw, model_path)
+    vn = load_normalizer(run, cfg, kw, model_path)
+
+    def act(obs):
+        o = vn.normalize_obs(obs) if vn is not None else obs
+        return model.predict(o, deterministic=True)[0]
+
+    res = {"run": str(run), "model": str(used),
+           **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
+                      f"evaluating {run.name}", progress)}
+    tag = tag or kw.get("dynamics", "mujoco")
+    (run / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+    (run / f"eval_{tag}.md").write_text(table(res))
+    return res
+
+
+def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
+                        env_kwargs: dict | None = None, video: Path | None = None,
+                        video_episodes: int = 1, max_episode_steps: int | None = None,
+                        out: Path | None = None, progress: bool = True,
+                        folder: Path | None = None) -> dict:
+    """Evaluate the shipped policy of ``env_id`` (:func:`cannula_env.pretrained.load_policy`;
+    ``folder``: another policy folder); with ``out`` the results go to
+    ``out/eval_<dynamics>.json`` and ``.md``."""
+    from cannula_env.pretrained import load_policy
+
+    policy = load_policy(env_id, folder=folder, **(env_kwargs or {}))
+    res = {"pretrained": env_id,
+           **rollouts(policy, env_id, policy.env_kwargs, episodes, seed,
+                      max_episode_steps or policy.card.get("max_episode_steps"), video,
+                      video_episodes, f"evaluating the shipped {env_id}", progress)}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        tag = policy.env_kwargs.get("dynamics", "mujoco")
+        (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+        (out / f"eval_{tag}.md").write_text(table(res))
+    return res
+
+
+def table(res: dict) -> str:
+    s = res["success"]
+    head = "| dynamics | episodes | " + " | ".join(f"success @ {k}" for k in s) + \
+        " | mean error [mm] | max error [mm] |\n"
+    sep = "|---" * (4 + len(s)) + "|\n"
+    row = (f"| {res['env_kwargs'].get('dynamics', 'mujoco')} | {res['episodes']} | "
+           + " | ".join(f"{100 * v:.1f} %" for v in s.values())
+           + f" | {res['mean_error_mm']:.3f} | {res['max_error_mm']:.3f} |\n")
+    return head + sep + row
+
+
+def write_video(path: Path, frames: list, fps: int = 20) -> Path:
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    if path.suffix.lower() == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            path = path.with_suffix(".gif")
+            print(f"imageio-ffmpeg is not installed: writing {path} instead")
+    if path.suffix.lower() == ".gif":
+        imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    else:
+        imageio.mimsave(path, frames, fps=fps)
+    return path
+
+
+def load_group(files: list[str]) -> list[dict]:
+    """The evaluation results of one group; each must carry per-episode errors."""
+    out = []
+    for f in files:
+        res = json.loads(Path(f).read_text())
+        if "errors_mm" not in res:
+            raise SystemExit(f"{f}: no per-episode errors ('errors_mm'); evaluate the run again "
+                             "with the current scripts/evaluate.py")
+        out.append(res)
+    if not out:
+        raise SystemExit("a --group needs at least one eval_*.json file")
+    return out
+
+
+def group_row(label: str, results: list[dict], seed: int = 0) -> dict:
+    """Statistics of one group (fractions, not percentages)."""
+    errs = [np.asarray(r["errors_mm"], dtype=float) for r in results]
+    row: dict = {"label": label, "seeds": len(errs), "episodes": [int(e.size) for e in errs],
+                 "mean_error_mm": float(np.mean([e.mean() for e in errs])),
+                 "snaps_per_episode": float(np.mean([np.mean(r.get("snaps_per_episode", [0]))
+                                                     for r in results]))}
+    for tol in THRESHOLDS_MM:
+        hits = [(e <= tol).astype(float) for e in errs]
+        per_seed = np.array([h.mean() for h in hits])
+        k, n = int(sum(h.sum() for h in hits)), int(sum(h.size for h in hits))
+        row[f"{tol} mm"] = {
+            "mean": float(per_seed.mean()), "per_seed": per_seed.tolist(),
+            "bootstrap": hierarchical_bootstrap_ci(hits, seed=seed),
+            "wilson": wilson_interval(k, n), "iqm": iqm(per_seed)}
+    return row
+
+
+def markdown(rows: list[dict]) -> str:
+    head = ("| result | seeds x episodes | " + " | ".join(
+        f"success @ {t} mm [bootstrap] [Wilson]" for t in THRESHOLDS_MM)
+        + " | IQM @ 1 mm | mean error [mm] |\n")
+    out = [head, "|---" * (4 + len(THRESHOLDS_MM)) + "|\n"]
+    for r in rows:
+        cells = []
+        for t in THRESHOLDS_MM:
+            c = r[f"{t} mm"]
+            b, w = c["bootstrap"], c["wilson"]
+            cells.append(f"{100 * c['mean']:.1f} % [{100 * b[0]:.1f}, {100 * b[1]:.1f}] "
+                         f"[{100 * w[0]:.1f}, {100 * w[1]:.1f}]")
+        eps = "/".join(str(e) for e in sorted(set(r["episodes"])))
+        out.append(f"| {r['label']} | {r['seeds']} x {eps} | " + " | ".join(cells)
+                   + f" | {100 * r['1.0 mm']['iqm']:.1f} % | {r['mean_error_mm']:.3f} |\n")
+    return "".join(out)
+
+
+def load_conditions(path: Path, only: list[str] | None = None) -> dict[str, dict]:
+    """The named conditions of a YAML file (``conditions: {name: {env_kwarg: value}}``)."""
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    conds = data.get("conditions")
+    if not isinstance(conds, dict) or not conds:
+        raise SystemExit(f"{path}: expected a non-empty mapping 'conditions: {{name: kwargs}}'")
+    for name, kw in conds.items():
+        if kw is not None and not isinstance(kw, dict):
+            raise SystemExit(f"{path}: condition {name!r} must map env_kwargs to values, "
+                             f"got {kw!r}")
+    conds = {str(k): dict(v or {}) for k, v in conds.items()}
+    if only:
+        missing = [k for k in only if k not in conds]
+        if missing:
+            raise SystemExit(f"unknown condition(s) {missing}; {path} has {list(conds)}")
+        conds = {k: conds[k] for k in only}
+    return conds
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.]+", "_", text).strip("_")
+
+
+def evaluate_conditions(policies: list[str], conditions: dict[str, dict], dynamics: list[str], *,
+            pretrained: bool, episodes: int, seed: int, out: Path,
+            max_episode_steps: int | None = None) -> list[dict]:
+    """Evaluate every policy under every condition and dynamics; one table row per
+    (condition, dynamics) with the policies as seeds."""
+    rows = []
+    total = len(conditions) * len(dynamics) * len(policies)
+    done, t0 = 0, time.perf_counter()
+    for name, kw in conditions.items():
+        for dyn in dynamics:
+            results = []
+            for pol in policies:
+                done += 1
+                env_kwargs = {**kw, "dynamics": dyn}
+                folder = out / slug(name) / slug(Path(pol).name if not pretrained else pol)
+                print(f"[{done}/{total}, {time.perf_counter() - t0:.0f} s] {name} / {dyn} / "
+                      f"{pol}", flush=True)
+                if pretrained:
+                    res = evaluate_pretrained(pol, episodes, seed, env_kwargs,
+                                              max_episode_steps=max_episode_steps, out=folder)
+                else:
+                    res = evaluate(Path(pol), episodes, seed, env_kwargs,
+                                   max_episode_steps=max_episode_steps,
+                                   tag=f"robustness_{slug(name)}_{dyn}")
+                    folder.mkdir(parents=True, exist_ok=True)
+                    (folder / f"eval_{dyn}.json").write_text(json.dumps(res, indent=2))
+                results.append(res)
+            label = f"{name}, {'MuJoCo' if dyn == 'mujoco' else 'solver'}"
+            row = group_row(label, results)
+            row.update(condition=name, dynamics=dyn, env_kwargs=kw)
+            rows.append(row)
+    return rows
