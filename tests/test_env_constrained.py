@@ -12,6 +12,7 @@ import gymnasium as gym
 import gymnasium.utils.env_checker
 import numpy as np
 import pytest
+from _checkers import tiny_her_sac
 from test_env_tasks import check  # Gymnasium's check_env with no warnings allowed
 
 import cannula_env
@@ -346,17 +347,9 @@ def test_reset_options():
 
 @pytest.mark.slow  # ~10 s: SAC construction and 60 steps with updates
 def test_consistent_her_buffer_rewards_are_compute_reward_of_stored_infos():
-    sb3 = pytest.importorskip("stable_baselines3")
-    from cannula_env.sb3 import ConsistentHerReplayBuffer
-
     env = make(collision_penalty=2.0, path_clearance=[-0.004, -0.002], count=[2, 2],
                radius=[0.004, 0.006], max_episode_steps=20)
-    model = sb3.SAC("MultiInputPolicy", env, replay_buffer_class=ConsistentHerReplayBuffer,
-                    replay_buffer_kwargs={"n_sampled_goal": 4,
-                                          "goal_selection_strategy": "future"},
-                    learning_starts=40, batch_size=16, train_freq=20, gradient_steps=1,
-                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
-    model.learn(60)
+    model = tiny_her_sac(env)
     buf = model.replay_buffer
     n = buf.pos if not buf.full else buf.buffer_size
     infos = buf.infos[:n, 0]

@@ -10,6 +10,7 @@ import gymnasium as gym
 import gymnasium.utils.env_checker
 import numpy as np
 import pytest
+from _checkers import tiny_her_sac
 
 import cannula_env
 from cannula_env.tasks import angle_between
@@ -313,16 +314,8 @@ def test_pose_success_at_exactly_the_thresholds():
 
 @pytest.mark.slow  # ~10 s: SAC construction and 60 steps with updates
 def test_pose_env_with_consistent_her_buffer():
-    sb3 = pytest.importorskip("stable_baselines3")
-    from cannula_env.sb3 import ConsistentHerReplayBuffer
-
     env = make(POSE, reward_type="dense", reward_ctrl_weight=0.1, max_episode_steps=20)
-    model = sb3.SAC("MultiInputPolicy", env, replay_buffer_class=ConsistentHerReplayBuffer,
-                    replay_buffer_kwargs={"n_sampled_goal": 4,
-                                          "goal_selection_strategy": "future"},
-                    learning_starts=40, batch_size=16, train_freq=20, gradient_steps=1,
-                    policy_kwargs={"net_arch": [16]}, seed=0, device="cpu")
-    model.learn(60)
+    model = tiny_her_sac(env)
     buf = model.replay_buffer
     samples = buf.sample(64, env=None)
     # every sampled reward (real or relabelled) is the env's compute_reward of its goals
