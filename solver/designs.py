@@ -135,7 +135,9 @@ def pair_coupling(prob: Problem) -> tuple[NDArray[np.float64], NDArray[np.float6
     li = s0 - beta[:, None]  # compliant length from tube i's base to the pair's coupled part
     lj = s0 - beta[None, :]
     leff = (li * GJ[None, :] + lj * GJ[:, None]) / (GJ[:, None] + GJ[None, :])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # uncoupled pairs (length 0) and tiny sqrt(a) L_eff: 1 / x overflows to inf, whose
+    # arctan is the right limit, pi / 2 (no bifurcation); the others are masked below
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         sqa = lam / length
         crit = np.where(leff > 0, np.arctan(1.0 / (sqa * leff)), np.pi / 2)
     crit = np.where(lam > 0, crit, np.nan)

@@ -1,7 +1,7 @@
 """Sweeps on Ray Tune (workbench.distributed, scripts/sweep.py) and the statistics of their
 tables (workbench.stats).
 
-The Ray test runs a tiny sweep (2 seeds x 800 SAC + HER steps) on a local Ray with 2 CPUs,
+The Ray test runs a tiny sweep (2 seeds x 2000 SAC + HER steps) on a local Ray with 2 CPUs,
 kills one trial's worker process after its first checkpoint, and checks that the trial was
 restored from that checkpoint, that both trials finished and that both reach the table.
 """
@@ -154,9 +154,12 @@ def test_tiny_sweep_kill_restore_and_table(local_ray, tmp_path):  # noqa: F811
     pytest.importorskip("stable_baselines3")
     from workbench.distributed import run_sweep
 
+    # 2000 steps, a checkpoint every 400: the kill follows the first checkpoint's record in
+    # the driver, which lags behind the trials when they take both cores; four more
+    # checkpoints leave it time to land before the trial ends (any checkpoint will do)
     spec = SweepSpec(
         name="tiny", seeds=(0, 1), max_failures=2,
-        train_args=("-n", "800", "--n-envs", "2", "--checkpoint-freq", "400",
+        train_args=("-n", "2000", "--n-envs", "2", "--checkpoint-freq", "400",
                     "--eval-freq", "400", "--eval-episodes", "1", "--threads", "1",
                     "--verbose", "0", "--hyperparams", "max_episode_steps=25",
                     "learning_starts=100", "batch_size=32", "buffer_size=4000",
@@ -175,7 +178,7 @@ def test_tiny_sweep_kill_restore_and_table(local_ray, tmp_path):  # noqa: F811
         killer.join(timeout=5)
     assert killed, "no trial was killed (did the trials report a checkpoint?)"
     assert len(rows) == 2 and all(r["error"] is None for r in rows), rows
-    assert all(r["metrics"]["timesteps"] == 800 for r in rows), rows
+    assert all(r["metrics"]["timesteps"] == 2000 for r in rows), rows
     # the killed trial: a second attempt in another process, resumed from a reported checkpoint
     log = yaml.safe_load((killed["run"] / "sweep_trial.yml").read_text())
     assert len(log["attempts"]) == 2, log
@@ -184,7 +187,7 @@ def test_tiny_sweep_kill_restore_and_table(local_ray, tmp_path):  # noqa: F811
     steps = second["resumed_from_steps"]
     assert steps > 0 and steps % 400 == 0, log
     assert (killed["run"] / f"progress_until_{steps}.csv").exists()  # train --resume's trace
-    assert (killed["run"] / "checkpoints" / "model_800_steps.zip").exists()
+    assert (killed["run"] / "checkpoints" / "model_2000_steps.zip").exists()
     assert (killed["run"] / "model.zip").exists()
     resumed = {r["run"]: r["metrics"]["resumed_from_steps"] for r in rows}
     assert resumed[str(killed["run"])] == steps and sorted(resumed.values())[0] == 0
@@ -192,7 +195,7 @@ def test_tiny_sweep_kill_restore_and_table(local_ray, tmp_path):  # noqa: F811
     groups = aggregate(rows, spec.table_metrics)
     assert len(groups) == 1 and groups[0]["seeds"] == [0, 1]
     table = results_table(groups, spec.table_metrics)
-    assert table.splitlines()[2].startswith(f"| {point_label(rows[0]['point'])} | 2 | 800 |")
+    assert table.splitlines()[2].startswith(f"| {point_label(rows[0]['point'])} | 2 | 2000 |")
     ev = groups[0]["eval_success"]
     assert ev is not None and ev.n == 2 and 0.0 <= ev.mean_low <= ev.mean <= ev.mean_high <= 1.0
 
