@@ -223,18 +223,16 @@ class CannulaReachBase(gym.Env):
             self._meas_branch = phi[1:] - phi[0]
 
     def _joint_obs(self) -> NDArray[np.float64]:
-        if self.family is None:
-            parts = [np.cos(self._meas_a), np.sin(self._meas_a), self._meas_b]
-            if self.config.observe_branch:
-                parts += [np.cos(self._meas_branch), np.sin(self._meas_branch)]
-            return np.concatenate(parts)
+        # per-tube entries in the spaces' tube slots (for one robot: its own tubes, no padding)
         parts = [self._pad(np.cos(self._meas_a)), self._pad(np.sin(self._meas_a)),
                  self._pad(self._meas_b)]
         if self.config.observe_branch:
             k = self.slots - 1
             parts += [self._pad(np.cos(self._meas_branch), slots=k),
                       self._pad(np.sin(self._meas_branch), slots=k)]
-        return np.concatenate(parts + [self._tube_features.ravel(), self._tube_mask])
+        if self.family is not None:
+            parts += [self._tube_features.ravel(), self._tube_mask]
+        return np.concatenate(parts)
 
     def _joint_bounds(self) -> tuple[NDArray, NDArray]:
         m = self.slots

@@ -25,12 +25,12 @@ import argparse
 import json
 from pathlib import Path
 
-from workbench.distributed import update_markdown_block
 from workbench.evaluation import (
     DEFAULT_CONDITIONS,
     evaluate_conditions,
     load_conditions,
     markdown,
+    publish_table,
     slug,
 )
 
@@ -69,12 +69,9 @@ def main(argv: list[str] | None = None) -> str:
                                seed=args.seed, out=args.out,
                                max_episode_steps=args.max_episode_steps)
     text = markdown(rows)
-    print(text)
     (args.out / "robustness.md").write_text(text)
     (args.out / "robustness.json").write_text(json.dumps(rows, indent=2))
-    if args.readme:
-        update_markdown_block(args.readme, args.block, text)
-        print(f"wrote the table into {args.readme} (block {args.block!r})")
+    publish_table(text, args.readme, args.block)
     return text
 
 

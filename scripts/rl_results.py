@@ -23,8 +23,7 @@ import argparse
 import json
 from pathlib import Path
 
-from workbench.distributed import update_markdown_block
-from workbench.evaluation import group_row, load_group, markdown
+from workbench.evaluation import group_row, load_group, markdown, publish_table
 
 __all__ = ["group_row", "load_group", "markdown", "main"]
 
@@ -44,12 +43,9 @@ def main(argv: list[str] | None = None) -> str:
             ap.error(f"--group {g[0]!r}: give a label and at least one eval_*.json file")
         rows.append(group_row(g[0], load_group(g[1:])))
     text = markdown(rows)
-    print(text)
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
-    if args.readme:
-        update_markdown_block(args.readme, args.block, text)
-        print(f"wrote the table into {args.readme} (block {args.block!r})")
+    publish_table(text, args.readme, args.block)
     return text
 
 

@@ -32,7 +32,7 @@ from .stats import hierarchical_bootstrap_ci, iqm, wilson_interval
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONDITIONS = ROOT / "configs" / "robustness.yml"
 
-__all__ = ["THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained", "table",
+__all__ = ["publish_table", "THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained", "table",
            "write_video", "load_group", "group_row", "markdown", "load_conditions", "slug",
            "evaluate_conditions", "DEFAULT_CONDITIONS"]
 
@@ -280,3 +280,14 @@ def evaluate_conditions(policies: list[str], conditions: dict[str, dict], dynami
             row.update(condition=name, dynamics=dyn, env_kwargs=kw)
             rows.append(row)
     return rows
+
+
+def publish_table(text: str, readme: str | Path | None = None, block: str = "rl-results") -> None:
+    """Print a result table and, with ``readme``, write it into that markdown file between
+    its ``<!-- sweep:BLOCK -->`` markers."""
+    from .distributed import update_markdown_block
+
+    print(text)
+    if readme:
+        update_markdown_block(readme, block, text)
+        print(f"wrote the table into {readme} (block {block!r})")
