@@ -32,6 +32,18 @@ def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def njit_inline(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """:func:`njit` inlined into its compiled callers (numba IR inlining).
+
+    For the small helpers called in the integrators' inner loops: a call to a separately
+    compiled kernel passes every array as a reference-counted structure, which in a loop of a few
+    dozen floating-point operations costs more than the arithmetic.
+    """
+    if HAVE_NUMBA:
+        return numba.njit(cache=True, inline="always")(fn)
+    return fn
+
+
 def njit_sig(*signatures: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """:func:`njit` compiled once, at import, for exactly the given signatures.
 

@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from ._jit import b1, f8, f8_1, f8_2, f8_4, i8, njit, njit_parallel, njit_sig, prange
+from ._jit import b1, f8, f8_1, f8_2, f8_4, i8, njit, njit_inline, njit_parallel, njit_sig, prange
 
 # Argument types of the problem arrays (see problem.Problem): s (M+1,), present and comp (M, n),
 # ustar (M, 3, n, 3), EI, GJ, beta, offset (n,), trans.
@@ -137,19 +137,29 @@ def constant_ustar(curved, ucon):
     return us
 
 
-@njit_sig((f8_1, f8_1, f8_2, f8_2, f8_2, f8_1, f8_1, f8_1, f8_1, b1,
-           f8_1, f8_1, f8_2, f8_2, f8_1, f8_1))
-def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx, wy):
+@njit_inline
+def _rhs(psi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp, dSt,
+         wx, wy):
+    """Right-hand side of eq. 23-24 (and its variational equations with ``sens``) in step k at
+    its sample q (0 start, 1 midpoint, 2 end).
+
+    The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
+    Indices rather than row views, flat arrays and a ``sens`` known at compile time (see
+    :func:`shoot`) keep this loop, which runs four times per step of every shot, free of
+    reference counting and of branches the compiler cannot remove.
+    """
     n = psi.size
     eis = 0.0
     ubx = 0.0
     uby = 0.0
     for i in range(n):
-        if pres[i] > 0.5:
+        if present[k, i] > 0.5:
             c = math.cos(psi[i])
             s = math.sin(psi[i])
-            wx[i] = c * u[i, 0] - s * u[i, 1]
-            wy[i] = s * u[i, 0] + c * u[i, 1]
+            ux = ustar[k, q, i, 0]
+            uy = ustar[k, q, i, 1]
+            wx[i] = c * ux - s * uy
+            wy[i] = s * ux + c * uy
             eis += EI[i]
             ubx += EI[i] * wx[i]
             uby += EI[i] * wy[i]
@@ -159,33 +169,37 @@ def _rhs(psi, tau, Sp, St, u, pres, comp, EI, GJ, sens, dpsi, dtau, dSp, dSt, wx
     ubx /= eis
     uby /= eis
     for i in range(n):
-        if pres[i] > 0.5:
+        if present[k, i] > 0.5:
             dtau[i] = EI[i] / GJ[i] * (ubx * wy[i] - uby * wx[i])
-            dpsi[i] = comp[i] * (tau[i] + u[i, 2])
+            dpsi[i] = compliant[k, i] * (tau[i] + ustar[k, q, i, 2])
         else:
             dtau[i] = 0.0
             dpsi[i] = 0.0
     if sens:
+        # variational equations: d/ds (d tau_i) = EI_i / (GJ_i sum EI) sum_l EI_l (w_l . w_i)
+        # (d psi_i - d psi_l), the derivative of tau_i' above with respect to the angles
         for i in range(n):
+            pi = present[k, i] > 0.5
+            ci = compliant[k, i]
             for j in range(n):
-                dSp[i, j] = comp[i] * St[i, j] if pres[i] > 0.5 else 0.0
-                dSt[i, j] = 0.0
+                dSp[i * n + j] = ci * St[i * n + j] if pi else 0.0
+                dSt[i * n + j] = 0.0
         for i in range(n):
-            if pres[i] < 0.5:
+            if present[k, i] < 0.5:
                 continue
             f = EI[i] / (GJ[i] * eis)
             diag = 0.0
-            for k in range(n):
-                if k == i or pres[k] < 0.5:
+            for l in range(n):  # noqa: E741
+                if l == i or present[k, l] < 0.5:
                     continue
-                dot = wx[k] * wx[i] + wy[k] * wy[i]
-                a_ik = -f * EI[k] * dot
-                diag += EI[k] * dot
+                dot = wx[l] * wx[i] + wy[l] * wy[i]
+                a_il = -f * EI[l] * dot
+                diag += EI[l] * dot
                 for j in range(n):
-                    dSt[i, j] += a_ik * Sp[k, j]
+                    dSt[i * n + j] += a_il * Sp[l * n + j]
             a_ii = f * diag
             for j in range(n):
-                dSt[i, j] += a_ii * Sp[i, j]
+                dSt[i * n + j] += a_ii * Sp[i * n + j]
 
 
 @njit_sig((f8_2, f8_1, f8_1))
@@ -242,34 +256,32 @@ def det_small(A, m):
     return lu_solve(A, np.zeros(m), x)
 
 
-@njit_sig((i8, f8_1, f8_1, f8_1, f8_2, f8_2))
+@njit_inline
 def _start_tube(i, phi, psi, tau, Sp, St):
     """Distal conditions of tube i where the backward shooting reaches its tip: psi = phi_i,
-    zero torque (tau = 0), sensitivities d psi / d phi = e_i."""
+    zero torque (tau = 0), sensitivities d psi / d phi = e_i (flat (n * n,) arrays)."""
+    n = psi.size
     psi[i] = phi[i]
     tau[i] = 0.0
-    for j in range(psi.size):
-        Sp[i, j] = 0.0
-        St[i, j] = 0.0
-    Sp[i, i] = 1.0
+    for j in range(n):
+        Sp[i * n + j] = 0.0
+        St[i * n + j] = 0.0
+    Sp[i * n + i] = 1.0
 
 
-@njit_sig((f8_1, *_PROB, b1, b1, f8_2, f8_2, f8_1))
-def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
-          det_out):
-    """Integrate from the distal ends (angles phi) to s = 0.
-
-    Returns the proximal residual r (n,) and its Jacobian dr/dphi (n, n):
-    r_i = psi_i(0) + trans * beta_i * tau_i(0) - offset_i, with offset_i = alpha_i + int u*_iz.
-    With ``store``, writes psi, tau at the nodes (NaN beyond a tube's tip) and det of the active
-    Jacobi matrix d psi / d phi at each node (conjugate-point test).
-    """
+@njit_inline
+def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out,
+                tau_out, det_out):
+    """:func:`shoot` for constant ``sens`` and ``store`` (inlined into it once per combination)."""
     n = phi.size
     M = s.size - 1
     psi = np.zeros(n)
     tau = np.zeros(n)
-    Sp = np.zeros((n, n))
-    St = np.zeros((n, n))
+    nn = n * n
+    Sp = np.zeros(nn)
+    St = np.zeros(nn)
+    Sp2 = Sp.reshape((n, n))  # (n, n) views for the determinants and the return value
+    St2 = St.reshape((n, n))
     started = np.zeros(n, dtype=np.bool_)
     nstarted = 0
     # RK4 work arrays
@@ -281,18 +293,18 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
     k3t = np.zeros(n)
     k4p = np.zeros(n)
     k4t = np.zeros(n)
-    K1p = np.zeros((n, n))
-    K1t = np.zeros((n, n))
-    K2p = np.zeros((n, n))
-    K2t = np.zeros((n, n))
-    K3p = np.zeros((n, n))
-    K3t = np.zeros((n, n))
-    K4p = np.zeros((n, n))
-    K4t = np.zeros((n, n))
+    K1p = np.zeros(nn)
+    K1t = np.zeros(nn)
+    K2p = np.zeros(nn)
+    K2t = np.zeros(nn)
+    K3p = np.zeros(nn)
+    K3t = np.zeros(nn)
+    K4p = np.zeros(nn)
+    K4t = np.zeros(nn)
     yp = np.zeros(n)
     yt = np.zeros(n)
-    Yp = np.zeros((n, n))
-    Yt = np.zeros((n, n))
+    Yp = np.zeros(nn)
+    Yt = np.zeros(nn)
     wx = np.zeros(n)
     wy = np.zeros(n)
     for k in range(M - 1, -1, -1):
@@ -309,44 +321,42 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
                 else:
                     psi_out[i, k + 1] = np.nan
                     tau_out[i, k + 1] = np.nan
-            det_out[k + 1] = det_small(Sp, nstarted) if sens else 1.0
+            det_out[k + 1] = det_small(Sp2, nstarted) if sens else 1.0
         h = s[k] - s[k + 1]
-        pres = present[k]
-        cmp = comp[k]
-        _rhs(psi, tau, Sp, St, ustar[k, 2], pres, cmp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx, wy)
+        _rhs(psi, tau, Sp, St, ustar, k, 2, present, comp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx, wy)
         for i in range(n):
             yp[i] = psi[i] + 0.5 * h * k1p[i]
             yt[i] = tau[i] + 0.5 * h * k1t[i]
-            if sens:
-                for j in range(n):
-                    Yp[i, j] = Sp[i, j] + 0.5 * h * K1p[i, j]
-                    Yt[i, j] = St[i, j] + 0.5 * h * K1t[i, j]
-        _rhs(yp, yt, Yp, Yt, ustar[k, 1], pres, cmp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx, wy)
+        if sens:
+            for q in range(nn):
+                Yp[q] = Sp[q] + 0.5 * h * K1p[q]
+                Yt[q] = St[q] + 0.5 * h * K1t[q]
+        _rhs(yp, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx, wy)
         for i in range(n):
             yp[i] = psi[i] + 0.5 * h * k2p[i]
             yt[i] = tau[i] + 0.5 * h * k2t[i]
-            if sens:
-                for j in range(n):
-                    Yp[i, j] = Sp[i, j] + 0.5 * h * K2p[i, j]
-                    Yt[i, j] = St[i, j] + 0.5 * h * K2t[i, j]
-        _rhs(yp, yt, Yp, Yt, ustar[k, 1], pres, cmp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx, wy)
+        if sens:
+            for q in range(nn):
+                Yp[q] = Sp[q] + 0.5 * h * K2p[q]
+                Yt[q] = St[q] + 0.5 * h * K2t[q]
+        _rhs(yp, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx, wy)
         for i in range(n):
             yp[i] = psi[i] + h * k3p[i]
             yt[i] = tau[i] + h * k3t[i]
-            if sens:
-                for j in range(n):
-                    Yp[i, j] = Sp[i, j] + h * K3p[i, j]
-                    Yt[i, j] = St[i, j] + h * K3t[i, j]
-        _rhs(yp, yt, Yp, Yt, ustar[k, 0], pres, cmp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx, wy)
+        if sens:
+            for q in range(nn):
+                Yp[q] = Sp[q] + h * K3p[q]
+                Yt[q] = St[q] + h * K3t[q]
+        _rhs(yp, yt, Yp, Yt, ustar, k, 0, present, comp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx, wy)
         for i in range(n):
-            if pres[i] < 0.5:
+            if present[k, i] < 0.5:
                 continue
             psi[i] += h / 6.0 * (k1p[i] + 2.0 * k2p[i] + 2.0 * k3p[i] + k4p[i])
             tau[i] += h / 6.0 * (k1t[i] + 2.0 * k2t[i] + 2.0 * k3t[i] + k4t[i])
             if sens:
-                for j in range(n):
-                    Sp[i, j] += h / 6.0 * (K1p[i, j] + 2.0 * (K2p[i, j] + K3p[i, j]) + K4p[i, j])
-                    St[i, j] += h / 6.0 * (K1t[i, j] + 2.0 * (K2t[i, j] + K3t[i, j]) + K4t[i, j])
+                for j in range(i * n, (i + 1) * n):
+                    Sp[j] += h / 6.0 * (K1p[j] + 2.0 * (K2p[j] + K3p[j]) + K4p[j])
+                    St[j] += h / 6.0 * (K1t[j] + 2.0 * (K2t[j] + K3t[j]) + K4t[j])
     for i in range(n):
         if not started[i]:  # tip exactly at the exit: zero exposed length, psi(0) = phi, tau = 0
             _start_tube(i, phi, psi, tau, Sp, St)
@@ -354,14 +364,41 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
         for i in range(n):
             psi_out[i, 0] = psi[i]
             tau_out[i, 0] = tau[i]
-        det_out[0] = det_small(Sp, nstarted) if sens else 1.0
+        det_out[0] = det_small(Sp2, nstarted) if sens else 1.0
     r = np.empty(n)
     J = np.empty((n, n))
     for i in range(n):
         r[i] = psi[i] + trans * beta[i] * tau[i] - offset[i]
         for j in range(n):
-            J[i, j] = Sp[i, j] + trans * beta[i] * St[i, j]
-    return r, J, Sp, St
+            J[i, j] = Sp[i * n + j] + trans * beta[i] * St[i * n + j]
+    return r, J, Sp2, St2
+
+
+@njit_sig((f8_1, *_PROB, b1, b1, f8_2, f8_2, f8_1))
+def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
+          det_out):
+    """Integrate from the distal ends (angles phi) to s = 0.
+
+    Returns the proximal residual r (n,) and its Jacobian dr/dphi (n, n):
+    r_i = psi_i(0) + trans * beta_i * tau_i(0) - offset_i, with offset_i = alpha_i + int u*_iz.
+    With ``store``, writes psi, tau at the nodes (NaN beyond a tube's tip) and det of the active
+    Jacobi matrix d psi / d phi at each node (conjugate-point test).
+
+    One integrator (:func:`_shoot_pass`) compiled for each combination of the two flags: with
+    the flags constant the compiler drops the branches of the stage loops, which as run-time
+    tests made a shot about four times slower.
+    """
+    if sens:
+        if store:
+            return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                               True, psi_out, tau_out, det_out)
+        return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, False,
+                           psi_out, tau_out, det_out)
+    if store:
+        return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, True,
+                           psi_out, tau_out, det_out)
+    return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
+                       psi_out, tau_out, det_out)
 
 
 @njit_sig((f8_1, f8_2, f8_1, f8_2))
@@ -497,7 +534,7 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     return phi, status, norm, it
 
 
-@njit_sig((f8_1, f8_1, i8, i8, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1))
+@njit_inline
 def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
     """Energy density [J/m] at one point of step k (j = 0 start, 1 middle, 2 end); writes tau'."""
     n = ps.size
@@ -573,14 +610,14 @@ def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
     return total
 
 
-@njit_sig((f8_1, f8_1, f8_1))
+@njit_inline
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit_sig((f8_1, f8_1, f8_2, f8_1))
+@njit_inline
 def se3_exp(w, v, R, t):
     """exp of the se(3) element (w, v): writes the rotation R (3, 3) and translation t (3,).
 
@@ -608,15 +645,16 @@ def se3_exp(w, v, R, t):
     R[2, 0] -= a * w[1]
     R[1, 2] -= a * w[0]
     R[2, 1] += a * w[0]
-    wv = np.empty(3)
-    wwv = np.empty(3)
-    _cross(w, v, wv)
-    _cross(w, wv, wwv)
-    for i in range(3):
-        t[i] = v[i] + b * wv[i] + c * wwv[i]
+    # w x v and w x (w x v), written out: temporaries would be allocated at every step
+    x0 = w[1] * v[2] - w[2] * v[1]
+    x1 = w[2] * v[0] - w[0] * v[2]
+    x2 = w[0] * v[1] - w[1] * v[0]
+    t[0] = v[0] + b * x0 + c * (w[1] * x2 - w[2] * x1)
+    t[1] = v[1] + b * x1 + c * (w[2] * x0 - w[0] * x2)
+    t[2] = v[2] + b * x2 + c * (w[0] * x1 - w[1] * x0)
 
 
-@njit_sig((f8_1, i8, i8, f8_2, f8_4, f8_1, f8_1))
+@njit_inline
 def _bishop_curvature(psi_col, k, j, present, ustar, EI, out):
     n = psi_col.size
     eis = 0.0

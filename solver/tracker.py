@@ -220,6 +220,71 @@ def _positions(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans):
 
 
 @njit
+def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
+    """Refine a predicted state with shots without sensitivities.
+
+    Broyden's method on the n - 1 relative distal angles, started from ``J0``, the reduced
+    Jacobian at the previous actuation: a shot without sensitivities costs about a quarter of
+    one with them, and near the previous state the old Jacobian is a good one. Newton then
+    confirms the root with a single shot with sensitivities, which gives the exact Jacobian for
+    the stability sign and the next predictor. Stops, leaving the rest to Newton, as soon as an
+    iteration fails to halve the residual. Returns distal angles (n,) with the first one zero
+    (only the relative angles are refined; Newton fixes the common rotation).
+    """
+    n = guess.size
+    m = n - 1
+    out = np.zeros(n)
+    for j in range(m):
+        out[j + 1] = guess[j + 1] - guess[0]
+    if m == 0 or not abs(K.det_small(J0, m)) > 1e-12:
+        return out
+    J = J0[:m, :m].copy()
+    d2 = np.zeros((1, 1))
+    d1 = np.zeros(1)
+    r, _J, _Sp, _St = K.shoot(out, s, present, comp, ustar, EI, GJ, beta, offset, trans, False,
+                              False, d2, d2, d1)
+    g = np.empty(m)
+    for j in range(m):
+        g[j] = r[j + 1] - r[0]
+    norm = np.abs(g).max()
+    step = np.empty(m)
+    mg = np.empty(m)
+    trial = out.copy()
+    gt = np.empty(m)
+    for _it in range(maxiter):
+        if not norm >= tol:  # converged (or not finite: Newton reports it)
+            break
+        for j in range(m):
+            mg[j] = -g[j]
+        if abs(K.lu_solve(J, mg, step)) < 1e-300 or np.abs(step).max() > 0.5:
+            break
+        for j in range(m):
+            trial[j + 1] = out[j + 1] + step[j]
+        rt, _J, _Sp, _St = K.shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                   False, False, d2, d2, d1)
+        for j in range(m):
+            gt[j] = rt[j + 1] - rt[0]
+        nt = np.abs(gt).max()
+        if not nt <= 0.5 * norm:
+            break
+        # Broyden's update: J += ((g_t - g) - J step) step^T / |step|^2
+        ss = 0.0
+        for j in range(m):
+            ss += step[j] * step[j]
+        for i in range(m):
+            acc = gt[i] - g[i]
+            for j in range(m):
+                acc -= J[i, j] * step[j]
+            for j in range(m):
+                J[i, j] += acc * step[j] / ss
+        for j in range(m):
+            out[j + 1] = trial[j + 1]
+            g[j] = gt[j]
+        norm = nt
+    return out
+
+
+@njit
 def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon, EI, GJ, model,
                max_step, min_steps, tol, maxiter, max_jump, full_stability):
     """One fast-path step for constant-precurvature robots.
@@ -260,6 +325,9 @@ def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon
             if big < 0.5:
                 for j in range(m):
                     guess[j + 1] += dd[j]
+    if m > 0:
+        guess = _broyden(guess, Jg_prev, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
+                         maxiter)
     phi, st, res, _its, Jg = K.newton_jac(guess, s, present, comp, ustar, EI, GJ, beta, offset,
                                           trans, tol, maxiter)
     M = s.size - 1
@@ -277,6 +345,8 @@ def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon
         stable = (np.linalg.det(Jg) if m > 0 else 1.0) > 0.0
     if not stable:
         return FAST_UNSTABLE, phi, Jg, offset, pos, s, res
+    # the backbone from a shot at the converged angles, as every other path computes it (a
+    # batch row's tracker recomputes it from its angles alone), so that all agree bit for bit
     pos = _positions(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
     return FAST_OK, phi, Jg, offset, pos, s, res
 
