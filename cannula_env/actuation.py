@@ -136,6 +136,15 @@ class ActuationLimits:
         tips = b + self.lengths
         return bool(np.all(b[:-1] <= b[1:]) and np.all(tips[:-1] >= tips[1:]))
 
+    def _within_rows(self, a: NDArray, b: NDArray) -> NDArray[np.bool_]:
+        """:meth:`_within` for rows (k, n)."""
+        ok = np.all(b >= self.trans_low, axis=1) & np.all(b <= self.trans_high, axis=1)
+        if not self._unlimited_rotation:
+            ok &= np.all(a >= self.rot_low, axis=1) & np.all(a <= self.rot_high, axis=1)
+        tips = b + self.lengths
+        return ok & np.all(b[:, :-1] <= b[:, 1:], axis=1) & np.all(tips[:, :-1] >= tips[:, 1:],
+                                                                   axis=1)
+
     def is_valid(self, rotations: ArrayLike, translations: ArrayLike) -> bool:
         return not self.violations(rotations, translations)
 
@@ -143,24 +152,46 @@ class ActuationLimits:
     def interval(self, i: int, b: NDArray[np.float64]) -> tuple[float, float, str, str]:
         """Allowed [low, high] for beta_i given the other tubes' current values, with the names
         of the binding lower and upper limits."""
+        lo, hi, lo_code, hi_code = self._intervals(i, np.asarray(b, float)[None, :])
+        return (float(lo[0]), float(hi[0]), self._limit_name(i, int(lo_code[0]), True),
+                self._limit_name(i, int(hi_code[0]), False))
+
+    # which constraint bounds a tube's translation (the codes of :meth:`_intervals`)
+    _OWN, _INNER_BASE, _INNER_TIP, _OUTER_BASE, _OUTER_TIP = range(5)
+
+    def _intervals(self, i: int, b: NDArray[np.float64]):
+        """:meth:`interval` for rows of translations b (k, n): low, high (k,) [m] and the codes
+        of the binding limits (k,)."""
         L = self.lengths
-        lo, lo_name = self.trans_low[i], f"tube {i} translation limit {self.trans_low[i]:.6g} m"
-        hi, hi_name = self.trans_high[i], f"tube {i} translation limit {self.trans_high[i]:.6g} m"
+        k = b.shape[0]
+        lo = np.full(k, self.trans_low[i])
+        hi = np.full(k, self.trans_high[i])
+        lo_code = np.zeros(k, dtype=np.int64)
+        hi_code = np.zeros(k, dtype=np.int64)
+
+        def tighten(bound, code, c, new_code, lower):
+            m = c > bound if lower else c < bound
+            bound[m] = c[m]
+            code[m] = new_code
+
         if i > 0:
-            c = b[i - 1]  # inner base must stay behind ours: beta_i >= beta_{i-1}
-            if c > lo:
-                lo, lo_name = c, f"tube {i - 1} base (tube {i} base cannot pass behind it)"
-            c = b[i - 1] + L[i - 1] - L[i]  # inner tip must stay beyond ours
-            if c < hi:
-                hi, hi_name = c, f"tube {i - 1} tip (tube {i} tip cannot pass beyond it)"
+            # inner base must stay behind ours (beta_i >= beta_{i-1}), inner tip beyond ours
+            tighten(lo, lo_code, b[:, i - 1], self._INNER_BASE, True)
+            tighten(hi, hi_code, b[:, i - 1] + L[i - 1] - L[i], self._INNER_TIP, False)
         if i < self.n - 1:
-            c = b[i + 1]
-            if c < hi:
-                hi, hi_name = c, f"tube {i + 1} base (tube {i} base cannot pass ahead of it)"
-            c = b[i + 1] + L[i + 1] - L[i]
-            if c > lo:
-                lo, lo_name = c, f"tube {i + 1} tip (tube {i} tip cannot retract behind it)"
-        return lo, hi, lo_name, hi_name
+            tighten(hi, hi_code, b[:, i + 1], self._OUTER_BASE, False)
+            tighten(lo, lo_code, b[:, i + 1] + L[i + 1] - L[i], self._OUTER_TIP, True)
+        return lo, hi, lo_code, hi_code
+
+    def _limit_name(self, i: int, code: int, lower: bool) -> str:
+        if code == self._OWN:
+            v = self.trans_low[i] if lower else self.trans_high[i]
+            return f"tube {i} translation limit {v:.6g} m"
+        return {self._INNER_BASE: f"tube {i - 1} base (tube {i} base cannot pass behind it)",
+                self._INNER_TIP: f"tube {i - 1} tip (tube {i} tip cannot pass beyond it)",
+                self._OUTER_BASE: f"tube {i + 1} base (tube {i} base cannot pass ahead of it)",
+                self._OUTER_TIP: f"tube {i + 1} tip (tube {i} tip cannot retract behind it)",
+                }[code]
 
     def apply(self, rotations: ArrayLike, translations: ArrayLike, d_rotations: ArrayLike,
               d_translations: ArrayLike) -> tuple[NDArray, NDArray, LimitReport]:
@@ -170,38 +201,65 @@ class ActuationLimits:
         than ``translation_tol`` [m] / ``rotation_tol`` [rad] (round-off) are no moves.
         """
         n = self.n
-        da = np.asarray(d_rotations, float)
-        da = np.where(np.abs(da) <= self.rotation_tol, 0.0, da)
-        a = np.asarray(rotations, float) + da
-        b = np.array(translations, dtype=float)
-        db = np.asarray(d_translations, float)
-        db = np.where(np.abs(db) <= self.translation_tol, 0.0, db)
-        hit = np.zeros(2 * n, dtype=bool)
-        target = b + db
-        if self._within(a, target):  # the common case: nothing to enforce
-            return a, target, LimitReport(hit=hit, messages=())
+        a0 = np.asarray(rotations, float)[None, :]
+        b0 = np.asarray(translations, float)[None, :]
+        out = self.apply_many(a0, b0, np.asarray(d_rotations, float)[None, :],
+                              np.asarray(d_translations, float)[None, :], _codes=True)
+        a, b, hit, want_a, codes = out
         msgs: list[str] = []
+        for i in np.flatnonzero(hit[0, :n]):
+            side = "upper" if want_a[0, i] > a[0, i] else "lower"
+            msgs.append(f"rotations[{i}] stopped at its {side} limit {a[0, i]:.6g} rad")
+        for i in np.flatnonzero(hit[0, n:]):
+            code, lower = codes[0, i]
+            msgs.append(f"translations[{i}] stopped at {b[0, i]:.6g} m by "
+                        f"{self._limit_name(int(i), int(code), bool(lower))}")
+        return a[0], b[0], LimitReport(hit=hit[0], messages=tuple(msgs))
+
+    def apply_many(self, rotations: NDArray, translations: NDArray, d_rotations: NDArray,
+                   d_translations: NDArray, _codes: bool = False):
+        """:meth:`apply` for k rows at once ((k, n) arrays), without the messages.
+
+        Returns (rotations (k, n), translations (k, n), hit (k, 2n)): row by row the values
+        :meth:`apply` returns (the same arithmetic, so bit for bit).
+        """
+        n = self.n
+        da = np.where(np.abs(d_rotations) <= self.rotation_tol, 0.0, d_rotations)
+        a = rotations + da
+        b = np.array(translations, dtype=float)
+        db = np.where(np.abs(d_translations) <= self.translation_tol, 0.0, d_translations)
+        k = b.shape[0]
+        hit = np.zeros((k, 2 * n), dtype=bool)
+        codes = np.zeros((k, n, 2), dtype=np.int64)
+        target = b + db
+        # the common case, a move that breaks no limit, as it is; the others stop at the limits
+        # tube by tube below (which may stop a tube whose target is valid only together with
+        # the others' targets)
+        if k == 1:
+            free = np.array([self._within(a[0], target[0])])
+        else:
+            free = self._within_rows(a, target)
+        if free.all():
+            return (a, target, hit, a, codes) if _codes else (a, target, hit)
         ac = a if self._unlimited_rotation else np.clip(a, self.rot_low, self.rot_high)
-        for i in np.flatnonzero(ac != a):
-            hit[i] = True
-            side = "upper" if a[i] > ac[i] else "lower"
-            msgs.append(f"rotations[{i}] stopped at its {side} limit {ac[i]:.6g} rad")
+        hit[:, :n] = ac != a
         for i in range(n):
-            want = b[i] + db[i]
-            lo, hi, lo_name, hi_name = self.interval(i, b)
+            # the tubes in order, each against the others' values so far (inner ones moved)
+            want = b[:, i] + db[:, i]
+            lo, hi, lo_code, hi_code = self._intervals(i, b)
             # the current value is valid, so the interval contains it (up to rounding)
-            lo, hi = min(lo, b[i]), max(hi, b[i])
-            if want < lo:
-                b[i] = lo
-                hit[n + i] = True
-                msgs.append(f"translations[{i}] stopped at {lo:.6g} m by {lo_name}")
-            elif want > hi:
-                b[i] = hi
-                hit[n + i] = True
-                msgs.append(f"translations[{i}] stopped at {hi:.6g} m by {hi_name}")
-            else:
-                b[i] = want
-        return ac, b, LimitReport(hit=hit, messages=tuple(msgs))
+            lo, hi = np.minimum(lo, b[:, i]), np.maximum(hi, b[:, i])
+            below = want < lo
+            above = ~below & (want > hi)
+            b[:, i] = np.where(below, lo, np.where(above, hi, want))
+            hit[:, n + i] = below | above
+            if _codes:
+                codes[:, i, 0] = np.where(below, lo_code, hi_code)
+                codes[:, i, 1] = below
+        ac[free], b[free], hit[free] = a[free], target[free], False
+        if _codes:
+            return ac, b, hit, a, codes
+        return ac, b, hit
 
     # ------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator, count: int | None = None,

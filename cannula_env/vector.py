@@ -349,23 +349,13 @@ class CannulaReachVectorEnv(VectorEnv):
 
     # ------------------------------------------------------------------ vectorised pieces
     def _apply_limits(self, delta: NDArray, stepping: NDArray):
-        """The single env's ``limits.apply`` for all rows (vectorised in the common case)."""
-        n, lim = self.n, self._limits
-        a_new = self.a + delta[:, :n]
-        b_new = self.b + delta[:, n:]
-        hits = np.zeros((self.num_envs, 2 * n), dtype=bool)
-        ok = np.all(b_new >= lim.trans_low, axis=1) & np.all(b_new <= lim.trans_high, axis=1)
-        if not lim._unlimited_rotation:
-            ok &= np.all(a_new >= lim.rot_low, axis=1) & np.all(a_new <= lim.rot_high, axis=1)
-        if n > 1:
-            tips = b_new + lim.lengths
-            ok &= np.all(b_new[:, :-1] <= b_new[:, 1:], axis=1)
-            ok &= np.all(tips[:, :-1] >= tips[:, 1:], axis=1)
-        for i in np.flatnonzero(~ok & stepping):
-            a_new[i], b_new[i], rep = lim.apply(self.a[i], self.b[i], delta[i, :n], delta[i, n:])
-            hits[i] = rep.hit
+        """The single env's ``limits.apply`` for all rows (:meth:`ActuationLimits.apply_many`:
+        the same arithmetic, vectorised over the rows)."""
+        n = self.n
+        a_new, b_new, hits = self._limits.apply_many(self.a, self.b, delta[:, :n], delta[:, n:])
         # rows not stepped keep their actuation
         a_new[~stepping], b_new[~stepping] = self.a[~stepping], self.b[~stepping]
+        hits[~stepping] = False
         return a_new, b_new, hits
 
     def _dynamics_step(self, a_new: NDArray, b_new: NDArray, stepping: NDArray) -> _Stepped:

@@ -138,24 +138,44 @@ def constant_ustar(curved, ucon):
 
 
 @njit_inline
-def _rhs(psi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp, dSt,
-         wx, wy):
+def _turned(c, s, d):
+    """cos(x + d), sin(x + d) from c = cos x, s = sin x (angle addition).
+
+    For |d| < 0.1 rad, cos d and sin d by their Taylor polynomials to degree 10 and 9 (truncation
+    below 3e-19, under the round-off of the sum): cheaper than evaluating the trigonometric
+    functions at every stage of an RK4 step, which dominated a shot's cost.
+    """
+    if abs(d) < 0.1:
+        d2 = d * d
+        sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))))
+        cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (
+            1.0 - d2 / 90.0))))
+    else:
+        sd = math.sin(d)
+        cd = math.cos(d)
+    return c * cd - s * sd, s * cd + c * sd
+
+
+@njit_inline
+def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp,
+         dSt, wx, wy):
     """Right-hand side of eq. 23-24 (and its variational equations with ``sens``) in step k at
-    its sample q (0 start, 1 midpoint, 2 end).
+    its sample q (0 start, 1 midpoint, 2 end), given cpsi, spsi = cos, sin of the twist angles
+    (the right-hand side depends on the angles only through them).
 
     The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
     Indices rather than row views, flat arrays and a ``sens`` known at compile time (see
     :func:`shoot`) keep this loop, which runs four times per step of every shot, free of
     reference counting and of branches the compiler cannot remove.
     """
-    n = psi.size
+    n = tau.size
     eis = 0.0
     ubx = 0.0
     uby = 0.0
     for i in range(n):
         if present[k, i] > 0.5:
-            c = math.cos(psi[i])
-            s = math.sin(psi[i])
+            c = cpsi[i]
+            s = spsi[i]
             ux = ustar[k, q, i, 0]
             uy = ustar[k, q, i, 1]
             wx[i] = c * ux - s * uy
@@ -301,7 +321,10 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
     K3t = np.zeros(nn)
     K4p = np.zeros(nn)
     K4t = np.zeros(nn)
-    yp = np.zeros(n)
+    cp = np.zeros(n)  # cos, sin of the twist angles at the step's start and at a stage
+    sp = np.zeros(n)
+    cy = np.zeros(n)
+    sy = np.zeros(n)
     yt = np.zeros(n)
     Yp = np.zeros(nn)
     Yt = np.zeros(nn)
@@ -323,31 +346,38 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
                     tau_out[i, k + 1] = np.nan
             det_out[k + 1] = det_small(Sp2, nstarted) if sens else 1.0
         h = s[k] - s[k + 1]
-        _rhs(psi, tau, Sp, St, ustar, k, 2, present, comp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx, wy)
         for i in range(n):
-            yp[i] = psi[i] + 0.5 * h * k1p[i]
+            cp[i] = math.cos(psi[i])
+            sp[i] = math.sin(psi[i])
+        _rhs(cp, sp, tau, Sp, St, ustar, k, 2, present, comp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx,
+             wy)
+        for i in range(n):
+            cy[i], sy[i] = _turned(cp[i], sp[i], 0.5 * h * k1p[i])
             yt[i] = tau[i] + 0.5 * h * k1t[i]
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + 0.5 * h * K1p[q]
                 Yt[q] = St[q] + 0.5 * h * K1t[q]
-        _rhs(yp, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx, wy)
+        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx,
+             wy)
         for i in range(n):
-            yp[i] = psi[i] + 0.5 * h * k2p[i]
+            cy[i], sy[i] = _turned(cp[i], sp[i], 0.5 * h * k2p[i])
             yt[i] = tau[i] + 0.5 * h * k2t[i]
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + 0.5 * h * K2p[q]
                 Yt[q] = St[q] + 0.5 * h * K2t[q]
-        _rhs(yp, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx, wy)
+        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx,
+             wy)
         for i in range(n):
-            yp[i] = psi[i] + h * k3p[i]
+            cy[i], sy[i] = _turned(cp[i], sp[i], h * k3p[i])
             yt[i] = tau[i] + h * k3t[i]
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + h * K3p[q]
                 Yt[q] = St[q] + h * K3t[q]
-        _rhs(yp, yt, Yp, Yt, ustar, k, 0, present, comp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx, wy)
+        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 0, present, comp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx,
+             wy)
         for i in range(n):
             if present[k, i] < 0.5:
                 continue

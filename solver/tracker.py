@@ -228,8 +228,11 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
     one with them, and near the previous state the old Jacobian is a good one. Newton then
     confirms the root with a single shot with sensitivities, which gives the exact Jacobian for
     the stability sign and the next predictor. Stops, leaving the rest to Newton, as soon as an
-    iteration fails to halve the residual. Returns distal angles (n,) with the first one zero
-    (only the relative angles are refined; Newton fixes the common rotation).
+    iteration fails to halve the residual.
+
+    Returns (rel, norm, r0): distal angles (n,) with the first one zero (only the relative
+    angles are refined), the residual there [rad] and the first tube's residual r_0 there (the
+    common rotation: the state is rel - r0).
     """
     n = guess.size
     m = n - 1
@@ -237,7 +240,7 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
     for j in range(m):
         out[j + 1] = guess[j + 1] - guess[0]
     if m == 0 or not abs(K.det_small(J0, m)) > 1e-12:
-        return out
+        return out, np.inf, 0.0
     J = J0[:m, :m].copy()
     d2 = np.zeros((1, 1))
     d1 = np.zeros(1)
@@ -247,6 +250,7 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
     for j in range(m):
         g[j] = r[j + 1] - r[0]
     norm = np.abs(g).max()
+    r0 = r[0]
     step = np.empty(m)
     mg = np.empty(m)
     trial = out.copy()
@@ -281,7 +285,8 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
             out[j + 1] = trial[j + 1]
             g[j] = gt[j]
         norm = nt
-    return out
+        r0 = rt[0]
+    return out, norm, r0
 
 
 @njit
@@ -325,13 +330,31 @@ def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon
             if big < 0.5:
                 for j in range(m):
                     guess[j + 1] += dd[j]
-    if m > 0:
-        guess = _broyden(guess, Jg_prev, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
-                         maxiter)
-    phi, st, res, _its, Jg = K.newton_jac(guess, s, present, comp, ustar, EI, GJ, beta, offset,
-                                          trans, tol, maxiter)
     M = s.size - 1
     pos = np.zeros((M + 1, 3))
+    psi = np.empty((n, M + 1))
+    tau = np.empty((n, M + 1))
+    stored = False
+    if m > 0:
+        rel, norm, r0 = _broyden(guess, Jg_prev, s, present, comp, ustar, EI, GJ, beta, offset,
+                                 trans, tol, maxiter)
+        if norm < tol:
+            # converged: one shot with sensitivities at the state itself gives the exact reduced
+            # Jacobian (stability sign, next predictor) and the backbone's nodes; a shot at the
+            # same angles computes psi and tau bit for bit as the shot without sensitivities
+            # that a batch row's tracker later recomputes its backbone with
+            phi = rel - r0
+            r, J, _Sp, _St = K.shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans,
+                                     True, True, psi, tau, np.empty(M + 1))
+            Jg = np.empty((m, m))
+            g = np.empty(m)
+            res, ok = K._reduced(r, J, g, Jg)
+            stored = ok and res < tol
+    if not stored:
+        phi, st, res, _its, Jg = K.newton_jac(guess, s, present, comp, ustar, EI, GJ, beta,
+                                              offset, trans, tol, maxiter)
+    else:
+        st = K.STATUS_SUCCESS
     if st != K.STATUS_SUCCESS:
         return FAST_NOT_CONVERGED, phi, Jg, offset, pos, s, res
     jump = 0.0
@@ -347,7 +370,10 @@ def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon
         return FAST_UNSTABLE, phi, Jg, offset, pos, s, res
     # the backbone from a shot at the converged angles, as every other path computes it (a
     # batch row's tracker recomputes it from its angles alone), so that all agree bit for bit
-    pos = _positions(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
+    if stored:
+        pos, _frames, _curv = K.backbone(s, psi, tau, present, comp, ustar, EI)
+    else:
+        pos = _positions(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans)
     return FAST_OK, phi, Jg, offset, pos, s, res
 
 

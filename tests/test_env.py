@@ -337,6 +337,25 @@ def test_limit_projection_round_off_move_is_no_move():
     _check_limit_projection(0, [0.0, 0.046875, -2.220446049250313e-16], [False, True, True])
 
 
+def test_limit_projection_of_many_rows_is_the_single_one_bit_for_bit():
+    # the vector envs project all their rows at once; each row must be what apply() gives it
+    robot = presets.get("three_tube").robot
+    lim = ActuationLimits(robot, [-1.0, 1.0], None)
+    rng = np.random.default_rng(3)
+    a, b = lim.sample(rng, 400)
+    da = rng.uniform(-0.3, 0.3, (400, 3))
+    db = rng.uniform(-0.03, 0.03, (400, 3))
+    db[::7] = np.array([2.2e-16, -1e-15, 0.0])  # round-off "moves"
+    A, B, H = lim.apply_many(a, b, da, db)
+    assert 0.2 < H.any(axis=1).mean() < 1.0  # both free moves and limit hits are exercised
+    for i in range(400):
+        ai, bi, rep = lim.apply(a[i], b[i], da[i], db[i])
+        np.testing.assert_array_equal(A[i], ai)
+        np.testing.assert_array_equal(B[i], bi)
+        np.testing.assert_array_equal(H[i], rep.hit)
+        assert len(rep.messages) == int(rep.hit.sum())
+
+
 def test_uniform_sampling_respects_boxes():
     robot = presets.get("three_tube").robot
     box = [[-0.17, -0.15], [-0.12, -0.10], [-0.08, -0.07]]
