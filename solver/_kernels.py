@@ -156,7 +156,15 @@ def _turned(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit_inline
+@njit_sig((f8_1, f8_1, f8, f8_1, f8_1, f8_1))
+def _turn_all(c, s, f, rate, c_out, s_out):
+    """cos and sin of (x + f rate) for every tube, from c = cos x, s = sin x (:func:`_turned`)."""
+    for i in range(c.size):
+        c_out[i], s_out[i] = _turned(c[i], s[i], f * rate[i])
+
+
+@njit_sig((f8_1, f8_1, f8_1, f8_1, f8_1, f8_4, i8, i8, f8_2, f8_2, f8_1, f8_1, b1, f8_1, f8_1,
+           f8_1, f8_1, f8_1, f8_1))
 def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp,
          dSt, wx, wy):
     """Right-hand side of eq. 23-24 (and its variational equations with ``sens``) in step k at
@@ -164,9 +172,8 @@ def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens,
     (the right-hand side depends on the angles only through them).
 
     The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
-    Indices rather than row views, flat arrays and a ``sens`` known at compile time (see
-    :func:`shoot`) keep this loop, which runs four times per step of every shot, free of
-    reference counting and of branches the compiler cannot remove.
+    Indices rather than row views and flat arrays: this runs four times per step of every
+    shot, and a row view per call (reference counted) cost more than its arithmetic.
     """
     n = tau.size
     eis = 0.0
@@ -292,7 +299,8 @@ def _start_tube(i, phi, psi, tau, Sp, St):
 @njit_inline
 def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out,
                 tau_out, det_out):
-    """:func:`shoot` for constant ``sens`` and ``store`` (inlined into it once per combination)."""
+    """:func:`shoot` for a constant ``sens`` (inlined into :func:`_shoot_plain` and
+    :func:`_shoot_sens`)."""
     n = phi.size
     M = s.size - 1
     psi = np.zeros(n)
@@ -352,8 +360,8 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
         _rhs(cp, sp, tau, Sp, St, ustar, k, 2, present, comp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx,
              wy)
         for i in range(n):
-            cy[i], sy[i] = _turned(cp[i], sp[i], 0.5 * h * k1p[i])
             yt[i] = tau[i] + 0.5 * h * k1t[i]
+        _turn_all(cp, sp, 0.5 * h, k1p, cy, sy)
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + 0.5 * h * K1p[q]
@@ -361,8 +369,8 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
         _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx,
              wy)
         for i in range(n):
-            cy[i], sy[i] = _turned(cp[i], sp[i], 0.5 * h * k2p[i])
             yt[i] = tau[i] + 0.5 * h * k2t[i]
+        _turn_all(cp, sp, 0.5 * h, k2p, cy, sy)
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + 0.5 * h * K2p[q]
@@ -370,8 +378,8 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
         _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx,
              wy)
         for i in range(n):
-            cy[i], sy[i] = _turned(cp[i], sp[i], h * k3p[i])
             yt[i] = tau[i] + h * k3t[i]
+        _turn_all(cp, sp, h, k3p, cy, sy)
         if sens:
             for q in range(nn):
                 Yp[q] = Sp[q] + h * K3p[q]
@@ -404,6 +412,23 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
     return r, J, Sp2, St2
 
 
+_PASS_SIG = (f8_1, *_PROB, b1, f8_2, f8_2, f8_1)
+
+
+@njit_sig(_PASS_SIG)
+def _shoot_plain(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, store, psi_out,
+                 tau_out, det_out):
+    return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, store,
+                       psi_out, tau_out, det_out)
+
+
+@njit_sig(_PASS_SIG)
+def _shoot_sens(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, store, psi_out,
+                tau_out, det_out):
+    return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, store,
+                       psi_out, tau_out, det_out)
+
+
 @njit_sig((f8_1, *_PROB, b1, b1, f8_2, f8_2, f8_1))
 def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out, tau_out,
           det_out):
@@ -414,21 +439,15 @@ def shoot(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store
     With ``store``, writes psi, tau at the nodes (NaN beyond a tube's tip) and det of the active
     Jacobi matrix d psi / d phi at each node (conjugate-point test).
 
-    One integrator (:func:`_shoot_pass`) compiled for each combination of the two flags: with
-    the flags constant the compiler drops the branches of the stage loops, which as run-time
-    tests made a shot about four times slower.
+    One integrator (:func:`_shoot_pass`) compiled twice, with and without the sensitivities,
+    each with the flag constant: the compiler then drops the branches of the stage loops, which
+    as run-time tests made a shot without sensitivities about four times slower.
     """
     if sens:
-        if store:
-            return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
-                               True, psi_out, tau_out, det_out)
-        return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, True, False,
+        return _shoot_sens(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, store,
                            psi_out, tau_out, det_out)
-    if store:
-        return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, True,
-                           psi_out, tau_out, det_out)
-    return _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, False, False,
-                       psi_out, tau_out, det_out)
+    return _shoot_plain(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, store, psi_out,
+                        tau_out, det_out)
 
 
 @njit_sig((f8_1, f8_2, f8_1, f8_2))
@@ -564,7 +583,7 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     return phi, status, norm, it
 
 
-@njit_inline
+@njit_sig((f8_1, f8_1, i8, i8, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1))
 def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
     """Energy density [J/m] at one point of step k (j = 0 start, 1 middle, 2 end); writes tau'."""
     n = ps.size
@@ -640,14 +659,14 @@ def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
     return total
 
 
-@njit_inline
+@njit_sig((f8_1, f8_1, f8_1))
 def _cross(a, b, out):
     out[0] = a[1] * b[2] - a[2] * b[1]
     out[1] = a[2] * b[0] - a[0] * b[2]
     out[2] = a[0] * b[1] - a[1] * b[0]
 
 
-@njit_inline
+@njit_sig((f8_1, f8_1, f8_2, f8_1))
 def se3_exp(w, v, R, t):
     """exp of the se(3) element (w, v): writes the rotation R (3, 3) and translation t (3,).
 
@@ -684,7 +703,7 @@ def se3_exp(w, v, R, t):
     t[2] = v[2] + b * x2 + c * (w[0] * x1 - w[1] * x0)
 
 
-@njit_inline
+@njit_sig((f8_1, i8, i8, f8_2, f8_4, f8_1, f8_1))
 def _bishop_curvature(psi_col, k, j, present, ustar, EI, out):
     n = psi_col.size
     eis = 0.0
