@@ -127,17 +127,8 @@ class ActuationLimits:
                 out.append(f"tube {i} tip behind tube {i + 1} tip")
         return out
 
-    def _within(self, a: NDArray, b: NDArray) -> bool:
-        if not self._unlimited_rotation and (np.any(a < self.rot_low) or
-                                             np.any(a > self.rot_high)):
-            return False
-        if np.any(b < self.trans_low) or np.any(b > self.trans_high):
-            return False
-        tips = b + self.lengths
-        return bool(np.all(b[:-1] <= b[1:]) and np.all(tips[:-1] >= tips[1:]))
-
     def _within_rows(self, a: NDArray, b: NDArray) -> NDArray[np.bool_]:
-        """:meth:`_within` for rows (k, n)."""
+        """Per row of rotations and translations (k, n): whether it breaks no limit."""
         ok = np.all(b >= self.trans_low, axis=1) & np.all(b <= self.trans_high, axis=1)
         if not self._unlimited_rotation:
             ok &= np.all(a >= self.rot_low, axis=1) & np.all(a <= self.rot_high, axis=1)
@@ -201,11 +192,9 @@ class ActuationLimits:
         than ``translation_tol`` [m] / ``rotation_tol`` [rad] (round-off) are no moves.
         """
         n = self.n
-        a0 = np.asarray(rotations, float)[None, :]
-        b0 = np.asarray(translations, float)[None, :]
-        out = self.apply_many(a0, b0, np.asarray(d_rotations, float)[None, :],
-                              np.asarray(d_translations, float)[None, :], _codes=True)
-        a, b, hit, want_a, codes = out
+        a, b, hit, want_a, codes = self._project(
+            np.asarray(rotations, float)[None, :], np.asarray(translations, float)[None, :],
+            np.asarray(d_rotations, float)[None, :], np.asarray(d_translations, float)[None, :])
         msgs: list[str] = []
         for i in np.flatnonzero(hit[0, :n]):
             side = "upper" if want_a[0, i] > a[0, i] else "lower"
@@ -217,12 +206,19 @@ class ActuationLimits:
         return a[0], b[0], LimitReport(hit=hit[0], messages=tuple(msgs))
 
     def apply_many(self, rotations: NDArray, translations: NDArray, d_rotations: NDArray,
-                   d_translations: NDArray, _codes: bool = False):
+                   d_translations: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """:meth:`apply` for k rows at once ((k, n) arrays), without the messages.
 
         Returns (rotations (k, n), translations (k, n), hit (k, 2n)): row by row the values
         :meth:`apply` returns (the same arithmetic, so bit for bit).
         """
+        a, b, hit, _, _ = self._project(rotations, translations, d_rotations, d_translations)
+        return a, b, hit
+
+    def _project(self, rotations, translations, d_rotations, d_translations):
+        """The projection of :meth:`apply_many`; also returns the unclipped rotations and, per
+        row and tube, the binding translation limit (code of :meth:`_intervals`, lower?)
+        (k, n, 2), for :meth:`apply`'s messages."""
         n = self.n
         da = np.where(np.abs(d_rotations) <= self.rotation_tol, 0.0, d_rotations)
         a = rotations + da
@@ -235,12 +231,9 @@ class ActuationLimits:
         # the common case, a move that breaks no limit, as it is; the others stop at the limits
         # tube by tube below (which may stop a tube whose target is valid only together with
         # the others' targets)
-        if k == 1:
-            free = np.array([self._within(a[0], target[0])])
-        else:
-            free = self._within_rows(a, target)
+        free = self._within_rows(a, target)
         if free.all():
-            return (a, target, hit, a, codes) if _codes else (a, target, hit)
+            return a, target, hit, a, codes
         ac = a if self._unlimited_rotation else np.clip(a, self.rot_low, self.rot_high)
         hit[:, :n] = ac != a
         for i in range(n):
@@ -253,13 +246,10 @@ class ActuationLimits:
             above = ~below & (want > hi)
             b[:, i] = np.where(below, lo, np.where(above, hi, want))
             hit[:, n + i] = below | above
-            if _codes:
-                codes[:, i, 0] = np.where(below, lo_code, hi_code)
-                codes[:, i, 1] = below
+            codes[:, i, 0] = np.where(below, lo_code, hi_code)
+            codes[:, i, 1] = below
         ac[free], b[free], hit[free] = a[free], target[free], False
-        if _codes:
-            return ac, b, hit, a, codes
-        return ac, b, hit
+        return ac, b, hit, a, codes
 
     # ------------------------------------------------------------------ sampling
     def sample(self, rng: np.random.Generator, count: int | None = None,
