@@ -15,13 +15,16 @@ Measures, in one run and interleaved so that both see the same machine load:
 
   (iii) the split of a loaded batch row's cost (``--profile``, default on): the row of
        ``solver._loaded_kernels.solve_batch_const`` run serially in one compiled loop up to each
-       of its stages (grid and loads, unloaded Newton, unloaded stored pass and test, full-load
-       Newton, stability), best of ``--profile-reps`` runs, differenced.
+       of its stages (grid and loads, coupling gate, direct solve, stability), best of
+       ``--profile-reps`` runs, differenced.
+  (iv) with ``--baseline CHECKOUT``: the loaded batch of another checkout's ``solver`` (e.g. the
+       commit before a change) and of this one, alternating in one process, on 1 and all
+       threads: the honest before/after ratio on a machine whose speed drifts between runs.
 
 Writes loads.json and loads.md to ``--out`` (default: a fresh temporary folder) or, with
 ``--update``, to benchmarks/; prints the table.
 
-    python scripts/bench_loads.py [--single 400] [--batch 10000] [--update]
+    python scripts/bench_loads.py [--single 400] [--batch 10000] [--baseline DIR] [--update]
 """
 
 from __future__ import annotations
@@ -107,16 +110,65 @@ def bench_batch(robot, loads, A, B):
     return out
 
 
-PROFILE_STAGES = ("grid and internal force", "unloaded Newton (torsion-free start)",
-                  "stability test, tau(0) from the Newton's stored shots",
-                  "full-load Newton (5 sensitivity columns, stores the states)",
+def import_baseline(checkout: Path):
+    """The ``solver`` package of another checkout, imported as ``solver_baseline`` (a copy in a
+    temporary folder, so that numba caches its kernels apart from this checkout's)."""
+    import importlib
+    import shutil
+    import sys
+
+    src = Path(checkout) / "solver"
+    if not (src / "__init__.py").is_file():
+        raise SystemExit(f"--baseline: {checkout} has no solver package")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_loads_baseline_"))
+    shutil.copytree(src, tmp / "solver_baseline", ignore=shutil.ignore_patterns("__pycache__"))
+    sys.path.insert(0, str(tmp))
+    return importlib.import_module("solver_baseline")
+
+
+def bench_pairs(base, robot, loads, A, B, pairs: int, threads: tuple[int, ...]):
+    """Loaded ``solve_batch`` of the baseline package and of this one, alternating, for each
+    numba thread count: the fastest wall and CPU time of ``pairs`` runs each, and their ratios."""
+    import numba
+
+    probot = base.presets.get("three_tube").robot
+    ploads = base.Loads(tip_force=loads.tip_force, gravity=loads.gravity)
+    runs = {"baseline": lambda: base.solve_batch(probot, A, B, loads=ploads),
+            "this": lambda: solve_batch(robot, A, B, loads=loads)}
+    print("baseline: compiling / loading its kernels ...", flush=True)
+    for fn in runs.values():
+        fn()
+    out = {}
+    before = numba.get_num_threads()
+    try:
+        for t in threads:
+            numba.set_num_threads(t)
+            best = {k: [np.inf, np.inf] for k in runs}
+            for _ in range(pairs):
+                for k, fn in runs.items():
+                    _, w, c = _timed(fn)
+                    best[k] = [min(best[k][0], w), min(best[k][1], c)]
+            out[t] = {"baseline_per_s": A.shape[0] / best["baseline"][0],
+                      "this_per_s": A.shape[0] / best["this"][0],
+                      "wall_ratio": best["baseline"][0] / best["this"][0],
+                      "cpu_ratio": best["baseline"][1] / best["this"][1]}
+            print(f"  {t} thread(s): {out[t]}", flush=True)
+    finally:
+        numba.set_num_threads(before)
+    return out
+
+
+PROFILE_STAGES = ("grid and internal force", "coupling gate (chi of the row)",
+                  "direct solve: moment predictor, Newton then Broyden shots",
                   "loaded stability (Jacobi fields from the tips)")
 
 
 def _profile_kernel():
-    """The loaded batch row up to stage ``stage`` (0..4), serially over the rows."""
+    """The loaded batch row up to stage ``stage`` (0..3), serially over the rows: the path of
+    a row whose direct solve is kept (all of them on the three_tube preset)."""
     from numba import njit
 
+    from solver import _coupling as C
     from solver import _kernels as K
     from solver import _loaded_kernels as LK
 
@@ -135,21 +187,13 @@ def _profile_kernel():
             if stage == 0:
                 acc += nn[0, 0] + tip_index[0]
                 continue
+            acc += C.unique_by_coupling(s0, p0, c0, u0, EI, GJ, beta[b], 1.0)
             if stage == 1:
-                phi, _, _, _ = K.newton(offset.copy(), s0, p0, c0, u0, EI, GJ, beta[b], offset,
-                                        1.0, tol, maxiter)
-                acc += phi[0]
-                continue
-            x0, _, _, _ = LK.unloaded_start(s0, p0, c0, u0, EI, GJ, beta[b], alpha[b], offset,
-                                            1.0, tol, maxiter, alpha[b], False)
-            if stage == 2:
-                acc += x0[2]
                 continue
             Y = np.empty((M + 1, ny))
-            x, _, _, _, _ = LK.solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta[b],
-                                                 offset, 1.0, nn, nm, Mtip, tip_index, tol,
-                                                 maxiter, True, Y)
-            if stage == 3:
+            x, _, _, _ = LK.direct_solve(s, present, comp, ustar, EI, GJ, beta[b], offset, 1.0,
+                                         nn, nm, Mtip, tip_index, tol, maxiter, Y)
+            if stage == 2:
                 acc += x[0]
                 continue
             stab, _ = LK.stability(Y, s, present, comp, ustar, EI, GJ, beta[b], 1.0, nn, nm,
@@ -204,6 +248,12 @@ def main(argv=None) -> int:
                     help="rows of the serial stage profile (default 1000)")
     ap.add_argument("--profile-reps", type=int, default=3,
                     help="runs of each profile stage, the fastest counts (default 3)")
+    ap.add_argument("--baseline", type=Path, default=None,
+                    help="another checkout (e.g. `git worktree add /tmp/base REV`): its loaded "
+                    "solve_batch timed against this one's, alternating in this process")
+    ap.add_argument("--pairs", type=int, default=5,
+                    help="alternating runs of each with --baseline, the fastest counts "
+                    "(default 5)")
     ap.add_argument("--seed", type=int, default=2010, help="random seed (default 2010)")
     ap.add_argument("--out", type=Path, default=None,
                     help="output folder for loads.json / loads.md (default: a new temporary "
@@ -221,6 +271,10 @@ def main(argv=None) -> int:
     A = rng.uniform(-np.pi, np.pi, (args.batch, robot.n))
     B = sample_translations(robot, rng, args.batch)
     batch = bench_batch(robot, loads, A, B)
+    paired = None
+    if args.baseline is not None:
+        paired = bench_pairs(import_baseline(args.baseline), robot, loads, A, B, args.pairs,
+                             (1, machine()["nproc"]))
     # the split times compiled code: without numba there is nothing to split
     split = (bench_profile(robot, loads, A[:args.profile_rows], B[:args.profile_rows],
                            args.profile_reps) if args.profile and HAVE_NUMBA else None)
@@ -240,6 +294,8 @@ def main(argv=None) -> int:
                       "per_cpu_s_times_cores": args.batch / v[1] * machine()["nproc"],
                       "success": v[2]} for k, v in batch.items()},
         "target_batch_per_s": TARGET_BATCH,
+        "baseline": None if paired is None else {"checkout": str(args.baseline),
+                                                 "pairs": args.pairs, "by_threads": paired},
         "row_split_s": None if split is None else dict(zip(PROFILE_STAGES, split.tolist(),
                                                             strict=True)),
     }
@@ -272,6 +328,19 @@ def main(argv=None) -> int:
         f"Other busy processes during the run: {', '.join(res['busy']) or 'none'}.",
         "",
     ])
+    if paired is not None:
+        md += "\n".join([
+            "",
+            f"Against the baseline checkout `{args.baseline}` (loaded `solve_batch`, B = "
+            f"{args.batch}, the two packages alternating in one process, fastest of "
+            f"{args.pairs} runs each):",
+            "",
+            "| numba threads | baseline [solves/s] | this [solves/s] | wall ratio | CPU ratio |",
+            "|---|---|---|---|---|",
+            *[f"| {t} | {v['baseline_per_s']:.0f} | {v['this_per_s']:.0f} | "
+              f"{v['wall_ratio']:.2f} | {v['cpu_ratio']:.2f} |" for t, v in paired.items()],
+            "",
+        ])
     if split is not None:
         total = float(split.sum())
         md += "\n".join([

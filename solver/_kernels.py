@@ -266,6 +266,22 @@ def lu_solve(A, b, x):
     return det
 
 
+@njit_inline
+def broyden_update(J, step, g, gt, m):
+    """Broyden's ("good") update of the leading m x m block of a Jacobian estimate J, in place,
+    after a step from residual g to gt: J += ((gt - g) - J step) step^T / |step|^2, the least
+    change that makes J map the step to the residual's change (the secant condition)."""
+    ss = 0.0
+    for j in range(m):
+        ss += step[j] * step[j]
+    for i in range(m):
+        acc = gt[i] - g[i]
+        for j in range(m):
+            acc -= J[i, j] * step[j]
+        for j in range(m):
+            J[i, j] += acc * step[j] / ss
+
+
 @njit_sig((f8_2, i8))
 def det_small(A, m):
     """Determinant of the leading m x m block of A (closed form up to 3 x 3)."""

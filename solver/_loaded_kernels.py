@@ -34,6 +34,7 @@ import math
 
 import numpy as np
 
+from . import _coupling as C
 from . import _kernels as K
 from ._jit import njit, njit_parallel, prange
 
@@ -200,8 +201,11 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
     precurvature source d u*_i (dua, dum, dub (n, 3) at the three points): the derivative of the
     right-hand side with respect to tube i's precurvature, for parameters that move it (a
     translation shifts a variable precurvature along s). kk (4, ny), KK (4, ny, ncol): stage
-    work arrays. The right-hand side (:func:`_rhs`) is written out in the stage loop: a call
-    per stage with a dozen array arguments costs more than the arithmetic.
+    work arrays; wx, wy (2n,): work arrays whose second halves keep the cosine and sine of the
+    twist at the step's start, from which the later stages' follow by angle addition
+    (:func:`solver._kernels._turned`: one trigonometric pair per tube and step instead of
+    four). The right-hand side (:func:`_rhs`) is written out in the stage loop: a call per stage
+    with a dozen array arguments costs more than the arithmetic.
     """
     ny = y.size
     for st in range(4):
@@ -230,8 +234,14 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
         sy = 0.0
         for i in range(n):
             if pres[i] > 0.5:
-                c = math.cos(yin[ip + i])
-                sn = math.sin(yin[ip + i])
+                if st == 0:
+                    c = math.cos(yin[ip + i])
+                    sn = math.sin(yin[ip + i])
+                    wx[n + i] = c
+                    wy[n + i] = sn
+                else:  # the stage's twist is the step's start plus (h or h/2) times a slope
+                    c, sn = K._turned(wx[n + i], wy[n + i],
+                                      (1.0 if st == 3 else 0.5) * h * kk[st - 1, ip + i])
                 wx[i] = c * u[i, 0] - sn * u[i, 1]
                 wy[i] = sn * u[i, 0] + c * u[i, 1]
                 eis += EI[i]
@@ -387,8 +397,8 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
     KK = np.zeros((4, ny, ncol))
     yt = np.zeros(ny)
     St = np.zeros((ny, ncol))
-    wx = np.zeros(n)
-    wy = np.zeros(n)
+    wx = np.zeros(2 * n)
+    wy = np.zeros(2 * n)
     fl = np.zeros(ny)
     fr = np.zeros(ny)
     dummyS = np.zeros((ny, 1))
@@ -707,6 +717,161 @@ def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, 
     return x2, st2, res2, its + its2, False
 
 
+#: Weighted residual [rad] below which :func:`direct_solve`'s steps shoot without the
+#: sensitivities and carry the Jacobian by Broyden's update. Newton's residuals on the presets
+#: run ~1e-1, 4e-3, 1e-5, 3e-11: from 1e-2 the secant updates converge superlinearly, and a
+#: shot without the n + 2 sensitivity columns costs less than half of one with them.
+BROYDEN_SWITCH = 1e-2
+
+
+@njit
+def base_moment_predictor(x, Y, s, nn, nm, Mtip):
+    """x (n + 2,) with m_xy(0) from the moment balance about the exit on the shape in Y (M+1, ny):
+    m(0) = M + int_0^L p' x n ds (m' = -p' x n integrated with m(L) = M), Simpson per step with
+    the internal force at the nodes nn (M+1, 3) and midpoints nm (M, 3) [N] and the mean tangent
+    at the midpoint. On the unloaded shape its error is of second order in the load."""
+    M = s.size - 1
+    m0 = Mtip[0]
+    m1 = Mtip[1]
+    for k in range(M):
+        h = s[k + 1] - s[k]
+        a0, a1, a2 = Y[k, 2], Y[k, 5], Y[k, 8]
+        b0, b1, b2 = Y[k + 1, 2], Y[k + 1, 5], Y[k + 1, 8]
+        c0, c1, c2 = 0.5 * (a0 + b0), 0.5 * (a1 + b1), 0.5 * (a2 + b2)
+        m0 += h / 6.0 * ((a1 * nn[k, 2] - a2 * nn[k, 1])
+                         + 4.0 * (c1 * nm[k, 2] - c2 * nm[k, 1])
+                         + (b1 * nn[k + 1, 2] - b2 * nn[k + 1, 1]))
+        m1 += h / 6.0 * ((a2 * nn[k, 0] - a0 * nn[k, 2])
+                         + 4.0 * (c2 * nm[k, 0] - c0 * nm[k, 2])
+                         + (b2 * nn[k + 1, 0] - b0 * nn[k + 1, 2]))
+    out = x.copy()
+    out[0] = m0
+    out[1] = m1
+    return out
+
+
+@njit
+def quasi_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                 tip_index, tol, maxiter, switch, Y):
+    """Newton at full load whose late steps skip the sensitivities.
+
+    While the weighted residual is at least ``switch`` [rad] every shot integrates the
+    sensitivities (Newton's exact Jacobian); below it the shots do not, and the Jacobian is
+    carried by Broyden's update ``J += (dg - J dx) dx^T / |dx|^2``. A secant step that does not
+    halve the residual is dropped for a Newton step from a fresh Jacobian at the same point. Every
+    shot stores its node states in Y (M+1, ny), and the returned x is the last one shot when the
+    status is SUCCESS. A Newton step that does not halve the residual (far from the root) ends
+    the iteration with STATUS_MAXITER: the damped Newton (:func:`newton_core`) takes over from
+    x. Returns (x, status, residual, iterations).
+    """
+    n = EI.size
+    nx = n + 2
+    ny = 15 + 2 * n
+    S0 = np.zeros((ny, nx))
+    dn = np.zeros((1, nx, 3))
+    jumps = np.zeros((1, nx))
+    wr, ws = weights_of(s, EI, GJ, present)
+    x = x0.copy()
+    r, J, _, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                       tip_index, nx, S0, dn, False, jumps, False, True, True, Y, ustar, -1)
+    Jg = np.empty((nx, nx))
+    g = np.empty(nx)
+    for a in range(nx):
+        g[a] = wr[a] * r[a]
+        for b in range(nx):
+            Jg[a, b] = wr[a] * J[a, b] / ws[b]
+    norm = _weighted_norm(r, wr)
+    step = np.empty(nx)
+    mg = np.empty(nx)
+    trial = np.empty(nx)
+    gt = np.empty(nx)
+    it = 0
+    while it < maxiter:
+        if not np.isfinite(norm):
+            return x, K.STATUS_NONFINITE, norm, it
+        if norm < tol:
+            return x, K.STATUS_SUCCESS, norm, it
+        for a in range(nx):
+            mg[a] = -g[a]
+        if not abs(K.lu_solve(Jg, mg, step)) > 1e-300:
+            return x, K.STATUS_SINGULAR, norm, it
+        smax = np.abs(step).max()
+        if smax > 1.0:  # about a radian per step at most, as in newton_core
+            for a in range(nx):
+                step[a] /= smax
+        for a in range(nx):
+            trial[a] = x[a] + step[a] / ws[a]
+        exact = norm >= switch
+        rt, Jt, _, _ = shoot(trial, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
+                             nm, Mtip, tip_index, nx, S0, dn, False, jumps, False, exact, True, Y,
+                             ustar, -1)
+        it += 1
+        nt = _weighted_norm(rt, wr)
+        if not (nt <= 0.5 * norm or nt < tol):
+            if exact:  # Y holds the rejected trial; the damped Newton shoots x first
+                return x, K.STATUS_MAXITER, norm, it
+            # the secant Jacobian went stale: a fresh one at x (this shot also restores Y)
+            _, Jt, _, _ = shoot(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
+                                nm, Mtip, tip_index, nx, S0, dn, False, jumps, False, True, True,
+                                Y, ustar, -1)
+            for a in range(nx):
+                for b in range(nx):
+                    Jg[a, b] = wr[a] * Jt[a, b] / ws[b]
+            switch = 0.0  # Newton steps from here on
+            continue
+        for a in range(nx):
+            gt[a] = wr[a] * rt[a]
+        if exact:
+            for a in range(nx):
+                for b in range(nx):
+                    Jg[a, b] = wr[a] * Jt[a, b] / ws[b]
+        else:
+            K.broyden_update(Jg, step, g, gt, nx)
+        for a in range(nx):
+            x[a] = trial[a]
+            g[a] = gt[a]
+        norm = nt
+    return x, (K.STATUS_SUCCESS if norm < tol else K.STATUS_MAXITER), norm, it
+
+
+@njit
+def direct_solve(s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+                 tol, maxiter, Y):
+    """The loaded equilibrium reached from the torsion-free state, without the unloaded solve.
+
+    The start: tau(0) = 0 (every tube untwisted, as the unloaded default rule's first start)
+    and m_xy(0) from the moment balance of the loads on that unloaded shape
+    (:func:`base_moment_predictor`); then :func:`quasi_newton`, and the damped Newton from where
+    it stopped if it did not converge. Y (M+1, ny) holds the node states of x on SUCCESS.
+    Returns (x, status, residual, iterations).
+    """
+    n = EI.size
+    nx = n + 2
+    ny = 15 + 2 * n
+    x = np.zeros(nx)
+    shoot(x, 0.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+          1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False, np.zeros((1, 1)), False, False, True,
+          Y, ustar, -1)
+    x = base_moment_predictor(x, Y, s, nn, nm, Mtip)
+    x, st, res, its = quasi_newton(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
+                                   nm, Mtip, tip_index, tol, maxiter, BROYDEN_SWITCH, Y)
+    if st == K.STATUS_MAXITER and its < maxiter:
+        x, st, res, its2, _ = newton_core(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                          trans, nn, nm, Mtip, tip_index, tol, maxiter - its,
+                                          1e300, True, True, Y)
+        its += its2
+    return x, st, res, its
+
+
+@njit
+def distal_angles_of(Y, tip_index, n):
+    """Twist angles psi_i [rad] of each tube at its own tip from node states Y (M+1, ny)."""
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = Y[tip_index[i], IPSI + i]
+    return out
+
+
 @njit
 def det_lu(A, m):
     """Determinant of the leading m x m block of A (closed form up to 3 x 3, else LU with
@@ -756,8 +921,8 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
     KK = np.zeros((4, ny, ncol))
     yt = np.zeros(ny)
     St = np.zeros((ny, ncol))
-    wx = np.zeros(n)
-    wy = np.zeros(n)
+    wx = np.zeros(2 * n)
+    wy = np.zeros(2 * n)
     C = np.zeros((ncol, ncol))
     dn = np.zeros((1, ncol, 3))
     started = 0
@@ -1065,11 +1230,14 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                       has_fd, F, Mtip):
     """Batched loaded solves for constant precurvature and a constant distributed force fdc (3,).
 
-    Each row: the unloaded equilibrium (:func:`unloaded_start`: from the guess or the default
-    rule), then Newton at full load from it, with load continuation if needed
-    (:func:`solve_from_stored`, whose last shot leaves the node states for the stability test
-    and the tip). Returns tip positions, frames, the unloaded distal angles of the branch,
-    status, residual and stability.
+    Each row without a guess where the coupling makes the stable equilibrium unique
+    (:func:`solver._coupling.unique_by_coupling`): :func:`direct_solve` from the torsion-free
+    state, kept if stable. Every other row (and one whose direct solve fails or is unstable):
+    the unloaded equilibrium (:func:`unloaded_start`: from the guess or the default rule), then
+    Newton at full load from it, with load continuation if needed (:func:`solve_from_stored`,
+    whose last shot leaves the node states for the stability test and the tip). Returns tip
+    positions, frames, distal angles (the loaded solution's twist at each tube's tip; the
+    unloaded start's where the row failed), status, residual and stability.
     """
     B, n = alpha.shape
     ny = 15 + 2 * n
@@ -1092,24 +1260,37 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                         fd[k, j, c] = fdc[c]
         nn, nm = internal_force(s, present, weights, fd, has_fd, F)
         tip_index = tip_index_of(s, beta[b] + lengths)
-        x0, phi, st, res = unloaded_start(s0, present0, comp0, ustar0, EI, GJ, beta[b], alpha[b],
-                                          offset, trans, tol, maxiter, phi_guess[b], use_guess)
-        phis[b] = phi
         Y = np.empty((M + 1, ny))
-        if st == K.STATUS_SUCCESS:
-            x, st, res, _, have = solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta[b],
-                                                    offset, trans, nn, nm, Mtip, tip_index, tol,
-                                                    maxiter, True, Y)
-            if st == K.STATUS_SUCCESS and not have:
-                node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm,
-                            Mtip, tip_index, Y)
-        status[b] = st
-        resid[b] = res
-        if st == K.STATUS_SUCCESS:
-            if check_stability:
+        direct = False
+        if not use_guess and C.unique_by_coupling(s0, present0, comp0, ustar0, EI, GJ, beta[b],
+                                                  trans):
+            _, st, res, _ = direct_solve(s, present, comp, ustar, EI, GJ, beta[b], offset, trans,
+                                         nn, nm, Mtip, tip_index, tol, maxiter, Y)
+            if st == K.STATUS_SUCCESS:
+                direct, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans, nn,
+                                      nm, Mtip, tip_index)
+        if direct:
+            stable[b] = True
+        else:
+            x0, phi, st, res = unloaded_start(s0, present0, comp0, ustar0, EI, GJ, beta[b],
+                                              alpha[b], offset, trans, tol, maxiter, phi_guess[b],
+                                              use_guess)
+            phis[b] = phi
+            if st == K.STATUS_SUCCESS:
+                x, st, res, _, have = solve_from_stored(x0, s, present, comp, ustar, EI, GJ,
+                                                        beta[b], offset, trans, nn, nm, Mtip,
+                                                        tip_index, tol, maxiter, True, Y)
+                if st == K.STATUS_SUCCESS and not have:
+                    node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
+                                nm, Mtip, tip_index, Y)
+            if st == K.STATUS_SUCCESS and (check_stability or not use_guess):
                 stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans, nn, nm,
                                     Mtip, tip_index)
                 stable[b] = stab
+        status[b] = st
+        resid[b] = res
+        if st == K.STATUS_SUCCESS:
+            phis[b] = distal_angles_of(Y, tip_index, n)
             for c in range(3):
                 tips[b, c] = Y[M, IP + c]
                 for q in range(3):

@@ -106,11 +106,15 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
         the cost). Without a guess the default strategy always checks stability.
     loads : Loads, optional
-        The same external loads on every row (:class:`solver.Loads`). Each row solves the
-        unloaded equilibrium first (from ``guess`` or the default strategy), then the loaded one
-        from it (Newton at full load, load continuation if needed); ``distal_angles`` are a warm
-        start for the next ``guess`` (the unloaded branch's distal angles) and ``stable`` the
-        loaded test (checked only if ``check_stability``).
+        The same external loads on every row (:class:`solver.Loads`), solved as
+        :func:`solver.solve` does: without ``guess``, a row whose coupling makes the stable
+        equilibrium unique goes straight to full load from the torsion-free state (kept if
+        stable); the other rows solve the unloaded equilibrium first (from ``guess`` or the
+        default strategy), then the loaded one from it (Newton at full load, load continuation
+        if needed). ``distal_angles`` are the loaded solutions' twist angles at the tubes' tips
+        (as :attr:`SolveResult.distal_angles`; a row that failed keeps its unloaded start's), a
+        warm start for the next ``guess``; ``stable`` is the loaded test (checked if
+        ``check_stability`` or without a guess).
 
     Returns
     -------
@@ -194,8 +198,7 @@ def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_step
     aligned configuration, which the batch does not, so those rows (coupled translations, or a
     torsion-free start that failed or is unstable) run the rule itself, one by one.
     """
-    from .designs import max_coupling_ratio
-    from .solve import UNIQUE_COUPLING, solve_problem
+    from .solve import solve_problem, unique_by_coupling
 
     if robot.n == 1:
         return
@@ -207,8 +210,7 @@ def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_step
             return True
         if key not in coupled:
             prob = build_problem(robot, np.zeros(robot.n), b[row], model, max_step, min_steps)
-            rigid = prob.trans == 0.0 or not np.any(prob.comp)
-            coupled[key] = (not rigid) and max_coupling_ratio(prob) >= UNIQUE_COUPLING
+            coupled[key] = not unique_by_coupling(prob)
         return coupled[key] or not (status[row] == K.STATUS_SUCCESS and stable[row])
 
     for row in range(a.shape[0]):

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _coupling as C
 from .problem import Problem, build_problem
 from .tubes import Robot, Tube, validate_actuation
 from .units import MM
@@ -119,36 +120,14 @@ def coupling(robot: Robot, translations: ArrayLike | None = None) -> Coupling:
 
 def pair_coupling(prob: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(lambda_ij, lambda*_ij), each (n, n), of a discretised problem (:func:`coupling`)."""
-    h = np.diff(prob.s)
-    kap = np.hypot(prob.ustar[:, 1, :, 0], prob.ustar[:, 1, :, 1])  # (M, n) mid-step |u*_xy|
-    on = (prob.present > 0.5) & (kap > 0.0)
-    EI, GJ, beta = prob.EI, prob.GJ, prob.translations
-    eis = (prob.present > 0.5) @ EI  # (M,) sum of EI over the tubes present
-    both = on[:, :, None] & on[:, None, :]  # (M, n, n) both curved in step k
-    ke = kap * EI
-    a = ke[:, :, None] * ke[:, None, :] * (1 / GJ[:, None] + 1 / GJ[None, :]) / eis[:, None, None]
-    lam = np.einsum("k,kij->ij", h, np.sqrt(a) * both)
-    length = np.einsum("k,kij->ij", h, both.astype(float))
-    np.fill_diagonal(lam, 0.0)
-    first = np.argmax(both, axis=0)  # first coupled step of each pair
-    s0 = prob.s[first]
-    li = s0 - beta[:, None]  # compliant length from tube i's base to the pair's coupled part
-    lj = s0 - beta[None, :]
-    leff = (li * GJ[None, :] + lj * GJ[:, None]) / (GJ[:, None] + GJ[None, :])
-    # uncoupled pairs (length 0) and tiny sqrt(a) L_eff: 1 / x overflows to inf, whose
-    # arctan is the right limit, pi / 2 (no bifurcation); the others are masked below
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        sqa = lam / length
-        crit = np.where(leff > 0, np.arctan(1.0 / (sqa * leff)), np.pi / 2)
-    crit = np.where(lam > 0, crit, np.nan)
-    return lam, crit
+    return C.pair_coupling(prob.s, prob.present, prob.ustar, prob.EI, prob.GJ,
+                           prob.translations)
 
 
 def max_coupling_ratio(prob: Problem) -> float:
     """Largest chi_ij = lambda_ij / lambda*_ij of a discretised problem (0 if uncoupled)."""
-    lam, crit = pair_coupling(prob)
-    ok = lam > 0
-    return float(np.max(lam[ok] / crit[ok])) if np.any(ok) else 0.0
+    return float(C.max_ratio(prob.s, prob.present, prob.ustar, prob.EI, prob.GJ,
+                             prob.translations))
 
 
 @dataclass(frozen=True, kw_only=True)

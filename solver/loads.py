@@ -301,6 +301,19 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
                          states=Y if have else None)
 
 
+def solve_loaded_direct(prob: Problem, loads: Loads, *, tol: float = 1e-10, maxiter: int = 50,
+                        max_step: float | None = None) -> SolveResult:
+    """The loaded equilibrium reached from the torsion-free state (:func:`LK.direct_solve`),
+    without solving the unloaded one first; stability is always checked (the default rule keeps
+    the answer only if stable)."""
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
+                        else max_step)
+    Y = np.empty((lp.base.s.size, 15 + 2 * lp.base.robot.n))
+    x, status, _, iters = LK.direct_solve(*lp.args(), float(tol), int(maxiter), Y)
+    return loaded_result(lp, x, int(status), int(iters), tol=tol, check_stability=True,
+                         states=Y if status == K.STATUS_SUCCESS else None)
+
+
 def loaded_result(lp: LoadedProblem, x: NDArray[np.float64], status: int, iters: int, *,
                   tol: float = 1e-10, check_stability: bool = True,
                   states: NDArray[np.float64] | None = None) -> SolveResult:

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import _coupling as _C
 from . import _kernels as K
 from .problem import DEFAULT_MAX_STEP, STEP_KAPPA, Problem, auto_step, build_problem
 from .tubes import Robot, warn_if_degrees
@@ -158,7 +159,14 @@ COARSE_KAPPA = 0.5
 COARSE_CAP = 2e-2
 #: chi (:func:`solver.designs.max_coupling_ratio`) below which the torsion-free start is kept:
 #: no tube pair is coupled past the bifurcation, so the stable equilibrium is unique.
-UNIQUE_COUPLING = 1.0
+UNIQUE_COUPLING = _C.UNIQUE_COUPLING
+
+
+def unique_by_coupling(prob: Problem) -> bool:
+    """Whether the default rule starts ``prob`` from the torsion-free state: one tube,
+    torsionally rigid tubes, or chi < :data:`UNIQUE_COUPLING` (a single stable equilibrium)."""
+    return bool(_C.unique_by_coupling(prob.s, prob.present, prob.comp, prob.ustar, prob.EI,
+                                      prob.GJ, prob.translations, prob.trans))
 
 
 def _args(prob: Problem) -> tuple:
@@ -284,14 +292,12 @@ def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
        states found so far.
     With no stable equilibrium found, a converged unstable one (stable False) or the failure.
     """
-    from .designs import max_coupling_ratio
-
     n = prob.robot.n
     args = _args(prob)
     rigid = prob.trans == 0.0 or not np.any(prob.comp)
     phi = prob.offset.copy()
     st, total = -1, 0
-    if n == 1 or rigid or max_coupling_ratio(prob) < UNIQUE_COUPLING:
+    if unique_by_coupling(prob):
         phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
                                    maxiter)
         total = int(its)
@@ -412,8 +418,11 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         Tip force and moment, gravity, distributed force (:class:`solver.Loads`, base frame).
         None or all-zero loads take the unloaded path above. Otherwise the Cosserat statics of
         :mod:`solver.loads`: from a loaded ``guess`` (a SolveResult) Newton at full load; from
-        distal angles or by default, the unloaded equilibrium (of the default rule above when
-        no guess is given) continued in the load magnitude.
+        distal angles, the unloaded equilibrium there continued in the load magnitude. Without a
+        guess, where the coupling makes the stable equilibrium unique (chi < 1, as above),
+        Newton at full load from the torsion-free state with the loads' moment about the exit
+        as the base moment (``strategy`` "loaded, torsion-free"), kept if stable; otherwise, or
+        if that fails, the unloaded equilibrium of the default rule continued in the load.
 
     Returns
     -------
@@ -421,12 +430,18 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         ``success`` False (with NaN shape) if Newton did not converge.
     """
     if loads is not None and not loads.is_zero:
-        from .loads import default_step, solve_loaded_problem
+        from .loads import default_step, solve_loaded_direct, solve_loaded_problem
 
         if max_step is None:
             max_step = default_step(robot, loads)
         prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
         how = "loaded, from the guess"
+        if guess is None and unique_by_coupling(prob):
+            # the stable equilibrium is unique: Newton at full load from the torsion-free state
+            # reaches it without the unloaded solve (kept if stable, as the unloaded rule does)
+            res = solve_loaded_direct(prob, loads, tol=tol, maxiter=maxiter, max_step=max_step)
+            if res.success and res.stable:
+                return replace(res, strategy="loaded, torsion-free")
         if guess is None:
             # the unloaded equilibrium of the default rule starts the load continuation
             phi, st, _, how = default_strategy(prob, float(tol), int(maxiter))

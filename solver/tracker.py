@@ -271,16 +271,7 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
         nt = np.abs(gt).max()
         if not nt <= 0.5 * norm:
             break
-        # Broyden's update: J += ((g_t - g) - J step) step^T / |step|^2
-        ss = 0.0
-        for j in range(m):
-            ss += step[j] * step[j]
-        for i in range(m):
-            acc = gt[i] - g[i]
-            for j in range(m):
-                acc -= J[i, j] * step[j]
-            for j in range(m):
-                J[i, j] += acc * step[j] / ss
+        K.broyden_update(J, step, g, gt, m)
         for j in range(m):
             out[j + 1] = trial[j + 1]
             g[j] = gt[j]

@@ -273,17 +273,107 @@ def test_solve_batch_with_loads_matches_solve():
         r = solve(p.robot, A[k], B[k], loads=L)
         assert np.linalg.norm(br.tip_positions[k] - r.tip_position) < 1e-11
         assert br.stable[k] == r.stable
+        np.testing.assert_allclose(br.distal_angles[k], r.distal_angles, atol=1e-10, rtol=0)
     again = solve_batch(p.robot, A, B, loads=L, guess=br.distal_angles)
     assert np.max(np.linalg.norm(again.tip_positions - br.tip_positions, axis=1)) < 1e-7
+
+
+def test_base_moment_predictor_is_second_order_in_the_load():
+    # The direct loaded solve starts from m(0) = M + int p' x n ds on the unloaded shape: the
+    # loads' moment about the exit with the deflection neglected. A single precurved tube at
+    # rest is its own torsion-free start, so the predictor's error is the deflection's effect
+    # on that moment, second order in the load: halving the load quarters it (the ratio 4 +
+    # O(load) of the third-order term: 4.6 from 20 to 10 mN, 4.3 from 10 to 5 mN).
+    from solver import _loaded_kernels as LK
+    from solver.loads import loaded_problem
+
+    tube = Tube(outer_diameter=1e-3, inner_diameter=0.5e-3, youngs_modulus=60e9,
+                shear_modulus=22e9, straight_length=0.05, curved_length=0.08, precurvature=8.0)
+    robot = Robot((tube,))
+    errs = []
+    for f in (0.004, 0.002, 0.001):
+        L = Loads(tip_force=(f, 0.5 * f, 0.2 * f), tip_moment=(0.0, 1e-3 * f / 0.02, 0.0),
+                  gravity=(0.0, -9.81 * f / 0.02, 0.0))
+        exact = solve(robot, [0.0], loads=L, max_step=2e-3)
+        assert exact.success
+        lp = loaded_problem(build_problem(robot, [0.0], None, "torsion", 2e-3), L, 2e-3)
+        Y = np.empty((lp.base.s.size, 17))
+        LK.shoot(np.zeros(3), 0.0, *lp.args()[:13], 1, np.zeros((17, 1)), np.zeros((1, 1, 3)),
+                 False, np.zeros((1, 1)), False, False, True, Y, lp.base.ustar, -1)
+        pred = LK.base_moment_predictor(np.zeros(3), Y, lp.base.s, lp.nn, lp.nm, lp.Mtip)
+        errs.append(np.linalg.norm(pred[:2] - exact.moment[0, :2]))
+        assert errs[-1] < 0.1 * np.linalg.norm(exact.moment[0, :2])
+    for a, b in zip(errs[:-1], errs[1:], strict=True):
+        assert 3.5 < a / b < 4.5, errs
+
+
+def test_cold_loaded_solve_goes_direct_where_the_stable_equilibrium_is_unique():
+    # Without a guess, an uncoupled design (chi < 1: one stable equilibrium) is solved at full
+    # load straight from the torsion-free state. It must be the state the two-stage path gives
+    # (the unloaded default equilibrium continued to the load): both converge to a 1e-10 rad
+    # residual, which moves the tip of a ~0.2 m robot by ~1e-11 m; 1e-9 m leaves room for the
+    # conditioning. A coupled preset (table2, chi ~3) keeps the two-stage path.
+    from solver.solve import default_strategy
+
+    p = presets.get("three_tube")
+    rng = np.random.default_rng(4)
+    A = rng.uniform(-np.pi, np.pi, (12, 3))
+    B = sample_translations(p.robot, rng, 12)
+    L = Loads(tip_force=(0.08, -0.03, 0.0), gravity=(0.0, -9.81, 0.0))
+    for k in range(12):
+        r = solve(p.robot, A[k], B[k], loads=L, max_step=4e-3)
+        assert r.success and r.stable and r.strategy == "loaded, torsion-free"
+        prob = build_problem(p.robot, A[k], B[k], "torsion", 4e-3)
+        phi, st, _, _ = default_strategy(prob, 1e-10, 50)
+        two = solve(p.robot, A[k], B[k], loads=L, max_step=4e-3, guess=phi)
+        assert two.success
+        assert np.linalg.norm(two.tip_position - r.tip_position) < 1e-9
+        np.testing.assert_allclose(two.distal_angles, r.distal_angles, atol=1e-8, rtol=0)
+    q = presets.get("table2")
+    r = solve(q.robot, [-1.0, 0.0], q.beta(), loads=Loads(tip_force=(0.02, 0.0, 0.0)))
+    assert r.success and r.strategy.startswith("loaded, from ")
+
+
+def test_quasi_newton_finds_newtons_root_or_says_it_stopped():
+    # The direct solve's iteration shoots without sensitivities below the switch residual and
+    # carries the Jacobian by Broyden's update. Whatever the switch (0: Newton throughout; inf:
+    # secant steps from the first Jacobian on), a SUCCESS is the same root as Newton's to the
+    # tolerance, and a stalled secant phase ends in a status the damped Newton takes over from.
+    from solver import _kernels as K
+    from solver import _loaded_kernels as LK
+    from solver.loads import loaded_problem
+
+    p = presets.get("three_tube")
+    rng = np.random.default_rng(5)
+    L = Loads(tip_force=(0.05, 0.0, 0.0), gravity=(0.0, -9.81, 0.0))
+    for _ in range(6):
+        a = rng.uniform(-np.pi, np.pi, 3)
+        b = sample_translations(p.robot, rng, 1)[0]
+        lp = loaded_problem(build_problem(p.robot, a, b, "torsion", 4e-3), L, 4e-3)
+        Y = np.empty((lp.base.s.size, 21))
+        x0 = np.zeros(5)
+        xn, st, _, _, _ = LK.newton_core(x0, 1.0, *lp.args(), 1e-12, 50, 1e300, False, False, Y)
+        assert st == K.STATUS_SUCCESS
+        for switch in (0.0, 1e-2, np.inf):
+            x, st, res, its = LK.quasi_newton(x0, *lp.args(), 1e-12, 50, switch, Y)
+            assert st in (K.STATUS_SUCCESS, K.STATUS_MAXITER)
+            if st == K.STATUS_SUCCESS:
+                assert res < 1e-12
+                np.testing.assert_allclose(x, xn, rtol=1e-8, atol=1e-12)
+                # Y holds the returned state: its residual is the one reported
+                r = LK.residual_of(Y, lp.base.GJ, lp.Mtip, lp.tip_index)
+                assert lp.weighted(r) == pytest.approx(res, abs=1e-15)
 
 
 @pytest.mark.parametrize("name, force", [("table1", 0.05), ("table2", 0.05), ("three_tube", 0.05),
                                          ("table1", 0.5)])
 def test_solve_batch_with_loads_matches_solve_row_by_row(name, force):
-    # The loaded batch solves each row's unloaded start on the unloaded grid, its Newton's
-    # stored last shot giving the stability test and tau(0), and takes the node states from the
-    # full-load Newton's last shot; solve runs the same Newton steps from the same start (equal
-    # up to rounding), so the tips agree far inside the 1e-10 rad residual tolerance. Table 1
+    # The loaded batch takes solve's rule row by row: on three_tube (uncoupled) the direct
+    # solve from the torsion-free state; on the coupled Table 1 and 2 pairs the unloaded start
+    # on the unloaded grid, its Newton's stored last shot giving the stability test and tau(0),
+    # and the node states from the full-load Newton's last shot. Either way solve runs the same
+    # steps from the same start (equal up to rounding), so the tips agree far inside the 1e-10
+    # rad residual tolerance. Table 1
     # rows in its multi-stable band (theta0 150-215 deg) have torsion-free starts that fail or
     # are unstable and take the full default strategy; the translations move the tubes' tips. At
     # 0.5 N on Table 1 the full-load Newton does not converge on the theta0 = 187 deg row,
