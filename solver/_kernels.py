@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 
+from . import _coupling as C
 from ._jit import b1, f8, f8_1, f8_2, f8_4, i8, njit, njit_inline, njit_parallel, njit_sig, prange
 
 # Argument types of the problem arrays (see problem.Problem): s (M+1,), present and comp (M, n),
@@ -1022,7 +1023,14 @@ def grid_and_offset_const(alpha, beta, lengths, straight, ucon, model, max_step,
 @njit_parallel
 def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
                       trans, tol, maxiter, phi_guess, use_guess, check_stability):
-    """Batched solves for constant precurvature: tip position, frame, phi, status, residual."""
+    """Batched solves for constant precurvature: tip position, frame, phi, status, residual,
+    stability and, without a guess, which rows the default rule must solve instead.
+
+    Without a guess a row runs :func:`solve_default` (the torsion-free start first) only where
+    that is the rule's own way: the full model with every pair coupled below the bifurcation
+    (:func:`solver._coupling.unique_by_coupling`); it is flagged in ``rule`` where it is not, or
+    where the compiled solve failed or is unstable, for :func:`solver.solve`'s rule in Python.
+    """
     B, n = alpha.shape
     tips = np.zeros((B, 3))
     frames = np.zeros((B, 3, 3))
@@ -1030,6 +1038,7 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
     status = np.zeros(B, dtype=np.int64)
     resid = np.zeros(B)
     stable = np.zeros(B, dtype=np.bool_)
+    rule = np.zeros(B, dtype=np.bool_)
     for b in prange(B):
         s, present, comp, ustar, offset = grid_and_offset_const(
             alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps
@@ -1046,11 +1055,16 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                     stable[b] = stab
                 else:
                     p, R = tip_pose(s, phi, present, comp, ustar, EI, GJ, beta[b], offset, trans)
-        else:
+        elif n == 1 or (model == MODEL_TORSION and C.unique_by_coupling(
+                s, present, comp, ustar, EI, GJ, beta[b], trans)):
             phi, st, res, _, _, stab, p, R = solve_default(s, present, comp, ustar, EI, GJ,
                                                            beta[b], alpha[b], offset, trans, tol,
                                                            maxiter)
             stable[b] = stab
+            rule[b] = n > 1 and not (st == STATUS_SUCCESS and stab)
+        else:  # coupled, or another model: the rule in Python answers the row
+            phi, st, res = offset.copy(), STATUS_MAXITER, np.inf
+            rule[b] = True
         phis[b] = phi
         status[b] = st
         resid[b] = res
@@ -1062,7 +1076,7 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                 tips[b, c] = np.nan
                 for q in range(3):
                     frames[b, c, q] = np.nan
-    return tips, frames, phis, status, resid, stable
+    return tips, frames, phis, status, resid, stable, rule
 
 
 @njit_parallel

@@ -702,16 +702,18 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
 
 @njit
 def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                      tip_index, tol, maxiter, store, Y):
-    """Newton at full load from x0; if it fails or leaves the branch, load continuation from
-    x0 taken as the solution at zero load (lam = 0). With ``store`` also the node states of the
-    answer in Y (M+1, ny) when the full-load Newton found it. Returns (x, status, residual,
-    iterations, stored)."""
-    x, st, res, its, _ = newton_core(x0, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
-                                     trans, nn, nm, Mtip, tip_index, tol, maxiter, 2.0, True,
-                                     store, Y)
+                      tip_index, tol, maxiter, Y):
+    """The unloaded solution x0 continued to full load: :func:`loaded_newton` from x0 with the
+    loads' moment on its shape as m(0) (:func:`predicted_start`), allowed to move the unknowns by
+    2 rad (scaled); if it fails or leaves the branch, load continuation from x0 taken as the
+    solution at zero load (lam = 0). Y (M+1, ny) holds the answer's node states when the
+    full-load solve found it. Returns (x, status, residual, iterations, stored)."""
+    xp = predicted_start(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                         tip_index, Y)
+    x, st, res, its = loaded_newton(xp, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
+                                    nm, Mtip, tip_index, tol, maxiter, 2.0, Y)
     if st == K.STATUS_SUCCESS:
-        return x, st, res, its, store
+        return x, st, res, its, True
     x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                        nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
     return x2, st2, res2, its + its2, False
@@ -752,7 +754,7 @@ def base_moment_predictor(x, Y, s, nn, nm, Mtip):
 
 @njit
 def quasi_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                 tip_index, tol, maxiter, switch, Y):
+                 tip_index, tol, maxiter, switch, max_jump, Y):
     """Newton at full load whose late steps skip the sensitivities.
 
     While the weighted residual is at least ``switch`` [rad] every shot integrates the
@@ -762,7 +764,8 @@ def quasi_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
     shot stores its node states in Y (M+1, ny), and the returned x is the last one shot when the
     status is SUCCESS. A Newton step that does not halve the residual (far from the root) ends
     the iteration with STATUS_MAXITER: the damped Newton (:func:`newton_core`) takes over from
-    x. Returns (x, status, residual, iterations).
+    x. Moving an unknown by more than ``max_jump`` (scaled: rad) from x0 ends it with
+    STATUS_SINGULAR, as in :func:`newton_core`. Returns (x, status, residual, iterations).
     """
     n = EI.size
     nx = n + 2
@@ -827,11 +830,43 @@ def quasi_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
                     Jg[a, b] = wr[a] * Jt[a, b] / ws[b]
         else:
             K.broyden_update(Jg, step, g, gt, nx)
+        moved = 0.0
         for a in range(nx):
             x[a] = trial[a]
             g[a] = gt[a]
+            moved = max(moved, abs(x[a] - x0[a]) * ws[a])
         norm = nt
+        if moved > max_jump:
+            return x, K.STATUS_SINGULAR, norm, it
     return x, (K.STATUS_SUCCESS if norm < tol else K.STATUS_MAXITER), norm, it
+
+
+@njit
+def loaded_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                  tip_index, tol, maxiter, max_jump, Y):
+    """Full-load solve from x0: :func:`quasi_newton`, and the damped Newton from where it
+    stopped if it stalled. Y (M+1, ny) holds the node states of x on SUCCESS. Returns (x,
+    status, residual, iterations)."""
+    x, st, res, its = quasi_newton(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
+                                   nm, Mtip, tip_index, tol, maxiter, BROYDEN_SWITCH, max_jump, Y)
+    if st == K.STATUS_MAXITER and its < maxiter:
+        x, st, res, its2, _ = newton_core(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                          trans, nn, nm, Mtip, tip_index, tol, maxiter - its,
+                                          max_jump, True, True, Y)
+        its += its2
+    return x, st, res, its
+
+
+@njit
+def predicted_start(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                    tip_index, Y):
+    """x with m_xy(0) from :func:`base_moment_predictor` on x's unloaded shape (one shot without
+    sensitivities at zero load, its nodes in Y)."""
+    ny = 15 + 2 * EI.size
+    shoot(x, 0.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
+          1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False, np.zeros((1, 1)), False, False, True,
+          Y, ustar, -1)
+    return base_moment_predictor(x, Y, s, nn, nm, Mtip)
 
 
 @njit
@@ -841,26 +876,13 @@ def direct_solve(s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, M
 
     The start: tau(0) = 0 (every tube untwisted, as the unloaded default rule's first start)
     and m_xy(0) from the moment balance of the loads on that unloaded shape
-    (:func:`base_moment_predictor`); then :func:`quasi_newton`, and the damped Newton from where
-    it stopped if it did not converge. Y (M+1, ny) holds the node states of x on SUCCESS.
-    Returns (x, status, residual, iterations).
+    (:func:`predicted_start`); then :func:`loaded_newton`. Y (M+1, ny) holds the node states of
+    x on SUCCESS. Returns (x, status, residual, iterations).
     """
-    n = EI.size
-    nx = n + 2
-    ny = 15 + 2 * n
-    x = np.zeros(nx)
-    shoot(x, 0.0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip, tip_index,
-          1, np.zeros((ny, 1)), np.zeros((1, 1, 3)), False, np.zeros((1, 1)), False, False, True,
-          Y, ustar, -1)
-    x = base_moment_predictor(x, Y, s, nn, nm, Mtip)
-    x, st, res, its = quasi_newton(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
-                                   nm, Mtip, tip_index, tol, maxiter, BROYDEN_SWITCH, Y)
-    if st == K.STATUS_MAXITER and its < maxiter:
-        x, st, res, its2, _ = newton_core(x, 1.0, s, present, comp, ustar, EI, GJ, beta, offset,
-                                          trans, nn, nm, Mtip, tip_index, tol, maxiter - its,
-                                          1e300, True, True, Y)
-        its += its2
-    return x, st, res, its
+    x = predicted_start(np.zeros(EI.size + 2), s, present, comp, ustar, EI, GJ, beta, offset,
+                        trans, nn, nm, Mtip, tip_index, Y)
+    return loaded_newton(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                         tip_index, tol, maxiter, 1e300, Y)
 
 
 @njit
@@ -1279,7 +1301,7 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
             if st == K.STATUS_SUCCESS:
                 x, st, res, _, have = solve_from_stored(x0, s, present, comp, ustar, EI, GJ,
                                                         beta[b], offset, trans, nn, nm, Mtip,
-                                                        tip_index, tol, maxiter, True, Y)
+                                                        tip_index, tol, maxiter, Y)
                 if st == K.STATUS_SUCCESS and not have:
                     node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
                                 nm, Mtip, tip_index, Y)

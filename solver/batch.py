@@ -160,14 +160,15 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
                 np.array(loads.tip_force), np.array(loads.tip_moment))
     elif robot.all_constant and not loaded:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
-        tips, frames, phis, status, resid, stable = K.solve_batch_const(
+        tips, frames, phis, status, resid, stable, rule = K.solve_batch_const(
             a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
             robot.torsional_stiffness, code, float(max_step), int(min_steps),
             0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
             bool(check_stability))
         if not use_guess:
             _default_rule_rows(robot, a, b, model, float(max_step), int(min_steps), float(tol),
-                               int(maxiter), tips, frames, phis, status, resid, stable)
+                               int(maxiter), np.flatnonzero(rule), tips, frames, phis, status,
+                               resid, stable)
     else:  # callables (precurvature, distributed force) run in Python, one actuation at a time
         tips = np.full((B, 3), np.nan)
         frames = np.full((B, 3, 3), np.nan)
@@ -187,35 +188,21 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
 
 
 def _default_rule_rows(robot: Robot, a, b, model: str, max_step: float, min_steps: int,
-                       tol: float, maxiter: int, tips, frames, phis, status, resid, stable
+                       tol: float, maxiter: int, rows, tips, frames, phis, status, resid, stable
                        ) -> None:
     """Rows where :func:`solver.solve`'s default rule may choose another equilibrium than the
     compiled batch, solved again with it, in place.
 
-    The compiled batch starts every row from the torsion-free state; the default rule keeps
-    that start only when no tube pair is coupled past the bifurcation (chi < 1: the stable
-    equilibrium is unique) and the state is stable. Elsewhere it follows the branch from the
-    aligned configuration, which the batch does not, so those rows (coupled translations, or a
-    torsion-free start that failed or is unstable) run the rule itself, one by one.
+    The compiled batch starts a row from the torsion-free state only where the default rule
+    keeps that start: in the full model with no tube pair coupled past the bifurcation (chi <
+    1: the stable equilibrium is unique), and the state is stable. Elsewhere the rule follows
+    the branch from the aligned configuration, which the batch does not, so those rows (coupled
+    translations, other models, or a torsion-free start that failed or is unstable: the
+    kernel's ``rule`` flags) run the rule itself, one by one.
     """
-    from .solve import solve_problem, unique_by_coupling
+    from .solve import solve_problem
 
-    if robot.n == 1:
-        return
-    coupled: dict[bytes, bool] = {}
-
-    def needs_rule(key: bytes, row: int) -> bool:
-        # the compiled torsion-free start is the rule's own only in the full model, uncoupled
-        if model != "torsion":
-            return True
-        if key not in coupled:
-            prob = build_problem(robot, np.zeros(robot.n), b[row], model, max_step, min_steps)
-            coupled[key] = not unique_by_coupling(prob)
-        return coupled[key] or not (status[row] == K.STATUS_SUCCESS and stable[row])
-
-    for row in range(a.shape[0]):
-        if not needs_rule(b[row].tobytes(), row):
-            continue
+    for row in rows:
         r = solve_problem(build_problem(robot, a[row], b[row], model, max_step, min_steps),
                           tol=tol, maxiter=maxiter)
         tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles

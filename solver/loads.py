@@ -293,7 +293,7 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
         iters += its0
         if st0 == K.STATUS_SUCCESS:
             x, status, _, its1, have = LK.solve_from_stored(x0, *args, float(tol), int(maxiter),
-                                                            True, Y)
+                                                            Y)
             iters += its1
         else:
             x, status = x0, st0

@@ -355,7 +355,7 @@ def test_quasi_newton_finds_newtons_root_or_says_it_stopped():
         xn, st, _, _, _ = LK.newton_core(x0, 1.0, *lp.args(), 1e-12, 50, 1e300, False, False, Y)
         assert st == K.STATUS_SUCCESS
         for switch in (0.0, 1e-2, np.inf):
-            x, st, res, its = LK.quasi_newton(x0, *lp.args(), 1e-12, 50, switch, Y)
+            x, st, res, its = LK.quasi_newton(x0, *lp.args(), 1e-12, 50, switch, 1e300, Y)
             assert st in (K.STATUS_SUCCESS, K.STATUS_MAXITER)
             if st == K.STATUS_SUCCESS:
                 assert res < 1e-12
