@@ -97,17 +97,24 @@ def _timed(fn):
     return res, time.perf_counter() - t0, time.process_time() - c0
 
 
-def bench_batch(robot, loads, A, B):
+def bench_batch(robot, loads, A, B, repeats: int = 5):
+    """(median wall s, median CPU s, success rate, fastest wall s) of each batch configuration
+    over ``repeats`` runs in turn (so that all see the same drift of the machine's speed: on
+    the shared cores the same call varies ~1.4x within a minute)."""
     solve_batch(robot, A[:8], B[:8], loads=loads)  # warm-up (numba compile / cache load)
     solve_batch(robot, A[:8], B[:8])
-    out = {}
-    ru, t, c = _timed(lambda: solve_batch(robot, A, B))
-    out["unloaded"] = (t, c, float(ru.success.mean()))
-    rl, t, c = _timed(lambda: solve_batch(robot, A, B, loads=loads))
-    out["loaded"] = (t, c, float(rl.success.mean()))
-    rw, t, c = _timed(lambda: solve_batch(robot, A, B, loads=loads, guess=rl.distal_angles))
-    out["loaded, warm"] = (t, c, float(rw.success.mean()))
-    return out
+    rl = solve_batch(robot, A, B, loads=loads)
+    runs = {"unloaded": lambda: solve_batch(robot, A, B),
+            "loaded": lambda: solve_batch(robot, A, B, loads=loads),
+            "loaded, warm": lambda: solve_batch(robot, A, B, loads=loads,
+                                                guess=rl.distal_angles)}
+    times: dict[str, list] = {k: [] for k in runs}
+    for _ in range(repeats):
+        for k, fn in runs.items():
+            r, t, c = _timed(fn)
+            times[k].append((t, c, float(r.success.mean())))
+    return {k: (float(np.median([v[0] for v in tv])), float(np.median([v[1] for v in tv])),
+                min(v[2] for v in tv), min(v[0] for v in tv)) for k, tv in times.items()}
 
 
 def import_baseline(checkout: Path):
@@ -290,7 +297,7 @@ def main(argv=None) -> int:
                    "ratio_median": float(np.median(tl) / np.median(tu)), "loaded_failures": fails,
                    "target_ratio": TARGET_RATIO},
         "batch": {k: {"B": args.batch, "seconds": v[0], "cpu_seconds": v[1],
-                      "per_s": args.batch / v[0],
+                      "per_s": args.batch / v[0], "fastest_per_s": args.batch / v[3],
                       "per_cpu_s_times_cores": args.batch / v[1] * machine()["nproc"],
                       "success": v[2]} for k, v in batch.items()},
         "target_batch_per_s": TARGET_BATCH,
@@ -314,9 +321,11 @@ def main(argv=None) -> int:
         f"| {1e3 * s['loaded_median_s']:.3f} | {s['ratio_median']:.2f} (<= {TARGET_RATIO}) |",
         f"| warm-started `solve`, p90 [ms] | {1e3 * s['unloaded_p90_s']:.3f} | "
         f"{1e3 * s['loaded_p90_s']:.3f} | |",
-        f"| `solve_batch`, B = {args.batch}, default strategy [solves/s] | "
+        f"| `solve_batch`, B = {args.batch}, default strategy, median of 5 [solves/s] | "
         f"{bt['unloaded']['per_s']:.0f} | {bt['loaded']['per_s']:.0f} | "
         f"loaded >= {TARGET_BATCH:.0f} |",
+        f"| the same, fastest of 5 [solves/s] | {bt['unloaded']['fastest_per_s']:.0f} | "
+        f"{bt['loaded']['fastest_per_s']:.0f} | |",
         f"| `solve_batch`, B = {args.batch}, per CPU second x {res['machine']['nproc']} cores "
         f"[solves/s] | {bt['unloaded']['per_cpu_s_times_cores']:.0f} | "
         f"{bt['loaded']['per_cpu_s_times_cores']:.0f} | (idle-machine rate) |",
