@@ -120,17 +120,23 @@ def bench_batch(robot, loads, A, B, repeats: int = 5):
 def import_baseline(checkout: Path):
     """The ``solver`` package of another checkout, imported as ``solver_baseline`` (a copy in a
     temporary folder, so that numba caches its kernels apart from this checkout's)."""
-    import importlib
+    import importlib.util
     import shutil
     import sys
 
     src = Path(checkout) / "solver"
     if not (src / "__init__.py").is_file():
         raise SystemExit(f"--baseline: {checkout} has no solver package")
-    tmp = Path(tempfile.mkdtemp(prefix="bench_loads_baseline_"))
-    shutil.copytree(src, tmp / "solver_baseline", ignore=shutil.ignore_patterns("__pycache__"))
-    sys.path.insert(0, str(tmp))
-    return importlib.import_module("solver_baseline")
+    pkg = Path(tempfile.mkdtemp(prefix="bench_loads_baseline_")) / "solver_baseline"
+    shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    # a package spec of its own: its relative imports resolve inside the copy
+    spec = importlib.util.spec_from_file_location("solver_baseline", pkg / "__init__.py",
+                                                  submodule_search_locations=[str(pkg)])
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["solver_baseline"] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def bench_pairs(base, robot, loads, A, B, pairs: int, threads: tuple[int, ...]):
