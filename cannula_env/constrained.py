@@ -19,7 +19,7 @@ from solver import solve
 from solver.designs import STOCK_TUBES
 
 from .config import ConstrainedConfig, EnvConfig, split_config
-from .goals import sample_goal
+from .goals import PlacementError, sample_goal
 from .obstacles import Obstacles, clearances, resample_polyline
 from .reach import (
     _GOAL_INDEPENDENT_TERMS,
@@ -331,7 +331,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
                         obstacles = placed
                 break
             else:
-                raise RuntimeError(f"no goal and obstacles placed in {t.placement_tries} draws "
+                raise PlacementError(f"no goal and obstacles placed in {t.placement_tries} draws "
                                    f"(obstacles={t.obstacles!r}); loosen margin, radius or "
                                    f"count, or widen the channel")
             self._goal, self._obstacles = np.asarray(goal, float), obstacles

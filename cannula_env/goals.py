@@ -15,7 +15,11 @@ from solver import Robot, solve, solve_batch
 
 from .actuation import ActuationLimits
 
-__all__ = ["reachable_tips", "reachable_poses", "sample_goal", "sample_pose"]
+__all__ = ["PlacementError", "reachable_tips", "reachable_poses", "sample_goal", "sample_pose"]
+
+
+class PlacementError(RuntimeError):
+    """No goal (or scene) could be placed for an episode's robot and start."""
 
 
 def reachable_tips(robot: Robot, rotations: ArrayLike, translations: ArrayLike, *,
@@ -79,4 +83,4 @@ def sample_pose(robot: Robot, limits: ActuationLimits, rng: np.random.Generator,
         tips, tangents, ok = reachable_poses(robot, a, b, max_step=max_step, tol=tol)
         if ok[0]:
             return tips[0], tangents[0], a, b
-    raise RuntimeError(f"no stable equilibrium found in {tries} random actuations")
+    raise PlacementError(f"no stable equilibrium found in {tries} random actuations")

@@ -20,7 +20,7 @@ from .actuation import ActuationLimits
 from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
-from .goals import sample_goal
+from .goals import PlacementError, sample_goal
 from .robots import load_robot, randomize_robot
 
 __all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
@@ -33,6 +33,11 @@ def distance(x: NDArray, y: NDArray) -> NDArray:
     vector envs' rewards equal the single envs' bit for bit)."""
     d = x - y
     return np.sqrt(np.sum(d * d, axis=-1))
+
+
+#: Family designs a reset may draw in turn when the task cannot place its goal or scene for one
+#: (``info["family_redraws"]`` counts them).
+FAMILY_REDRAWS = 20
 
 
 class CannulaReachBase(gym.Env):
@@ -294,10 +299,22 @@ class CannulaReachBase(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: "
                              + ", ".join(allowed))
-        if self.family is not None:
-            self._draw_family_robot(options)
-        factors = self._reset_robot(options)
-        task_info = self._reset_task(options)
+        redraws = 0
+        while True:
+            if self.family is not None:
+                self._draw_family_robot(options)
+            factors = self._reset_robot(options)
+            try:
+                task_info = self._reset_task(options)
+                break
+            except PlacementError:
+                # a family design drawn at random may not fit the task's scene (a channel about
+                # a strongly curved robot's start): the episode takes another design, and says so
+                if self.family is None or "design" in options or redraws >= FAMILY_REDRAWS:
+                    raise
+                redraws += 1
+        if redraws:
+            task_info["family_redraws"] = redraws
         self._episode_snaps = 0
         self._measure()
         info = self._info(self._meas_tip)

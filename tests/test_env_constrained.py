@@ -75,6 +75,22 @@ def test_family_robots_get_scenes_for_their_own_tubes(kind):
     assert len(counts) >= 2
 
 
+def test_a_family_design_without_a_scene_is_redrawn_not_raised():
+    # Some random family designs (about one in 15 here) cannot hold a channel about their start
+    # (strongly curved tubes: every nearby actuation's channel misses the start backbone). The
+    # reset then takes another design and says so in info; the scene it returns is clear of
+    # the start for the design it kept. Episodes that needed no redraw carry no such key.
+    env = make(robot="family", obstacles="channel")
+    _, info = env.reset(seed=1020)  # this seed's first design has no channel in 200 draws
+    u = env.unwrapped
+    assert info["family_redraws"] >= 1
+    radii = np.array([0.5 * t.outer_diameter for t in u.robot.tubes])
+    start = u.dynamics.tube_polylines()
+    assert clearances(u.obstacles, start, radii).min() >= u.task.margin - 1e-12
+    _, info = env.reset(seed=0)
+    assert "family_redraws" not in info
+
+
 # ---------------------------------------------------------------------- scenes
 @pytest.mark.parametrize("kind", KINDS)
 def test_seeded_reset_is_deterministic(kind):
