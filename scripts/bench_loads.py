@@ -17,9 +17,10 @@ Measures, in one run and interleaved so that both see the same machine load:
        ``solver._loaded_kernels.solve_batch_const`` run serially in one compiled loop up to each
        of its stages (grid and loads, coupling gate, direct solve, stability), best of
        ``--profile-reps`` runs, differenced.
-  (iv) with ``--baseline CHECKOUT``: the loaded batch of another checkout's ``solver`` (e.g. the
-       commit before a change) and of this one, alternating in one process, on 1 and all
-       threads: the honest before/after ratio on a machine whose speed drifts between runs.
+  (iv) with ``--baseline CHECKOUT``: the batch (loaded and unloaded) of another checkout's
+       ``solver`` (e.g. the commit before a change) and of this one, alternating in one
+       process, on 1 and all threads: the honest before/after ratio on a machine whose speed
+       drifts between runs.
 
 Writes loads.json and loads.md to ``--out`` (default: a fresh temporary folder) or, with
 ``--update``, to benchmarks/; prints the table.
@@ -140,18 +141,21 @@ def import_baseline(checkout: Path):
 
 
 def bench_pairs(base, robot, loads, A, B, pairs: int, threads: tuple[int, ...]):
-    """Loaded ``solve_batch`` of the baseline package and of this one, alternating, for each
-    numba thread count: the fastest wall and CPU time of ``pairs`` runs each, and their ratios."""
+    """``solve_batch`` with and without the loads, of the baseline package and of this one,
+    alternating, for each numba thread count: the fastest wall and CPU time of ``pairs`` runs
+    each, and their ratios. Returns {threads: {"loaded" | "unloaded": figures}}."""
     import numba
 
     probot = base.presets.get("three_tube").robot
     ploads = base.Loads(tip_force=loads.tip_force, gravity=loads.gravity)
-    runs = {"baseline": lambda: base.solve_batch(probot, A, B, loads=ploads),
-            "this": lambda: solve_batch(robot, A, B, loads=loads)}
+    runs = {("loaded", "baseline"): lambda: base.solve_batch(probot, A, B, loads=ploads),
+            ("loaded", "this"): lambda: solve_batch(robot, A, B, loads=loads),
+            ("unloaded", "baseline"): lambda: base.solve_batch(probot, A, B),
+            ("unloaded", "this"): lambda: solve_batch(robot, A, B)}
     print("baseline: compiling / loading its kernels ...", flush=True)
     for fn in runs.values():
         fn()
-    out = {}
+    out: dict[int, dict[str, dict[str, float]]] = {}
     before = numba.get_num_threads()
     try:
         for t in threads:
@@ -161,10 +165,11 @@ def bench_pairs(base, robot, loads, A, B, pairs: int, threads: tuple[int, ...]):
                 for k, fn in runs.items():
                     _, w, c = _timed(fn)
                     best[k] = [min(best[k][0], w), min(best[k][1], c)]
-            out[t] = {"baseline_per_s": A.shape[0] / best["baseline"][0],
-                      "this_per_s": A.shape[0] / best["this"][0],
-                      "wall_ratio": best["baseline"][0] / best["this"][0],
-                      "cpu_ratio": best["baseline"][1] / best["this"][1]}
+            out[t] = {kind: {"baseline_per_s": A.shape[0] / best[(kind, "baseline")][0],
+                             "this_per_s": A.shape[0] / best[(kind, "this")][0],
+                             "wall_ratio": best[(kind, "baseline")][0] / best[(kind, "this")][0],
+                             "cpu_ratio": best[(kind, "baseline")][1] / best[(kind, "this")][1]}
+                      for kind in ("loaded", "unloaded")}
             print(f"  {t} thread(s): {out[t]}", flush=True)
     finally:
         numba.set_num_threads(before)
@@ -346,14 +351,17 @@ def main(argv=None) -> int:
     if paired is not None:
         md += "\n".join([
             "",
-            f"Against the baseline checkout `{args.baseline}` (loaded `solve_batch`, B = "
+            f"Against the baseline checkout `{args.baseline}` (`solve_batch`, B = "
             f"{args.batch}, the two packages alternating in one process, fastest of "
             f"{args.pairs} runs each):",
             "",
-            "| numba threads | baseline [solves/s] | this [solves/s] | wall ratio | CPU ratio |",
-            "|---|---|---|---|---|",
-            *[f"| {t} | {v['baseline_per_s']:.0f} | {v['this_per_s']:.0f} | "
-              f"{v['wall_ratio']:.2f} | {v['cpu_ratio']:.2f} |" for t, v in paired.items()],
+            "| batch | numba threads | baseline [solves/s] | this [solves/s] | wall ratio | "
+            "CPU ratio |",
+            "|---|---|---|---|---|---|",
+            *[f"| {kind} | {t} | {v['baseline_per_s']:.0f} | {v['this_per_s']:.0f} | "
+              f"{v['wall_ratio']:.2f} | {v['cpu_ratio']:.2f} |"
+              for kind in ("loaded", "unloaded") for t, byk in paired.items()
+              for v in [byk[kind]]],
             "",
         ])
     if split is not None:
