@@ -120,7 +120,9 @@ def bench_batch(robot, loads, A, B, repeats: int = 5):
 
 def import_baseline(checkout: Path):
     """The ``solver`` package of another checkout, imported as ``solver_baseline`` (a copy in a
-    temporary folder, so that numba caches its kernels apart from this checkout's)."""
+    temporary folder named after the checkout, so that numba caches its kernels apart from this
+    checkout's; the copy keeps the files' times, so a second run loads them from that cache)."""
+    import hashlib
     import importlib.util
     import shutil
     import sys
@@ -128,8 +130,9 @@ def import_baseline(checkout: Path):
     src = Path(checkout) / "solver"
     if not (src / "__init__.py").is_file():
         raise SystemExit(f"--baseline: {checkout} has no solver package")
-    pkg = Path(tempfile.mkdtemp(prefix="bench_loads_baseline_")) / "solver_baseline"
-    shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    key = hashlib.sha1(str(src.resolve()).encode()).hexdigest()[:12]
+    pkg = Path(tempfile.gettempdir()) / f"bench_loads_baseline_{key}" / "solver_baseline"
+    shutil.copytree(src, pkg, ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
     # a package spec of its own: its relative imports resolve inside the copy
     spec = importlib.util.spec_from_file_location("solver_baseline", pkg / "__init__.py",
                                                   submodule_search_locations=[str(pkg)])

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import _coupling as C
 from . import _kernels as K
-from ._jit import njit, njit_parallel, prange
+from ._jit import njit, njit_inline, njit_parallel, prange
 
 IR = 0  # R: entries 0..8
 IM = 9  # m: 9..11
@@ -192,28 +192,42 @@ def _rhs(y, S, ncol, sens, u, pres, cmp, EI, GJ, nv, lam, dnk, has_dn, dy, dS, w
 
 
 @njit
-def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, dnk, has_dn,
-         dua, dum, dub, ducol, kk, KK, yt, St, wx, wy):
-    """One RK4 step of length h (negative: backwards) for the state and its sensitivities.
+def _rk4(y, S, ncol, sens, h, ustar, k, back, pres, cmp, EI, GJ, nn, nm, lam, dn, has_dn, dustar,
+         ducol, kk, KK, yt, St, wx, wy):
+    """One RK4 step of length h (negative: backwards) over step k of the grid, for the state and
+    its sensitivities.
 
-    ua, um, ub: precurvature at the step's start, middle and end (in the direction of travel);
-    na, nmid, nb: internal force there. With ``ducol >= 0`` the columns ducol + i get the
-    precurvature source d u*_i (dua, dum, dub (n, 3) at the three points): the derivative of the
-    right-hand side with respect to tube i's precurvature, for parameters that move it (a
-    translation shifts a variable precurvature along s). kk (4, ny), KK (4, ny, ncol): stage
-    work arrays; wx, wy (2n,): work arrays whose second halves keep the cosine and sine of the
-    twist at the step's start, from which the later stages' follow by angle addition
-    (:func:`solver._kernels._turned`: one trigonometric pair per tube and step instead of
-    four). The right-hand side (:func:`_rhs`) is written out in the stage loop: a call per stage
-    with a dozen array arguments costs more than the arithmetic.
+    The step's three points (start, middle, end in the direction of travel) are points 0, 1, 2
+    of ustar[k] (M, 3, n, 3) forwards and 2, 1, 0 with ``back``; the internal force there is
+    nn[k], nm[k], nn[k + 1] (reversed likewise), pres[k] and cmp[k] the tubes present. With
+    ``has_dn`` the columns get the internal-force source dn[k] (M, ncol, 3), else none. With
+    ``ducol >= 0`` the columns ducol + i get the precurvature source dustar[k] (shaped like
+    ustar): the derivative of the right-hand side with respect to tube i's precurvature, for
+    parameters that move it (a translation shifts a variable precurvature along s). kk (4, ny),
+    KK (4, ny, ncol): stage work arrays; yt (ny,), St (ny, ncol): a stage's input; wx, wy (2n,):
+    work arrays whose second halves keep the cosine and sine of the twist at the step's start,
+    from which the later stages' follow by angle addition (:func:`solver._kernels._turned`: one
+    trigonometric pair per tube and step instead of four). The right-hand side (:func:`_rhs`)
+    is written out in the stage loop, every array is read by index and no array variable is
+    rebound: a call per stage with a dozen array arguments, a view, or an array name bound to
+    one of two arrays costs reference-count updates that outweigh the arithmetic (about half of
+    a step's time).
     """
     ny = y.size
+    n = EI.size
+    ip = IPSI
+    it = IPSI + n
     for st in range(4):
+        # the stage's point on the step (0 start, 1 middle, 2 end) and its input yt, St
+        p = 0 if st == 0 else (2 if st == 3 else 1)
+        if back:
+            p = 2 - p
         if st == 0:
-            yin = y
-            Sin = S
-            u = ua
-            nv = na
+            for j in range(ny):
+                yt[j] = y[j]
+                if sens:
+                    for q in range(ncol):
+                        St[j, q] = S[j, q]
         else:
             c = 1.0 if st == 3 else 0.5
             for j in range(ny):
@@ -221,29 +235,32 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                 if sens:
                     for q in range(ncol):
                         St[j, q] = S[j, q] + c * h * KK[st - 1, j, q]
-            yin = yt
-            Sin = St
-            u = ub if st == 3 else um
-            nv = nb if st == 3 else nmid
-        du = dua if st == 0 else (dub if st == 3 else dum)
-        n = EI.size
-        ip = IPSI
-        it = IPSI + n
+        if p == 1:
+            n0 = lam * nm[k, 0]
+            n1 = lam * nm[k, 1]
+            n2 = lam * nm[k, 2]
+        else:
+            kn = k + 1 if p == 2 else k
+            n0 = lam * nn[kn, 0]
+            n1 = lam * nn[kn, 1]
+            n2 = lam * nn[kn, 2]
         eis = 0.0
         sx = 0.0
         sy = 0.0
         for i in range(n):
-            if pres[i] > 0.5:
+            if pres[k, i] > 0.5:
                 if st == 0:
-                    c = math.cos(yin[ip + i])
-                    sn = math.sin(yin[ip + i])
+                    c = math.cos(yt[ip + i])
+                    sn = math.sin(yt[ip + i])
                     wx[n + i] = c
                     wy[n + i] = sn
                 else:  # the stage's twist is the step's start plus (h or h/2) times a slope
                     c, sn = K._turned(wx[n + i], wy[n + i],
                                       (1.0 if st == 3 else 0.5) * h * kk[st - 1, ip + i])
-                wx[i] = c * u[i, 0] - sn * u[i, 1]
-                wy[i] = sn * u[i, 0] + c * u[i, 1]
+                u0 = ustar[k, p, i, 0]
+                u1 = ustar[k, p, i, 1]
+                wx[i] = c * u0 - sn * u1
+                wy[i] = sn * u0 + c * u1
                 eis += EI[i]
                 sx += EI[i] * wx[i]
                 sy += EI[i] * wy[i]
@@ -251,23 +268,20 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                 wx[i] = 0.0
                 wy[i] = 0.0
         # Bishop-frame moment R^T m
-        mbx = yin[0] * yin[9] + yin[3] * yin[10] + yin[6] * yin[11]
-        mby = yin[1] * yin[9] + yin[4] * yin[10] + yin[7] * yin[11]
+        mbx = yt[0] * yt[9] + yt[3] * yt[10] + yt[6] * yt[11]
+        mby = yt[1] * yt[9] + yt[4] * yt[10] + yt[7] * yt[11]
         ux = (sx + mbx) / eis
         uy = (sy + mby) / eis
-        n0 = lam * nv[0]
-        n1 = lam * nv[1]
-        n2 = lam * nv[2]
         for a in range(3):
-            r0 = yin[3 * a]
-            r1 = yin[3 * a + 1]
-            r2 = yin[3 * a + 2]
+            r0 = yt[3 * a]
+            r1 = yt[3 * a + 1]
+            r2 = yt[3 * a + 2]
             kk[st, 3 * a] = -uy * r2
             kk[st, 3 * a + 1] = ux * r2
             kk[st, 3 * a + 2] = uy * r0 - ux * r1
-        t0 = yin[2]
-        t1 = yin[5]
-        t2 = yin[8]
+        t0 = yt[2]
+        t1 = yt[5]
+        t2 = yt[8]
         kk[st, IM] = -(t1 * n2 - t2 * n1)
         kk[st, IM + 1] = -(t2 * n0 - t0 * n2)
         kk[st, IM + 2] = -(t0 * n1 - t1 * n0)
@@ -275,34 +289,37 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
         kk[st, IP + 1] = t1
         kk[st, IP + 2] = t2
         for i in range(n):
-            if pres[i] > 0.5:
-                kk[st, ip + i] = cmp[i] * (yin[it + i] + u[i, 2])
+            if pres[k, i] > 0.5:
+                kk[st, ip + i] = cmp[k, i] * (yt[it + i] + ustar[k, p, i, 2])
                 kk[st, it + i] = EI[i] / GJ[i] * (ux * wy[i] - uy * wx[i])
             else:
                 kk[st, ip + i] = 0.0
                 kk[st, it + i] = 0.0
         if sens:
+            kd = k if has_dn else 0
             for q in range(ncol):
-                dmbx = (Sin[0, q] * yin[9] + Sin[3, q] * yin[10] + Sin[6, q] * yin[11]
-                        + yin[0] * Sin[9, q] + yin[3] * Sin[10, q] + yin[6] * Sin[11, q])
-                dmby = (Sin[1, q] * yin[9] + Sin[4, q] * yin[10] + Sin[7, q] * yin[11]
-                        + yin[1] * Sin[9, q] + yin[4] * Sin[10, q] + yin[7] * Sin[11, q])
+                dmbx = (St[0, q] * yt[9] + St[3, q] * yt[10] + St[6, q] * yt[11]
+                        + yt[0] * St[9, q] + yt[3] * St[10, q] + yt[6] * St[11, q])
+                dmby = (St[1, q] * yt[9] + St[4, q] * yt[10] + St[7, q] * yt[11]
+                        + yt[1] * St[9, q] + yt[4] * St[10, q] + yt[7] * St[11, q])
                 dsx = 0.0
                 dsy = 0.0
                 for i in range(n):
-                    if pres[i] > 0.5:
-                        dp = Sin[ip + i, q]
+                    if pres[k, i] > 0.5:
+                        dp = St[ip + i, q]
                         dsx -= EI[i] * wy[i] * dp
                         dsy += EI[i] * wx[i] * dp
                 # precurvature source: d(w_i) = R_z(psi_i) d u*_i (xy), d u*_iz in psi_i'
                 iu = q - ducol if ducol >= 0 else -1
                 dwx = 0.0
                 dwy = 0.0
-                if 0 <= iu < n and pres[iu] > 0.5:
-                    c = math.cos(yin[ip + iu])
-                    sn = math.sin(yin[ip + iu])
-                    dwx = c * du[iu, 0] - sn * du[iu, 1]
-                    dwy = sn * du[iu, 0] + c * du[iu, 1]
+                if 0 <= iu < n and pres[k, iu] > 0.5:
+                    c = math.cos(yt[ip + iu])
+                    sn = math.sin(yt[ip + iu])
+                    d0 = dustar[k, p, iu, 0]
+                    d1 = dustar[k, p, iu, 1]
+                    dwx = c * d0 - sn * d1
+                    dwy = sn * d0 + c * d1
                     dsx += EI[iu] * dwx
                     dsy += EI[iu] * dwy
                 else:
@@ -310,25 +327,25 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                 dux = (dsx + dmbx) / eis
                 duy = (dsy + dmby) / eis
                 for a in range(3):
-                    r0 = yin[3 * a]
-                    r1 = yin[3 * a + 1]
-                    r2 = yin[3 * a + 2]
-                    d0 = Sin[3 * a, q]
-                    d1 = Sin[3 * a + 1, q]
-                    d2 = Sin[3 * a + 2, q]
+                    r0 = yt[3 * a]
+                    r1 = yt[3 * a + 1]
+                    r2 = yt[3 * a + 2]
+                    d0 = St[3 * a, q]
+                    d1 = St[3 * a + 1, q]
+                    d2 = St[3 * a + 2, q]
                     KK[st, 3 * a, q] = -uy * d2 - duy * r2
                     KK[st, 3 * a + 1, q] = ux * d2 + dux * r2
                     KK[st, 3 * a + 2, q] = uy * d0 + duy * r0 - ux * d1 - dux * r1
-                e0 = Sin[2, q]
-                e1 = Sin[5, q]
-                e2 = Sin[8, q]
+                e0 = St[2, q]
+                e1 = St[5, q]
+                e2 = St[8, q]
                 KK[st, IM, q] = -(e1 * n2 - e2 * n1)
                 KK[st, IM + 1, q] = -(e2 * n0 - e0 * n2)
                 KK[st, IM + 2, q] = -(e0 * n1 - e1 * n0)
                 if has_dn:
-                    g0 = dnk[q, 0]
-                    g1 = dnk[q, 1]
-                    g2 = dnk[q, 2]
+                    g0 = dn[kd, q, 0]
+                    g1 = dn[kd, q, 1]
+                    g2 = dn[kd, q, 2]
                     KK[st, IM, q] -= t1 * g2 - t2 * g1
                     KK[st, IM + 1, q] -= t2 * g0 - t0 * g2
                     KK[st, IM + 2, q] -= t0 * g1 - t1 * g0
@@ -336,16 +353,16 @@ def _rk4(y, S, ncol, sens, h, ua, um, ub, pres, cmp, EI, GJ, na, nmid, nb, lam, 
                 KK[st, IP + 1, q] = e1
                 KK[st, IP + 2, q] = e2
                 for i in range(n):
-                    if pres[i] > 0.5:
-                        dp = Sin[ip + i, q]
-                        KK[st, ip + i, q] = cmp[i] * Sin[it + i, q]
+                    if pres[k, i] > 0.5:
+                        dp = St[ip + i, q]
+                        KK[st, ip + i, q] = cmp[k, i] * St[it + i, q]
                         KK[st, it + i, q] = EI[i] / GJ[i] * (dux * wy[i] + ux * wx[i] * dp
                                                          - duy * wx[i] + uy * wy[i] * dp)
                     else:
                         KK[st, ip + i, q] = 0.0
                         KK[st, it + i, q] = 0.0
                 if iu >= 0:
-                    KK[st, ip + iu, q] += cmp[iu] * du[iu, 2]
+                    KK[st, ip + iu, q] += cmp[k, iu] * dustar[k, p, iu, 2]
                     KK[st, it + iu, q] += EI[iu] / GJ[iu] * (ux * dwy - uy * dwx)
     for j in range(ny):
         y[j] += h / 6.0 * (kk[0, j] + 2.0 * (kk[1, j] + kk[2, j]) + kk[3, j])
@@ -386,7 +403,41 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
     the boundary jumps jumps[node, q] * (f_left - f_right) and, with ``ducol >= 0``, the
     precurvature source of tube i in column ducol + i from dustar (shaped like ustar: d u*_i at
     each step's three points; pass ustar itself and ducol = -1 for none).
+
+    The pass is compiled twice, with ``sens`` a constant in each (:func:`_shoot_sens`,
+    :func:`_shoot_plain`): a run-time flag in the RK4 stage loops costs the shot without
+    sensitivities about half its speed, as in the unloaded :func:`solver._kernels.shoot`.
     """
+    if sens:
+        return _shoot_sens(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
+                           Mtip, tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, store, Y,
+                           dustar, ducol)
+    return _shoot_plain(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
+                        Mtip, tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, store, Y, dustar,
+                        ducol)
+
+
+@njit
+def _shoot_sens(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, store, Y, dustar, ducol):
+    return _shoot_pass(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
+                       Mtip, tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, True, store, Y,
+                       dustar, ducol)
+
+
+@njit
+def _shoot_plain(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                 tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, store, Y, dustar, ducol):
+    return _shoot_pass(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
+                       Mtip, tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, False, store, Y,
+                       dustar, ducol)
+
+
+@njit_inline
+def _shoot_pass(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                tip_index, ncol, S0, dn, has_dn, jumps, has_jumps, sens, store, Y, dustar, ducol):
+    """:func:`shoot` for a constant ``sens`` (inlined into :func:`_shoot_sens` and
+    :func:`_shoot_plain`)."""
     n = EI.size
     M = s.size - 1
     ny = 15 + 2 * n
@@ -427,14 +478,10 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
     if store:
         for j in range(ny):
             Y[0, j] = y[j]
-    dnk = dn[0]
     for k in range(M):
         h = s[k + 1] - s[k]
-        if has_dn:
-            dnk = dn[k]
-        _rk4(y, S, ncol, sens, h, ustar[k, 0], ustar[k, 1], ustar[k, 2], present[k], comp[k],
-             EI, GJ, nn[k], nm[k], nn[k + 1], lam, dnk, has_dn, dustar[k, 0], dustar[k, 1],
-             dustar[k, 2], ducol, kk, KK, yt, St, wx, wy)
+        _rk4(y, S, ncol, sens, h, ustar, k, False, present, comp, EI, GJ, nn, nm, lam, dn, has_dn,
+             dustar, ducol, kk, KK, yt, St, wx, wy)
         node = k + 1
         if sens and has_jumps:
             anyj = False
@@ -443,10 +490,10 @@ def shoot(x, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, 
                     anyj = True
             if anyj:
                 _rhs(y, dummyS, 1, False, ustar[k, 2], present[k], comp[k], EI, GJ, nn[node],
-                     lam, dnk, False, fl, dummyF, wx, wy)
+                     lam, dn[0], False, fl, dummyF, wx, wy)
                 if node < M:
                     _rhs(y, dummyS, 1, False, ustar[node, 0], present[node], comp[node], EI, GJ,
-                         nn[node], lam, dnk, False, fr, dummyF, wx, wy)
+                         nn[node], lam, dn[0], False, fr, dummyF, wx, wy)
                 else:
                     for j in range(ny):
                         fr[j] = 0.0
@@ -986,9 +1033,8 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
             break
         h = s[k - 1] - s[k]
         # the columns of tubes not yet started are zero and stay zero: integrate the others
-        _rk4(y, S, 2 + started, True, h, ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0],
-             present[k - 1], comp[k - 1], EI, GJ, nn[k], nm[k - 1], nn[k - 1], 1.0, dn[0], False,
-             ustar[k - 1, 2], ustar[k - 1, 1], ustar[k - 1, 0], -1, kk, KK, yt, St, wx, wy)
+        _rk4(y, S, 2 + started, True, h, ustar, k - 1, True, present, comp, EI, GJ, nn, nm, 1.0,
+             dn, False, ustar, -1, kk, KK, yt, St, wx, wy)
     # A positive determinant only says that an even number of eigenvalues crossed zero: two
     # at once is the rule when two directions are alike (a round tube buckling in any plane).
     # Where the determinant has a local minimum (a crossing pair dips it) and at the exit the
