@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .vector import CannulaReachVectorEnv
 
-__all__ = ["SB3VecEnv", "INFO_KEYS", "ConsistentHerReplayBuffer"]
+__all__ = ["SB3VecEnv", "INFO_KEYS", "ConsistentHerReplayBuffer", "StoredInfo"]
 
 #: Per-env info entries passed to SB3 (the goal-independent reward terms are what
 #: ``compute_reward`` reads back when HER relabels).
@@ -121,6 +121,22 @@ class SB3VecEnv(VecEnv):
         return list(frames) if frames is not None else [None] * self.num_envs
 
 
+class StoredInfo(dict):
+    """A transition's info as the replay buffer keeps it: read-only, so a deep copy of it is
+    the same object. Writing raises ``TypeError``."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict) -> StoredInfo:
+        return self
+
+    def _read_only(self, *args: Any, **kwargs: Any):
+        raise TypeError("a stored transition's info is read-only")
+
+    __setitem__ = __delitem__ = _read_only
+    clear = pop = popitem = setdefault = update = __ior__ = _read_only
+
+
 class ConsistentHerReplayBuffer(HerReplayBuffer):
     """SB3's ``HerReplayBuffer`` whose every sampled reward comes from the env's
     ``compute_reward`` now, real transitions included, with the stored infos.
@@ -131,12 +147,18 @@ class ConsistentHerReplayBuffer(HerReplayBuffer):
     same (achieved, desired) pair gets two rewards. And SB3 passes ``compute_reward`` empty infos
     unless ``copy_info_dict`` is set, which drops the goal-independent terms (control cost, snap
     and limit penalties) from every relabelled reward. Here ``copy_info_dict`` defaults to True
-    and real samples are recomputed too (their infos are read, not copied: ``compute_reward``
-    does not modify them).
+    and real samples are recomputed too.
+
+    The infos are stored read-only (:class:`StoredInfo`): ``compute_reward`` only reads them,
+    so SB3's deep copy of every relabelled sample's infos (a fifth of a 64-env SAC run's wall
+    time, ``benchmarks/learner.md``) returns them as they are.
     """
 
     def __init__(self, *args: Any, copy_info_dict: bool = True, **kwargs: Any):
         super().__init__(*args, copy_info_dict=copy_info_dict, **kwargs)
+
+    def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
+        super().add(obs, next_obs, action, reward, done, [StoredInfo(i) for i in infos])
 
     def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env=None
                           ) -> DictReplayBufferSamples:

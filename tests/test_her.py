@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 from stable_baselines3 import HerReplayBuffer  # noqa: E402
 
-from cannula_env.sb3 import ConsistentHerReplayBuffer, SB3VecEnv  # noqa: E402
+from cannula_env.sb3 import ConsistentHerReplayBuffer, SB3VecEnv, StoredInfo  # noqa: E402
 
 GOAL = "cannula_env/CannulaReachGoal-v0"
 N = 4
@@ -99,3 +99,19 @@ def test_relabelled_rewards_keep_the_goal_independent_terms(filled):
     np.testing.assert_allclose(a.rewards.numpy().ravel() - b.rewards.numpy().ravel(), terms,
                                atol=1e-5)
     assert np.any(terms < 0)
+
+
+def test_stored_infos_are_read_only_and_not_copied_when_sampled(filled):
+    import copy
+
+    _, ours, _, _ = filled
+    bi, ei = np.repeat(np.arange(40), N), np.tile(np.arange(N), 40)
+    sampled = ours.infos[bi, ei]
+    # HER deep-copies the sampled infos before compute_reward; stored read-only, the copy is
+    # the stored objects themselves (the copy was a fifth of a 64-env training's wall time)
+    assert all(a is b for a, b in zip(copy.deepcopy(sampled), sampled, strict=True))
+    assert all(type(i) is StoredInfo and "reward_ctrl" in i for i in sampled)
+    with pytest.raises(TypeError, match="read-only"):
+        sampled[0]["reward_ctrl"] = 0.0
+    with pytest.raises(TypeError, match="read-only"):
+        sampled[0].update(reward_ctrl=0.0)
