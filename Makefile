@@ -3,8 +3,9 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 # the Ray tests (tests/test_sweep.py, tests/test_dataset.py) run by default: ~1-2 min
-# of installs and about a minute of tests on 2 cores
-EXTRAS ?= dev,distributed
+# of installs and about a minute of tests on 2 cores; jax: sbx, the default SAC backend
+# (tests/test_sbx.py)
+EXTRAS ?= dev,distributed,jax
 # second environment: MuJoCo 3.17.0, the last release with the cable plugin (backend="cable")
 VENV317 ?= .venv317
 

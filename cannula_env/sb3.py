@@ -130,6 +130,11 @@ class StoredInfo(dict):
     def __deepcopy__(self, memo: dict) -> StoredInfo:
         return self
 
+    def __reduce__(self):
+        # pickled with the replay buffer (checkpoints): rebuilt from its items in one call,
+        # not item by item through the blocked __setitem__
+        return (StoredInfo, (dict(self),))
+
     def _read_only(self, *args: Any, **kwargs: Any):
         raise TypeError("a stored transition's info is read-only")
 

@@ -3,23 +3,26 @@
 # tolerance_curriculum "steps" count each env instance's own steps.
 
 cannula_env/CannulaReachGoal-v0: &reach_goal
-  # Fast learner (benchmarks/learner.md): 16 native vector envs (one compiled solver step for
-  # all), one SAC update per 4 env steps (train_freq 1 vector step, gradient_steps 4), HER.
+  # Fast learner (benchmarks/learner.md): 64 native vector envs (one compiled solver step for
+  # all), one SAC update per 8 env steps (train_freq 1 vector step, gradient_steps 8), HER,
+  # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.5x slower).
+  # 500k steps take ~16 min on the 2-core machine: 97 / 97 / 97 % at 1 mm on MuJoCo dynamics
+  # over 3 seeds (cannula_env/README.md, "Fast learner").
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
-  # The curriculum's steps count each env's own steps: 10k per env = 160k in all.
-  n_timesteps: 400000
+  # The curriculum's steps count each env's own steps: 2,000 per env = 128k in all.
+  n_timesteps: 500000
   policy: MultiInputPolicy
-  n_envs: 16
+  n_envs: 64
   vec_env: native
-  backend: sb3
+  backend: sbx
   normalize: {norm_obs: true, norm_reward: false}
   max_episode_steps: 100
   env_kwargs:
     dynamics: solver
     reward_type: dense
     reward_success_bonus: 1.0
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 10000, schedule: exponential}
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 0.001
@@ -27,9 +30,9 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
   batch_size: 256
   gamma: 0.95
   tau: 0.05
-  learning_starts: 4000
+  learning_starts: 10000
   train_freq: 1
-  gradient_steps: 4
+  gradient_steps: 8
   policy_kwargs: {net_arch: [256, 256]}
 
 cannula_env/CannulaReach-v0:
@@ -134,4 +137,4 @@ cannula_env/CannulaReachSnap-v0:
     reward_type: dense
     reward_success_bonus: 1.0
     snap_penalty: 1.0
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 10000, schedule: exponential}
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}

@@ -64,7 +64,7 @@ def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    from workbench.training import load_normalizer, load_run_model
+    from workbench.training import load_normalizer, load_run_model, sb3_policy
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder written by scripts/train.py")
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> Path:
     if not card["evaluation"]:
         print(f"note: {run} has no eval_*.json: the card will state no measured success "
               "(run scripts/evaluate.py first)", file=sys.stderr)
-    save_policy(out, policy=model.policy, normalizer=vn, card=card)
+    save_policy(out, policy=sb3_policy(model), normalizer=vn, card=card)
     size = sum(p.stat().st_size for p in out.iterdir()) / 1e6
     print(f"wrote {out} ({size:.1f} MB): {cfg['env_id']}, {card['trained_steps']} steps")
     return out

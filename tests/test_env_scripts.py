@@ -76,7 +76,8 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     for k in range(5):
         obs, _ = env.reset(seed=k)
         ref, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
-        np.testing.assert_allclose(policy(obs), ref, rtol=0, atol=1e-6)
+        # float32 networks: the same in torch, to 1e-5 when trained in JAX (sbx)
+        np.testing.assert_allclose(policy(obs), ref, rtol=0, atol=1e-5)
     env.close()
     with pytest.raises(SystemExit, match="overwrite"):
         export_policy.main([str(run), "--out", str(folder)])

@@ -115,3 +115,8 @@ def test_stored_infos_are_read_only_and_not_copied_when_sampled(filled):
         sampled[0]["reward_ctrl"] = 0.0
     with pytest.raises(TypeError, match="read-only"):
         sampled[0].update(reward_ctrl=0.0)
+    # checkpoints pickle the buffer: the infos come back equal and still read-only
+    import pickle
+
+    back = pickle.loads(pickle.dumps(ours.infos[:2]))
+    assert type(back[0, 0]) is StoredInfo and back[0, 0] == ours.infos[0, 0]

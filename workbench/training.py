@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ALGOS", "DEFAULT_ENV", "algo_class", "build_parser", "latest_checkpoint",
-           "make_vec_env", "parse_literal", "resolve_config", "train", "training_args"]
+           "make_vec_env", "parse_literal", "resolve_config", "sb3_policy", "train",
+           "training_args"]
 
 ALGOS = ("sac", "ppo", "td3")
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,6 +63,75 @@ def algo_class(name: str, backend: str = "sb3"):
     from stable_baselines3 import PPO, SAC, TD3
 
     return {"sac": SAC, "ppo": PPO, "td3": TD3}[name]
+
+
+def sb3_policy(model):
+    """The trained policy of ``model`` as a stable-baselines3 (torch) policy, the format of the
+    shipped policies (:func:`cannula_env.pretrained.save_policy`).
+
+    An SB3 model's ``model.policy`` is returned as it is. For sbx's SAC, whose networks are the
+    same (ReLU MLPs of ``net_arch``; a Dict observation concatenated in the space's key order;
+    the deterministic action tanh of the mean head), an SB3 SAC policy of the same spaces and
+    ``net_arch`` is built and the JAX parameters are copied in: the actor, both critics and
+    their targets (flax ``Dense`` kernels are (in, out), torch ``Linear`` weights (out, in)).
+    """
+    if hasattr(model.policy, "parameters") and not hasattr(model.policy, "actor_state"):
+        return model.policy
+    import torch
+    from gymnasium import spaces as gspaces
+    from stable_baselines3.sac.policies import MlpPolicy, MultiInputPolicy
+
+    pol = model.policy
+    if type(model).__name__ != "SAC":
+        raise ValueError(f"no SB3 policy for sbx's {type(model).__name__}: only SAC converts")
+    if getattr(pol, "layer_norm", False) or getattr(pol, "dropout_rate", None):
+        raise ValueError("sbx SAC with layer norm or dropout has no SB3 counterpart")
+    cls = MultiInputPolicy if isinstance(pol.observation_space, gspaces.Dict) else MlpPolicy
+    out = cls(pol.observation_space, pol.action_space, lambda _: 0.0,
+              net_arch={"pi": list(pol.net_arch_pi), "qf": list(pol.net_arch_qf)},
+              n_critics=pol.n_critics)
+
+    def dense(layers, params, index=None):
+        names = sorted((k for k in params if k.startswith("Dense_")),
+                       key=lambda k: int(k.split("_")[1]))
+        if len(names) != len(layers):
+            raise ValueError(f"sbx network has {len(names)} layers, SB3's {len(layers)}")
+        with torch.no_grad():
+            for lin, name in zip(layers, names, strict=True):
+                k = np.asarray(params[name]["kernel"])
+                b = np.asarray(params[name]["bias"])
+                if index is not None:
+                    k, b = k[index], b[index]
+                lin.weight.copy_(torch.as_tensor(k.T.copy()))
+                lin.bias.copy_(torch.as_tensor(b.copy()))
+
+    linear = torch.nn.Linear
+    a = pol.actor_state.params["params"]
+    dense([m for m in out.actor.latent_pi if isinstance(m, linear)]
+          + [out.actor.mu, out.actor.log_std], a)
+    for target, critic in ((pol.qf_state.params, out.critic),
+                           (pol.qf_state.target_params, out.critic_target)):
+        q = target["params"]["VmapContinuousCritic_0"]
+        for i, net in enumerate(critic.q_networks):
+            dense([m for m in net if isinstance(m, linear)], q, index=i)
+    out.set_training_mode(False)
+    return out
+
+
+def config_backend(preferred: str) -> str:
+    """The backend a config entry asks for, or sb3 when it asks for sbx and sbx is not
+    installed, which is said on stderr: a config's backend is a preference (the same
+    algorithm either way), ``--backend`` a demand."""
+    if preferred == "sbx":
+        import importlib.util
+
+        if importlib.util.find_spec("sbx") is None:
+            print("train: the config's backend sbx (JAX) is not installed "
+                  "(pip install -e '.[train,jax]'); training with sb3 (torch) instead, the same "
+                  "SAC at ~2.5x the wall time per update (benchmarks/learner.md)",
+                  file=sys.stderr)
+            return "sb3"
+    return preferred
 
 
 DEFAULT_ENV = "cannula_env/CannulaReachGoal-v0"
@@ -550,7 +620,7 @@ def train(args: argparse.Namespace, *, on_checkpoint: CheckpointHook | None = No
     else:
         cfg = resolve_config(args)
         cfg["env_id"], cfg["algo"] = args.env, args.algo
-        cfg["backend"] = args.backend or cfg.get("backend", "sb3")
+        cfg["backend"] = args.backend or config_backend(cfg.get("backend", "sb3"))
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         name = args.run_name or f"{args.algo}_{args.env.split('/')[-1]}_s{args.seed}_{stamp}"
         run = Path(args.log_folder) / name
