@@ -5,7 +5,7 @@
 cannula_env/CannulaReachGoal-v0: &reach_goal
   # Fast learner (benchmarks/learner.md): 64 native vector envs (one compiled solver step for
   # all), one SAC update per 8 env steps (train_freq 1 vector step, gradient_steps 8), HER,
-  # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.5x slower).
+  # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.7x slower).
   # 500k steps take ~16 min on the 2-core machine: 97 / 97 / 97 % at 1 mm on MuJoCo dynamics
   # over 3 seeds (cannula_env/README.md, "Fast learner").
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the

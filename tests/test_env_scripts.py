@@ -170,3 +170,18 @@ def test_checkpoint_uses_its_own_observation_statistics(tmp_path):
     assert training.normalizer_path(tmp_path) == tmp_path / "vecnormalize.pkl"
     with pytest.raises(SystemExit, match="missing"):
         training.load_normalizer(tmp_path, {"normalize": {"norm_obs": True}}, {})
+
+
+def test_config_backend_falls_back_to_torch_and_says_so(monkeypatch, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "sbx" else real(name, *a))
+    assert training.config_backend("sbx") == "sb3"
+    assert "backend sbx (JAX) is not installed" in capsys.readouterr().err
+    assert training.config_backend("sb3") == "sb3"
+    # --backend sbx is a demand: without sbx it stops with the package to install
+    monkeypatch.setitem(sys.modules, "sbx", None)
+    with pytest.raises(SystemExit, match="sbx-rl"):
+        training.algo_class("sac", "sbx")

@@ -128,7 +128,7 @@ def config_backend(preferred: str) -> str:
         if importlib.util.find_spec("sbx") is None:
             print("train: the config's backend sbx (JAX) is not installed "
                   "(pip install -e '.[train,jax]'); training with sb3 (torch) instead, the same "
-                  "SAC at ~2.5x the wall time per update (benchmarks/learner.md)",
+                  "SAC at ~2.7x the wall time (benchmarks/learner.md)",
                   file=sys.stderr)
             return "sb3"
     return preferred
