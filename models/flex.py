@@ -413,6 +413,8 @@ class FlexRodModel(RodModel):
         d = self._data
         gap = np.linalg.norm(d.xpos[self._tie_b1] - d.xpos[self._tie_b2], axis=1)
         live = self._live() - 2  # ties start at vertex 2
+        if live <= 0:
+            return 0.0  # the innermost tip lies in the first cell: no tie up to it
         per = self.grid.segments
         return float(max(np.max(gap[t * per:t * per + live]) for t in range(self.robot.n - 1)))
 

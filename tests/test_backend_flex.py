@@ -325,3 +325,18 @@ def test_tip_speed_reads_the_vertex_velocities(table1):
     fd = float(np.linalg.norm(m.tip_positions()[0] - before)) / m.model.opt.timestep
     assert speed > 1e-2
     assert speed == pytest.approx(fd, rel=1e-9)
+
+
+def test_tips_in_the_first_cell_settle():
+    """Both tubes retracted to 1.0 / 1.5 mm beyond the exit (the env's smallest extension)
+    with cells of 20 mm: no tie lies up to the innermost tip, so the tie gap is 0 and settling
+    works (it took the maximum over an empty set of ties)."""
+    p = presets.get("table1")
+    L = np.asarray(p.robot.lengths)
+    m = models.build(p.robot, segments_per_tube=10,
+                     options=models.ModelOptions(max_exposed_length=float(L.max())))
+    assert m.grid.h > 3e-3
+    m.set_actuation([0.3, -0.2], -L + np.array([1.5e-3, 1.0e-3]))
+    assert m.settle().converged
+    assert m.tie_gap() == 0.0
+    assert np.all(np.isfinite(m.tip_positions()))
