@@ -59,6 +59,10 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     assert set(res["success"]) == {"0.5 mm", "1.0 mm", "2.0 mm"}
     assert res["episodes"] == 2 and res["max_error_mm"] >= res["mean_error_mm"] > 0
     assert (tmp_path / "roll.gif").stat().st_size > 1000
+    # an evaluation condition that widens the observation bounds (tip sensor noise)
+    noisy = evaluate.evaluate(run, episodes=1, max_episode_steps=2,
+                              env_kwargs={"observation_noise_tip": 5e-4}, tag="noisy")
+    assert noisy["episodes"] == 1
     saved = json.loads((run / "eval_solver.json").read_text())
     assert saved["success"] == res["success"]
     assert "success @ 1.0 mm" in (run / "eval_solver.md").read_text()

@@ -104,12 +104,14 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
 
     with open(run / "config.yml") as f:
         cfg = yaml.safe_load(f)
-    kw = dict(cfg.get("env_kwargs") or {})
-    kw.pop("tolerance_curriculum", None)
-    kw.update(env_kwargs or {})
+    trained = dict(cfg.get("env_kwargs") or {})
+    trained.pop("tolerance_curriculum", None)
+    kw = {**trained, **(env_kwargs or {})}
     steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
-    model, used = load_run_model(run, cfg, kw, model_path)
-    vn = load_normalizer(run, cfg, kw, model_path)
+    # loaded with the training env's spaces: SB3 refuses a model (and its statistics) whose
+    # spaces differ, and an evaluation condition such as sensor noise widens the bounds
+    model, used = load_run_model(run, cfg, trained, model_path)
+    vn = load_normalizer(run, cfg, trained, model_path)
 
     def act(obs):
         o = vn.normalize_obs(obs) if vn is not None else obs
