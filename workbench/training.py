@@ -75,7 +75,7 @@ def sb3_policy(model):
     ``net_arch`` is built and the JAX parameters are copied in: the actor, both critics and
     their targets (flax ``Dense`` kernels are (in, out), torch ``Linear`` weights (out, in)).
     """
-    if hasattr(model.policy, "parameters") and not hasattr(model.policy, "actor_state"):
+    if not hasattr(model.policy, "actor_state"):  # torch parameters: SB3's own policy
         return model.policy
     import torch
     from gymnasium import spaces as gspaces
