@@ -6,7 +6,7 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
   # Fast learner (benchmarks/learner.md): 64 native vector envs (one compiled solver step for
   # all), one SAC update per 8 env steps (train_freq 1 vector step, gradient_steps 8), HER,
   # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.7x slower).
-  # 500k steps take ~16 min on the 2-core machine: 97 / 97 / 97 % at 1 mm on MuJoCo dynamics
+  # 500k steps take ~16 min on the 2-core machine: 97 / 95 / 93 % at 1 mm on MuJoCo dynamics
   # over 3 seeds (cannula_env/README.md, "Fast learner").
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
@@ -56,10 +56,14 @@ cannula_env/CannulaReach-v0:
 
 cannula_env/CannulaPathFollow-v0:
   # Track a 20 mm circle (default path) at 5 mm/s, 0.5 mm per step; the episode is one
-  # traversal (126 steps; the env's own time limit: max_episode_steps null). Untuned.
+  # traversal (126 steps; the env's own time limit: max_episode_steps null). The fast learner's
+  # settings (64 envs, one update per 8 env steps, sbx) on single envs in one process (no native
+  # vector env for the task ids).
   n_timesteps: 500000
   policy: MlpPolicy
-  n_envs: 1
+  n_envs: 64
+  vec_env: dummy
+  backend: sbx
   normalize: {norm_obs: true, norm_reward: false}
   max_episode_steps: null
   env_kwargs:
@@ -69,63 +73,43 @@ cannula_env/CannulaPathFollow-v0:
     speed: 0.005
     control_period: 0.1
     reward_ctrl_weight: 0.01
-  learning_rate: 0.0003
-  buffer_size: 500000
-  batch_size: 256
-  gamma: 0.95
-  tau: 0.01
-  learning_starts: 1000
-  policy_kwargs: {net_arch: [256, 256]}
-
-cannula_env/CannulaReachPose-v0:
-  # Pose goals (1 mm, 5 degrees) with HER as for CannulaReachGoal-v0, on single envs (no
-  # native vector env for this id). Dense reward: -100 d - theta, +1 on success. Untuned.
-  n_timesteps: 400000
-  policy: MultiInputPolicy
-  n_envs: 1
-  normalize: {norm_obs: true, norm_reward: false}
-  max_episode_steps: 100
-  env_kwargs:
-    dynamics: solver
-    reward_type: dense
-    reward_success_bonus: 1.0
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
-  replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
   learning_rate: 0.001
   buffer_size: 1000000
   batch_size: 256
   gamma: 0.95
   tau: 0.05
-  learning_starts: 1000
+  learning_starts: 10000
+  train_freq: 1
+  gradient_steps: 8
   policy_kwargs: {net_arch: [256, 256]}
 
+cannula_env/CannulaReachPose-v0:
+  # Pose goals (1 mm, 5 degrees) with HER and the fast learner's settings of
+  # CannulaReachGoal-v0 on single envs in one process (no native vector env for this id).
+  # Dense reward: -100 d - theta, +1 on success.
+  <<: *reach_goal
+  vec_env: dummy
+  env_kwargs:
+    dynamics: solver
+    reward_type: dense
+    reward_success_bonus: 1.0
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
+
 cannula_env/CannulaReachConstrained-v0:
-  # Reach with spheres beside the straight approach (default scene) and HER as for
-  # CannulaReachPose-v0; a collision costs 1 per step (info["cost"]) and success needs a clean
+  # Reach with spheres beside the straight approach (default scene) and HER, the fast
+  # learner's settings of CannulaReachGoal-v0 on single envs in one process (no native vector
+  # env for this id); a collision costs 1 per step (info["cost"]) and success needs a clean
   # episode. The greedy Jacobian controller: 30 % success, 50 % of episodes collide
-  # (cannula_env/README.md). Untuned.
-  n_timesteps: 400000
-  policy: MultiInputPolicy
-  n_envs: 1
-  normalize: {norm_obs: true, norm_reward: false}
-  max_episode_steps: 100
+  # (cannula_env/README.md).
+  <<: *reach_goal
+  vec_env: dummy
   env_kwargs:
     dynamics: solver
     obstacles: spheres
     reward_type: dense
     reward_success_bonus: 1.0
     collision_penalty: 1.0
-    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 150000, schedule: exponential}
-  replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
-  learning_rate: 0.001
-  buffer_size: 1000000
-  batch_size: 256
-  gamma: 0.95
-  tau: 0.05
-  learning_starts: 1000
-  policy_kwargs: {net_arch: [256, 256]}
+    tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
 
 cannula_env/CannulaReachSnap-v0:
   # The snapping benchmark (Table 1 pair, branch observed): the CannulaReachGoal-v0 settings

@@ -110,6 +110,40 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     assert plot_training.read_evaluations(run)[0].tolist() == [100, 200]
 
 
+@pytest.mark.parametrize("env_id", ["cannula_env/CannulaReachPose-v0",
+                                    "cannula_env/CannulaPathFollow-v0"])
+def test_task_runs_train_evaluate_and_export_their_own_metrics(tmp_path, env_id):
+    """The task configs (single envs in one process) train; the evaluation reports the task's
+    own measures: pose success (position and direction) and the final angle error, or the
+    tracking error of every step over one traversal of the path (the env's own time limit)."""
+    tiny = [a for a in TINY if not a.startswith("max_episode_steps")]
+    if "Path" in env_id:  # its config's time limit is the env's own (null); keep it
+        tiny = [a if a != "learning_starts=60" else "learning_starts=30" for a in tiny]
+    else:
+        tiny.insert(tiny.index("--hyperparams") + 1, "max_episode_steps=25")
+    run = train.main(["--env", env_id, "-n", "120", "--n-envs", "2", "--checkpoint-freq", "0",
+                      "--eval-freq", "0", "--log-folder", str(tmp_path), "--run-name", "t",
+                      "--backend", "sb3", *tiny])
+    res = evaluate.evaluate(run, episodes=2)
+    assert 0.0 <= res["is_success"] <= 1.0 and len(res["successes"]) == 2
+    if "Path" in env_id:
+        env = gym.make(env_id, **yaml.safe_load((run / "config.yml").read_text())["env_kwargs"])
+        env.reset(seed=0)
+        steps = env.unwrapped._max_steps  # one traversal of the 20 mm circle: 126 steps
+        env.close()
+        assert res["mean_episode_length"] == steps > 100
+        tr = res["tracking_error_mm"]
+        assert len(tr["episode_means"]) == 2 and tr["max"] >= tr["mean"] > 0
+        assert "mean tracking error [mm]" in (run / "eval_solver.md").read_text()
+    else:
+        assert len(res["angle_errors_deg"]) == 2 and res["mean_angle_error_deg"] >= 0
+        # success needs the direction too: never more often than the position alone
+        assert res["is_success"] <= res["success"]["1.0 mm"]
+    card = export_policy.card_of(run, yaml.safe_load((run / "config.yml").read_text()),
+                                 None, run / "model.zip")
+    assert card["evaluation"]["solver"]["is_success"] == res["is_success"]
+
+
 def test_resumed_evaluator_keeps_the_evaluations_up_to_its_step(tmp_path):
     from stable_baselines3.common.callbacks import EvalCallback
 
@@ -189,3 +223,17 @@ def test_config_backend_falls_back_to_torch_and_says_so(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "sbx", None)
     with pytest.raises(SystemExit, match="sbx-rl"):
         training.algo_class("sac", "sbx")
+
+
+@pytest.mark.parametrize("algo", ["sac", "ppo"])
+def test_every_config_entry_resolves_with_valid_env_kwargs(algo):
+    """Each entry's env_kwargs pass the env's validation (errors name the field), and only ids
+    with a native vector env ask for one."""
+    import cannula_env
+
+    table = yaml.safe_load((Path(training.ROOT) / "configs" / f"{algo}.yml").read_text())
+    native = set(cannula_env.ENV_IDS) | {cannula_env.SNAP_ENV_ID}
+    for env_id in table:
+        cfg = training.resolve_config(train.build_parser().parse_args(
+            ["--algo", algo, "--env", env_id]))
+        assert cfg["vec_env"] != "native" or env_id in native, env_id

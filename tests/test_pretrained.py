@@ -23,26 +23,48 @@ def test_missing_policy_names_the_env_and_lists_the_shipped_ones():
         pretrained.load_policy("cannula_env/Nope-v0")
 
 
+def _episode(env, policy, seed: int, cap: int = 1000):
+    """One episode to its end (the registered time limit, or the env's own); the last info and
+    the tracking errors of its steps (path following)."""
+    obs, info = env.reset(seed=seed)
+    track = []
+    for _ in range(cap):
+        obs, _, term, trunc, info = env.step(policy(obs))
+        if "tracking_error" in info:
+            track.append(info["tracking_error"])
+        if term or trunc:
+            break
+    return info, track
+
+
 @pytest.mark.parametrize("env_id", pretrained.available())
 def test_shipped_policy_reaches_its_stated_success(env_id):
-    """20 fixed goals (seeds 0..19) on solver dynamics. The card states the success over 100
-    evaluation episodes; over 20 episodes a policy at that rate stays above it minus 0.2 with
-    probability > 0.98 (binomial, p >= 0.8), so a lower figure means a broken export or a
-    changed environment, not bad luck."""
+    """Fixed seeds on solver dynamics against what the card states for 100 evaluation episodes.
+
+    Goal envs: 20 episodes; the env's own success (``is_success``: pose policies need the
+    direction too) where the card states it, else the tip within 1 mm. A policy at the stated
+    rate p >= 0.8 stays above p - 0.2 over 20 episodes with probability > 0.98 (binomial), so a
+    lower figure means a broken export or a changed environment, not bad luck.
+    Path following: the mean tracking error over 5 traversals must stay below the stated mean
+    plus 3 standard errors of the stated per-episode means (a one-sided 3-sigma bound)."""
     policy = pretrained.load_policy(env_id, dynamics="solver")
-    stated = policy.card["evaluation"]["solver"]["success"]["1.0 mm"]
+    stated = policy.card["evaluation"]["solver"]
     env = policy.make_env()
-    steps = policy.card.get("max_episode_steps") or 100
+    if "tracking_error_mm" in stated:
+        means = np.asarray(stated["tracking_error_mm"]["episode_means"])
+        got = np.mean([np.mean(_episode(env, policy, k)[1]) for k in range(5)]) * 1e3
+        bound = means.mean() + 3.0 * means.std(ddof=1) / np.sqrt(5)
+        env.close()
+        assert got <= bound, (got, bound)
+        return
     hits = []
     for k in range(20):
-        obs, info = env.reset(seed=k)
-        for _ in range(steps):
-            obs, _, term, trunc, info = env.step(policy(obs))
-            if term or trunc:
-                break
-        hits.append(info["tip_error"] <= 1e-3)
+        info, _ = _episode(env, policy, k)
+        hits.append(bool(info["is_success"]) if "is_success" in stated
+                    else info["tip_error"] <= 1e-3)
     env.close()
-    assert np.mean(hits) >= stated - 0.2, (np.mean(hits), stated)
+    rate = stated.get("is_success", stated["success"]["1.0 mm"])
+    assert np.mean(hits) >= rate - 0.2, (np.mean(hits), rate)
 
 
 def test_robustness_script_runs_paired_conditions_and_writes_the_table(tmp_path):

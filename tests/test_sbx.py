@@ -71,3 +71,18 @@ def test_sb3_models_are_returned_as_they_are(trained):
     model = SAC("MultiInputPolicy", env, replay_buffer_class=ConsistentHerReplayBuffer,
                 learning_starts=10, policy_kwargs={"net_arch": [8]})
     assert sb3_policy(model) is model.policy
+
+
+def test_box_observation_policies_convert_too():
+    """MlpPolicy (a Box observation: CannulaPathFollow-v0) converts as MultiInputPolicy does."""
+    env = gym.make("cannula_env/CannulaPathFollow-v0", dynamics="solver")
+    model = sbx.SAC("MlpPolicy", env, learning_starts=40, batch_size=32,
+                    policy_kwargs={"net_arch": [32, 16]}, seed=0)
+    model.learn(120)
+    pol = sb3_policy(model)
+    rng = np.random.default_rng(3)
+    obs = rng.uniform(-1, 1, (64,) + env.observation_space.shape).astype(np.float32)
+    ours, _ = pol.predict(obs, deterministic=True)
+    theirs, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(ours, theirs, atol=1e-5)
+    assert np.std(theirs) > 1e-3

@@ -1,16 +1,19 @@
 """Evaluation of trained policies and the tables of their results.
 
-``rollouts`` runs seeded episodes of a policy (obs -> action): goals from
-``reset(seed=SEED + k)``, deterministic actions, the true final tip error
-(``info["tip_error"]``, without sensor noise) at the end of each episode (the time limit, or
-termination on success). :func:`evaluate` does it for the model of a training run (its
-``config.yml`` environment without the tolerance curriculum), :func:`evaluate_pretrained` for a
-shipped policy, :func:`evaluate_conditions` for a set of policies under named conditions (env
-kwargs on top of the training environment; ``configs/robustness.yml``). :func:`group_row` and
-:func:`markdown` summarise the results of several training seeds with their intervals
-(rl-baselines3-zoo / rliable style: the two-stage bootstrap over seeds and episodes, the Wilson
-interval of the pooled episodes, the IQM over seeds). The entry points are
-``scripts/evaluate.py``, ``scripts/evaluate_robustness.py`` and ``scripts/rl_results.py``.
+``rollouts`` runs seeded episodes of a policy (obs -> action): goals from ``reset(seed=SEED + k)``,
+deterministic actions, the true final tip error (``info["tip_error"]``, without sensor noise) at
+the end of each episode (the time limit, or termination on success), the env's own success
+criterion at its end (``info["is_success"]``: for ``CannulaReachPose-v0`` position and direction),
+the final direction error where the env reports one (``info["angle_error"]``) and, for path
+following, the tracking error of every step (``info["tracking_error"]``: the mean and maximum over
+each episode). :func:`evaluate` does it for the model of a training run (its ``config.yml``
+environment without the tolerance curriculum), :func:`evaluate_pretrained` for a shipped policy,
+:func:`evaluate_conditions` for a set of policies under named conditions (env kwargs on top of the
+training environment; ``configs/robustness.yml``). :func:`group_row` and :func:`markdown` summarise
+the results of several training seeds with their intervals (rl-baselines3-zoo / rliable style: the
+two-stage bootstrap over seeds and episodes, the Wilson interval of the pooled episodes, the IQM
+over seeds). The entry points are ``scripts/evaluate.py``, ``scripts/evaluate_robustness.py`` and
+``scripts/rl_results.py``.
 """
 
 from __future__ import annotations
@@ -44,10 +47,13 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
              video_episodes: int = 1, desc: str = "evaluating", progress: bool = True) -> dict:
     """Run ``episodes`` seeded episodes of ``act`` (obs -> action) and collect the statistics
     (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``."""
-    steps = int(max_episode_steps or cannula_env.MAX_EPISODE_STEPS)
+    # None: the registration's time limit (none for path following: one traversal)
+    steps = max_episode_steps if max_episode_steps is not None else \
+        gym.spec(env_id).max_episode_steps
     env = gym.make(env_id, max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **env_kwargs)
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
+    succ, angles, track_mean, track_max = [], [], [], []
     t0 = time.perf_counter()
     nsteps = 0
     bar = tqdm(range(episodes), desc=f"{desc} ({env_kwargs.get('dynamics', 'mujoco')})",
@@ -57,16 +63,24 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         record = video is not None and k < video_episodes
         if record:
             frames.append(env.render())
-        done, n, closest, nsnap = False, 0, info["tip_error"], 0
+        done, n, closest, nsnap, track = False, 0, info["tip_error"], 0, []
         while not done:
             obs, _, term, trunc, info = env.step(act(obs))
             n += 1
             nsnap += int(info.get("snaps", 0))
             closest = min(closest, info["tip_error"])
+            if "tracking_error" in info:
+                track.append(info["tracking_error"])
             done = term or trunc
             if record:
                 frames.append(env.render())
         errors.append(info["tip_error"])
+        succ.append(bool(info.get("is_success", False)))
+        if "angle_error" in info:
+            angles.append(float(info["angle_error"]))
+        if track:
+            track_mean.append(float(np.mean(track)))
+            track_max.append(float(np.max(track)))
         best.append(closest)
         lengths.append(n)
         snaps.append(nsnap)
@@ -89,7 +103,16 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         "errors_mm": [float(1e3 * x) for x in e], "snaps_per_episode": [int(x) for x in snaps],
         "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
         "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
+        "is_success": float(np.mean(succ)), "successes": succ,
     }
+    if angles:
+        res["angle_errors_deg"] = [float(np.degrees(a)) for a in angles]
+        res["mean_angle_error_deg"] = float(np.degrees(np.mean(angles)))
+    if track_mean:
+        res["tracking_error_mm"] = {  # per episode: the mean and the maximum over its steps
+            "mean": float(1e3 * np.mean(track_mean)), "max": float(1e3 * np.max(track_max)),
+            "episode_means": [float(1e3 * x) for x in track_mean],
+            "episode_maxima": [float(1e3 * x) for x in track_max]}
     if video is not None and frames:
         res["video"] = str(write_video(video, frames, fps=fps))
     return res
@@ -107,7 +130,7 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
     trained = dict(cfg.get("env_kwargs") or {})
     trained.pop("tolerance_curriculum", None)
     kw = {**trained, **(env_kwargs or {})}
-    steps = int(max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS))
+    steps = max_episode_steps or cfg.get("max_episode_steps", cannula_env.MAX_EPISODE_STEPS)
     # loaded with the training env's spaces: SB3 refuses a model (and its statistics) whose
     # spaces differ, and an evaluation condition such as sensor noise widens the bounds
     model, used = load_run_model(run, cfg, trained, model_path)
@@ -151,12 +174,23 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
 
 def table(res: dict) -> str:
     s = res["success"]
-    head = "| dynamics | episodes | " + " | ".join(f"success @ {k}" for k in s) + \
-        " | mean error [mm] | max error [mm] |\n"
-    sep = "|---" * (4 + len(s)) + "|\n"
+    cols = [f"success @ {k}" for k in s] + ["mean error [mm]", "max error [mm]"]
+    cells = [f"{100 * v:.1f} %" for v in s.values()] + [f"{res['mean_error_mm']:.3f}",
+                                                         f"{res['max_error_mm']:.3f}"]
+    if "is_success" in res:  # the env's own criterion (pose: position and direction)
+        cols.append("is_success")
+        cells.append(f"{100 * res['is_success']:.1f} %")
+    if "mean_angle_error_deg" in res:
+        cols.append("mean final angle error [deg]")
+        cells.append(f"{res['mean_angle_error_deg']:.2f}")
+    if "tracking_error_mm" in res:
+        cols += ["mean tracking error [mm]", "max tracking error [mm]"]
+        cells += [f"{res['tracking_error_mm']['mean']:.3f}",
+                  f"{res['tracking_error_mm']['max']:.3f}"]
+    head = "| dynamics | episodes | " + " | ".join(cols) + " |\n"
+    sep = "|---" * (2 + len(cols)) + "|\n"
     row = (f"| {res['env_kwargs'].get('dynamics', 'mujoco')} | {res['episodes']} | "
-           + " | ".join(f"{100 * v:.1f} %" for v in s.values())
-           + f" | {res['mean_error_mm']:.3f} | {res['max_error_mm']:.3f} |\n")
+           + " | ".join(cells) + " |\n")
     return head + sep + row
 
 
