@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -26,15 +27,25 @@ import cannula_env  # noqa: F401  (registers the ids)
 from cannula_env.config import EnvConfig
 from cannula_env.pretrained import POLICY_DIR, save_policy
 
+ROOT = Path(__file__).resolve().parents[1]
+
 #: Environment arguments a policy cannot do without: the robot it has learnt and the action
 #: scale (a Box(-1, 1) action is a fraction of the largest step per control period).
 FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step")
 
 
 def _portable(command: str) -> str:
-    """A recorded command line without this machine's interpreter path."""
-    first, _, rest = command.strip().partition(" ")
-    return f"python {rest}" if Path(first).name.startswith("python") else command.strip()
+    """A recorded command line without this machine's paths: the interpreter's, and a
+    ``--log-folder`` outside the repository (where the run was written changes nothing)."""
+    words = shlex.split(command.strip())
+    if words and Path(words[0]).name.startswith("python"):
+        words[0] = "python"
+    if "--log-folder" in words:
+        k = words.index("--log-folder")
+        folder = Path(words[k + 1]) if k + 1 < len(words) else None
+        if folder is not None and folder.is_absolute() and ROOT not in folder.parents:
+            del words[k:k + 2]
+    return shlex.join(words)
 
 
 def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:

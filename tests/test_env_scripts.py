@@ -237,3 +237,14 @@ def test_every_config_entry_resolves_with_valid_env_kwargs(algo):
         cfg = training.resolve_config(train.build_parser().parse_args(
             ["--algo", algo, "--env", env_id]))
         assert cfg["vec_env"] != "native" or env_id in native, env_id
+
+
+def test_policy_card_commands_drop_this_machines_paths():
+    root = Path(export_policy.ROOT)
+    cmd = (f"/opt/venv/bin/python3 scripts/train.py --seed 1 --log-folder /scratch/runs "
+           f"--hyperparams \"env_kwargs={{'dynamics': 'solver'}}\"")
+    assert export_policy._portable(cmd) == ("python scripts/train.py --seed 1 --hyperparams "
+                                            "'env_kwargs={'\"'\"'dynamics'\"'\"': "
+                                            "'\"'\"'solver'\"'\"'}'")
+    inside = f"python scripts/train.py --log-folder {root / 'runs'}"
+    assert export_policy._portable(inside) == inside  # a folder in the repository is kept
