@@ -14,6 +14,7 @@ Examples::
     python scripts/evaluate.py runs/sac_CannulaReachGoal-v0_s0_...            # solver dynamics
     python scripts/evaluate.py RUN --env-kwargs "{'dynamics': 'mujoco'}" --video rollout.gif
     python scripts/evaluate.py --pretrained cannula_env/CannulaReachGoal-v0   # shipped policy
+    python scripts/evaluate.py --baseline cannula_env/CannulaPathFollow-v0    # Jacobian control
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ import argparse
 import json
 from pathlib import Path
 
-from workbench.evaluation import evaluate, evaluate_pretrained, rollouts, table
+from workbench.evaluation import evaluate, evaluate_baseline, evaluate_pretrained, rollouts, table
 
-__all__ = ["evaluate", "evaluate_pretrained", "rollouts", "main"]
+__all__ = ["evaluate", "evaluate_pretrained", "evaluate_baseline", "rollouts", "main"]
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -35,7 +36,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--pretrained", metavar="ENV_ID",
                     help="evaluate the policy shipped for ENV_ID instead of a run folder "
                     "(cannula_env.pretrained)")
-    ap.add_argument("--out", help="with --pretrained: folder for the result files")
+    ap.add_argument("--baseline", metavar="ENV_ID",
+                    help="evaluate the model-based baseline on ENV_ID's training environment "
+                    "(cannula_env.baselines.JacobianTracker: the solver's tip Jacobian, "
+                    "least squares, every --refresh steps)")
+    ap.add_argument("--refresh", type=int, default=1,
+                    help="with --baseline: env steps between Jacobian updates (>= 1)")
+    ap.add_argument("--out", help="with --pretrained or --baseline: folder for the result files")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
     ap.add_argument("--seed", type=int, default=1_000_000, help="first goal seed")
@@ -49,9 +56,15 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     extra = parse_literal(args.env_kwargs) if args.env_kwargs else {}
     video = Path(args.video) if args.video else None
-    if (args.run is None) == (args.pretrained is None):
-        ap.error("give either a run folder or --pretrained ENV_ID")
-    if args.pretrained:
+    if sum(x is not None for x in (args.run, args.pretrained, args.baseline)) != 1:
+        ap.error("give one of a run folder, --pretrained ENV_ID or --baseline ENV_ID")
+    if args.baseline:
+        try:
+            res = evaluate_baseline(args.baseline, args.episodes, args.seed, extra, args.refresh,
+                                    args.max_episode_steps, Path(args.out) if args.out else None)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from exc
+    elif args.pretrained:
         try:
             res = evaluate_pretrained(args.pretrained, args.episodes, args.seed, extra, video,
                                       args.video_episodes, args.max_episode_steps,

@@ -241,10 +241,24 @@ def test_every_config_entry_resolves_with_valid_env_kwargs(algo):
 
 def test_policy_card_commands_drop_this_machines_paths():
     root = Path(export_policy.ROOT)
-    cmd = (f"/opt/venv/bin/python3 scripts/train.py --seed 1 --log-folder /scratch/runs "
-           f"--hyperparams \"env_kwargs={{'dynamics': 'solver'}}\"")
+    cmd = ("/opt/venv/bin/python3 scripts/train.py --seed 1 --log-folder /scratch/runs "
+           "--hyperparams \"env_kwargs={'dynamics': 'solver'}\"")
     assert export_policy._portable(cmd) == ("python scripts/train.py --seed 1 --hyperparams "
                                             "'env_kwargs={'\"'\"'dynamics'\"'\"': "
                                             "'\"'\"'solver'\"'\"'}'")
     inside = f"python scripts/train.py --log-folder {root / 'runs'}"
     assert export_policy._portable(inside) == inside  # a folder in the repository is kept
+
+
+def test_baseline_evaluation_runs_the_jacobian_controller(tmp_path):
+    """``evaluate.py --baseline``: the Jacobian controller on the config's path environment
+    tracks a reachable circle far below a policy's millimetre (seed 1: 0.004 mm mean in
+    tests/test_env_tasks.py), with the evaluation's own protocol and files."""
+    res = evaluate.main(["--baseline", "cannula_env/CannulaPathFollow-v0", "--episodes", "1",
+                         "--seed", "1", "--out", str(tmp_path)])
+    assert res["baseline"] == "jacobian (refresh 1)" and res["mean_episode_length"] == 126
+    assert res["tracking_error_mm"]["mean"] < 0.05
+    assert (tmp_path / "eval_solver.json").exists()
+    with pytest.raises(SystemExit):
+        evaluate.main(["--baseline", "cannula_env/CannulaPathFollow-v0", "--pretrained",
+                       "cannula_env/CannulaReachGoal-v0"])

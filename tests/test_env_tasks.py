@@ -13,8 +13,9 @@ import pytest
 from _checkers import tiny_her_sac
 
 import cannula_env
+from cannula_env.baselines import JacobianTracker
 from cannula_env.tasks import angle_between
-from solver import jacobian, solve
+from solver import solve
 
 PATH, POSE = cannula_env.TASK_ENV_IDS[:2]
 
@@ -194,19 +195,12 @@ def test_tracking_error_is_tip_to_reference_distance():
 
 
 def _pinv_tracker(env, refresh: int):
-    """Actions from the solver's tip Jacobian (least squares on the position rows, per action
-    unit), refreshed every ``refresh`` steps, toward the next reference point."""
-    u = env.unwrapped
+    """Run the episode (after its reset) with the Jacobian baseline
+    (:class:`cannula_env.baselines.JacobianTracker`); the tracking errors and the last info."""
+    ctrl = JacobianTracker(refresh=refresh).bind(env)
     errors = []
-    J = None
     while True:
-        if J is None or u._steps % refresh == 0:
-            a, b = u.dynamics.tracker.actuation
-            res = solve(u.robot, a, b, guess=u.dynamics.tracker.distal_angles)
-            J = jacobian(res).actuation[:3] * u._scale
-        dp = u.reference(u._steps + 1) - u.dynamics.tip_position
-        act = np.clip(np.linalg.lstsq(J, dp, rcond=None)[0], -1, 1).astype(np.float32)
-        _, _, _, truncated, info = env.step(act)
+        _, _, _, truncated, info = env.step(ctrl(None))
         errors.append(info["tracking_error"])
         if truncated:
             return np.array(errors), info
@@ -376,3 +370,16 @@ def test_pose_reset_options():
         env.reset(options={"goal": [0, 0, 0.1]})
     with pytest.raises(ValueError, match="goal_direction"):
         env.reset(options={"goal": [0, 0, 0.1], "goal_direction": [0, 0, 0]})
+
+
+def test_jacobian_baseline_checks_its_arguments():
+    from cannula_env.baselines import JacobianTracker
+
+    with pytest.raises(ValueError, match="refresh must be an int >= 1"):
+        JacobianTracker(refresh=0)
+    with pytest.raises(RuntimeError, match="bind"):
+        JacobianTracker()(None)
+    env = gym.make("cannula_env/CannulaReachGoal-v0", robot="family", dynamics="solver")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="family"):
+        JacobianTracker().bind(env)

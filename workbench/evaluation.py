@@ -35,7 +35,8 @@ from .stats import hierarchical_bootstrap_ci, iqm, wilson_interval
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_CONDITIONS = ROOT / "configs" / "robustness.yml"
 
-__all__ = ["publish_table", "THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained", "table",
+__all__ = ["publish_table", "THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained",
+           "evaluate_baseline", "table",
            "write_video", "load_group", "group_row", "markdown", "load_conditions", "slug",
            "evaluate_conditions", "DEFAULT_CONDITIONS"]
 
@@ -60,6 +61,8 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
                unit="episode", disable=not progress)
     for k in bar:
         obs, info = env.reset(seed=seed + k)
+        if hasattr(act, "bind"):  # a controller that reads its env (cannula_env.baselines)
+            act.bind(env)
         record = video is not None and k < video_episodes
         if record:
             frames.append(env.render())
@@ -167,6 +170,32 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tag = policy.env_kwargs.get("dynamics", "mujoco")
+        (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+        (out / f"eval_{tag}.md").write_text(table(res))
+    return res
+
+
+def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
+                      env_kwargs: dict | None = None, refresh: int = 1,
+                      max_episode_steps: int | None = None, out: Path | None = None,
+                      progress: bool = True) -> dict:
+    """Evaluate the model-based baseline (:class:`cannula_env.baselines.JacobianTracker`) with
+    the same protocol on the id's training environment (its ``configs/sac.yml`` entry without
+    the curriculum) updated with ``env_kwargs``; with ``out`` the results go to
+    ``out/eval_<dynamics>.json`` and ``.md``."""
+    from cannula_env.baselines import JacobianTracker
+
+    from .training import load_config
+
+    kw = dict(load_config(ROOT / "configs" / "sac.yml", env_id).get("env_kwargs") or {})
+    kw.pop("tolerance_curriculum", None)
+    kw.update(env_kwargs or {})
+    res = {"baseline": f"jacobian (refresh {refresh})",
+           **rollouts(JacobianTracker(refresh), env_id, kw, episodes, seed, max_episode_steps,
+                      desc="evaluating the Jacobian baseline", progress=progress)}
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        tag = kw.get("dynamics", "mujoco")
         (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
         (out / f"eval_{tag}.md").write_text(table(res))
     return res
