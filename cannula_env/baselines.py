@@ -4,9 +4,10 @@
 inverse of the solver's tip Jacobian (``solver.jacobian``: d tip / d actuation at the current
 equilibrium), the classic resolved-rate controller of continuum robots. Targets: the next
 reference point for ``CannulaPathFollow-v0`` (the point the reward compares the tip with after
-the step), the goal for the reach ids. It knows the robot exactly (the solver is the model the
-solver dynamics use; on MuJoCo dynamics the solver is a model of the rod), so where it fails the
-target is out of reach within the actuation limits and step sizes, not a matter of learning.
+the step), the goal for the reach ids. With solver dynamics its Jacobian is that of the
+equilibrium the dynamics follow (their branch, model and grid), so it knows the robot exactly;
+on MuJoCo dynamics the solver is a model of the rod. It sees what a policy sees (the measured
+tip) and reads the env's state directly (its actuation, target and action scale).
 
 Use it as a policy (``obs -> action``) bound to its env::
 
@@ -39,7 +40,7 @@ class JacobianTracker:
     """
 
     def __init__(self, refresh: int = 1):
-        if not isinstance(refresh, int | np.integer) or refresh < 1:
+        if isinstance(refresh, bool) or not isinstance(refresh, int | np.integer) or refresh < 1:
             raise ValueError(f"refresh must be an int >= 1, got {refresh!r}")
         self.refresh = int(refresh)
         self._env: Any = None
@@ -63,12 +64,21 @@ class JacobianTracker:
             return np.asarray(u.reference(u._steps + 1), dtype=float)
         return np.asarray(u._goal, dtype=float)
 
+    def _equilibrium(self):
+        u = self._env
+        tr = getattr(u.dynamics, "tracker", None)
+        if tr is not None:  # solver dynamics: the state they follow, on their model and grid
+            a, b = tr.actuation
+            return solve(tr.robot, a, b, model=u.dynamics.options.model, guess=tr.distal_angles,
+                         max_step=tr.max_step)
+        return solve(u.robot, u._a, u._b, guess=self._guess, max_step=u.config.solver_max_step)
+
     def __call__(self, obs: Any) -> NDArray[np.float32]:
         u = self._env
         if u is None:
             raise RuntimeError("call bind(env) after env.reset() first")
         if self._J is None or self._count % self.refresh == 0:
-            res = solve(u.robot, u._a, u._b, guess=self._guess)
+            res = self._equilibrium()
             if res.success:
                 self._guess = res.distal_angles
                 # per action unit: an action of 1 moves by the env's largest step

@@ -22,21 +22,15 @@ import gymnasium as gym
 import numpy as np
 
 import cannula_env
-from solver import jacobian, solve
+from cannula_env.baselines import JacobianTracker
 
 ENV = "cannula_env/CannulaReachConstrained-v0"
 
 
 def greedy_action(env: gym.Env) -> np.ndarray:
-    """The Jacobian controller's action toward the goal (solver equilibrium at the commanded
-    actuation, warm-started from the solver dynamics' branch where there is one)."""
-    u = env.unwrapped
-    tracker = getattr(u.dynamics, "tracker", None)
-    guess = None if tracker is None else tracker.distal_angles
-    res = solve(u.robot, u._a, u._b, guess=guess)
-    J = jacobian(res).actuation[:3] * u._scale
-    dp = u._goal - u.dynamics.tip_position
-    return np.clip(np.linalg.lstsq(J, dp, rcond=None)[0], -1, 1).astype(np.float32)
+    """The Jacobian controller's action toward the goal
+    (:class:`cannula_env.baselines.JacobianTracker`, its Jacobian at the current state)."""
+    return JacobianTracker().bind(env)(None)
 
 
 def run(kind: str, episodes: int, **kwargs: Any) -> dict[str, Any]:

@@ -60,8 +60,11 @@ def main(argv: list[str] | None = None) -> dict:
         ap.error("give one of a run folder, --pretrained ENV_ID or --baseline ENV_ID")
     if args.baseline:
         try:
+            if args.model or args.tag:
+                ap.error("--model and --tag are for run folders")
             res = evaluate_baseline(args.baseline, args.episodes, args.seed, extra, args.refresh,
-                                    args.max_episode_steps, Path(args.out) if args.out else None)
+                                    args.max_episode_steps, Path(args.out) if args.out else None,
+                                    video)
         except ValueError as exc:
             raise SystemExit(str(exc)) from exc
     elif args.pretrained:

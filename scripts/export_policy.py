@@ -40,12 +40,21 @@ def _portable(command: str) -> str:
     words = shlex.split(command.strip())
     if words and Path(words[0]).name.startswith("python"):
         words[0] = "python"
-    if "--log-folder" in words:
-        k = words.index("--log-folder")
-        folder = Path(words[k + 1]) if k + 1 < len(words) else None
-        if folder is not None and folder.is_absolute() and ROOT not in folder.parents:
-            del words[k:k + 2]
-    return shlex.join(words)
+    out: list[str] = []
+    k = 0
+    while k < len(words):
+        w = words[k]
+        if w == "--log-folder" and k + 1 < len(words):
+            value, width = words[k + 1], 2
+        elif w.startswith("--log-folder="):
+            value, width = w.split("=", 1)[1], 1
+        else:
+            value, width = None, 1
+        folder = None if value is None else Path(value)
+        if folder is None or not folder.is_absolute() or ROOT in folder.parents:
+            out.extend(words[k:k + width])
+        k += width
+    return shlex.join(out)
 
 
 def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:

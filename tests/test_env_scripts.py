@@ -116,11 +116,10 @@ def test_task_runs_train_evaluate_and_export_their_own_metrics(tmp_path, env_id)
     """The task configs (single envs in one process) train; the evaluation reports the task's
     own measures: pose success (position and direction) and the final angle error, or the
     tracking error of every step over one traversal of the path (the env's own time limit)."""
-    tiny = [a for a in TINY if not a.startswith("max_episode_steps")]
+    tiny = TINY
     if "Path" in env_id:  # its config's time limit is the env's own (null); keep it
-        tiny = [a if a != "learning_starts=60" else "learning_starts=30" for a in tiny]
-    else:
-        tiny.insert(tiny.index("--hyperparams") + 1, "max_episode_steps=25")
+        tiny = [a if a != "learning_starts=60" else "learning_starts=30" for a in TINY
+                if not a.startswith("max_episode_steps")]
     run = train.main(["--env", env_id, "-n", "120", "--n-envs", "2", "--checkpoint-freq", "0",
                       "--eval-freq", "0", "--log-folder", str(tmp_path), "--run-name", "t",
                       "--backend", "sb3", *tiny])
@@ -128,8 +127,7 @@ def test_task_runs_train_evaluate_and_export_their_own_metrics(tmp_path, env_id)
     assert 0.0 <= res["is_success"] <= 1.0 and len(res["successes"]) == 2
     if "Path" in env_id:
         env = gym.make(env_id, **yaml.safe_load((run / "config.yml").read_text())["env_kwargs"])
-        env.reset(seed=0)
-        steps = env.unwrapped._max_steps  # one traversal of the 20 mm circle: 126 steps
+        steps = env.reset(seed=0)[1]["path_steps"]  # one traversal of the 20 mm circle: 126
         env.close()
         assert res["mean_episode_length"] == steps > 100
         tr = res["tracking_error_mm"]
@@ -227,8 +225,9 @@ def test_config_backend_falls_back_to_torch_and_says_so(monkeypatch, capsys):
 
 @pytest.mark.parametrize("algo", ["sac", "ppo"])
 def test_every_config_entry_resolves_with_valid_env_kwargs(algo):
-    """Each entry's env_kwargs pass the env's validation (errors name the field), and only ids
-    with a native vector env ask for one."""
+    """Each entry's env_kwargs pass the env's validation (errors name the field), only ids with
+    a native vector env ask for one, and the time limit is the registration's (the entries
+    share settings through YAML merge keys, which would carry a wrong one silently)."""
     import cannula_env
 
     table = yaml.safe_load((Path(training.ROOT) / "configs" / f"{algo}.yml").read_text())
@@ -237,6 +236,7 @@ def test_every_config_entry_resolves_with_valid_env_kwargs(algo):
         cfg = training.resolve_config(train.build_parser().parse_args(
             ["--algo", algo, "--env", env_id]))
         assert cfg["vec_env"] != "native" or env_id in native, env_id
+        assert cfg["max_episode_steps"] == gym.spec(env_id).max_episode_steps, env_id
 
 
 def test_policy_card_commands_drop_this_machines_paths():
@@ -248,6 +248,8 @@ def test_policy_card_commands_drop_this_machines_paths():
                                             "'\"'\"'solver'\"'\"'}'")
     inside = f"python scripts/train.py --log-folder {root / 'runs'}"
     assert export_policy._portable(inside) == inside  # a folder in the repository is kept
+    assert export_policy._portable("python scripts/train.py --log-folder=/scratch/r -n 5") == \
+        "python scripts/train.py -n 5"
 
 
 def test_baseline_evaluation_runs_the_jacobian_controller(tmp_path):

@@ -373,13 +373,13 @@ def test_pose_reset_options():
 
 
 def test_jacobian_baseline_checks_its_arguments():
-    from cannula_env.baselines import JacobianTracker
-
-    with pytest.raises(ValueError, match="refresh must be an int >= 1"):
-        JacobianTracker(refresh=0)
+    for bad in (0, True, 1.5):
+        with pytest.raises(ValueError, match="refresh must be an int >= 1"):
+            JacobianTracker(refresh=bad)
     with pytest.raises(RuntimeError, match="bind"):
         JacobianTracker()(None)
     env = gym.make("cannula_env/CannulaReachGoal-v0", robot="family", dynamics="solver")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="family"):
         JacobianTracker().bind(env)
+    env.close()

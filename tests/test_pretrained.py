@@ -45,17 +45,19 @@ def test_shipped_policy_reaches_its_stated_success(env_id):
     direction too) where the card states it, else the tip within 1 mm. A policy at the stated
     rate p >= 0.8 stays above p - 0.2 over 20 episodes with probability > 0.98 (binomial), so a
     lower figure means a broken export or a changed environment, not bad luck.
-    Path following: the mean tracking error over 5 traversals must stay below the stated mean
-    plus 3 standard errors of the stated per-episode means (a one-sided 3-sigma bound)."""
+    Path following: the card's first 5 evaluation traversals replayed (its seeds); each mean
+    tracking error equals the stated one to 0.01 mm + 2 %. The card was measured with the
+    training run's model, the shipped network is its copy (actions equal to ~1e-6, i.e. tip
+    steps equal to ~1e-9 m), so only a broken export or a changed environment moves them."""
     policy = pretrained.load_policy(env_id, dynamics="solver")
     stated = policy.card["evaluation"]["solver"]
     env = policy.make_env()
     if "tracking_error_mm" in stated:
-        means = np.asarray(stated["tracking_error_mm"]["episode_means"])
-        got = np.mean([np.mean(_episode(env, policy, k)[1]) for k in range(5)]) * 1e3
-        bound = means.mean() + 3.0 * means.std(ddof=1) / np.sqrt(5)
+        want = np.asarray(stated["tracking_error_mm"]["episode_means"][:5])
+        got = np.array([np.mean(_episode(env, policy, stated["seed"] + k)[1]) * 1e3
+                        for k in range(5)])
         env.close()
-        assert got <= bound, (got, bound)
+        np.testing.assert_allclose(got, want, rtol=0.02, atol=0.01)
         return
     hits = []
     for k in range(20):

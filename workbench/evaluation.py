@@ -3,7 +3,9 @@
 ``rollouts`` runs seeded episodes of a policy (obs -> action): goals from ``reset(seed=SEED + k)``,
 deterministic actions, the true final tip error (``info["tip_error"]``, without sensor noise) at
 the end of each episode (the time limit, or termination on success), the env's own success
-criterion at its end (``info["is_success"]``: for ``CannulaReachPose-v0`` position and direction),
+criterion at its end (``info["is_success"]``: for ``CannulaReachPose-v0`` position and direction;
+on the measured tip, as the env rewards it, so sensor noise enters it), the steps of each episode
+on which an actuation limit stopped a tube (``info["actuation_limited"]``),
 the final direction error where the env reports one (``info["angle_error"]``) and, for path
 following, the tracking error of every step (``info["tracking_error"]``: the mean and maximum over
 each episode). :func:`evaluate` does it for the model of a training run (its ``config.yml``
@@ -54,7 +56,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
     env = gym.make(env_id, max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **env_kwargs)
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
-    succ, angles, track_mean, track_max = [], [], [], []
+    succ, angles, track_mean, track_max, limited = [], [], [], [], []
     t0 = time.perf_counter()
     nsteps = 0
     bar = tqdm(range(episodes), desc=f"{desc} ({env_kwargs.get('dynamics', 'mujoco')})",
@@ -66,10 +68,11 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         record = video is not None and k < video_episodes
         if record:
             frames.append(env.render())
-        done, n, closest, nsnap, track = False, 0, info["tip_error"], 0, []
+        done, n, closest, nsnap, track, nlim = False, 0, info["tip_error"], 0, [], 0
         while not done:
             obs, _, term, trunc, info = env.step(act(obs))
             n += 1
+            nlim += int(bool(info.get("actuation_limited", False)))
             nsnap += int(info.get("snaps", 0))
             closest = min(closest, info["tip_error"])
             if "tracking_error" in info:
@@ -79,6 +82,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
                 frames.append(env.render())
         errors.append(info["tip_error"])
         succ.append(bool(info.get("is_success", False)))
+        limited.append(nlim)
         if "angle_error" in info:
             angles.append(float(info["angle_error"]))
         if track:
@@ -107,6 +111,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
         "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
         "is_success": float(np.mean(succ)), "successes": succ,
+        "limited_steps_per_episode": limited,
     }
     if angles:
         res["angle_errors_deg"] = [float(np.degrees(a)) for a in angles]
@@ -178,7 +183,7 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
 def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                       env_kwargs: dict | None = None, refresh: int = 1,
                       max_episode_steps: int | None = None, out: Path | None = None,
-                      progress: bool = True) -> dict:
+                      video: Path | None = None, progress: bool = True) -> dict:
     """Evaluate the model-based baseline (:class:`cannula_env.baselines.JacobianTracker`) with
     the same protocol on the id's training environment (its ``configs/sac.yml`` entry without
     the curriculum) updated with ``env_kwargs``; with ``out`` the results go to
@@ -187,11 +192,13 @@ def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
 
     from .training import load_config
 
-    kw = dict(load_config(ROOT / "configs" / "sac.yml", env_id).get("env_kwargs") or {})
+    cfg = load_config(ROOT / "configs" / "sac.yml", env_id)
+    kw = dict(cfg.get("env_kwargs") or {})
     kw.pop("tolerance_curriculum", None)
     kw.update(env_kwargs or {})
+    steps = max_episode_steps or cfg.get("max_episode_steps")
     res = {"baseline": f"jacobian (refresh {refresh})",
-           **rollouts(JacobianTracker(refresh), env_id, kw, episodes, seed, max_episode_steps,
+           **rollouts(JacobianTracker(refresh), env_id, kw, episodes, seed, steps, video,
                       desc="evaluating the Jacobian baseline", progress=progress)}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
