@@ -80,7 +80,7 @@ def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
         "evaluation": {k: {f: v[f] for f in ("episodes", "seed", "success", "mean_error_mm",
                                              "max_error_mm", "snaps", "is_success",
                                              "mean_angle_error_deg", "tracking_error_mm",
-                                             "env_kwargs") if f in v}
+                                             "collision_episodes", "env_kwargs") if f in v}
                        for k, v in evaluation.items()},
     }
 

@@ -5,7 +5,8 @@ deterministic actions, the true final tip error (``info["tip_error"]``, without 
 the end of each episode (the time limit, or termination on success), the env's own success
 criterion at its end (``info["is_success"]``: for ``CannulaReachPose-v0`` position and direction;
 on the measured tip, as the env rewards it, so sensor noise enters it), the steps of each episode
-on which an actuation limit stopped a tube (``info["actuation_limited"]``),
+on which an actuation limit stopped a tube (``info["actuation_limited"]``), the steps in
+collision in a constrained workspace (``info["episode_collisions"]``),
 the final direction error where the env reports one (``info["angle_error"]``) and, for path
 following, the tracking error of every step (``info["tracking_error"]``: the mean and maximum over
 each episode). :func:`evaluate` does it for the model of a training run (its ``config.yml``
@@ -56,7 +57,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
     env = gym.make(env_id, max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **env_kwargs)
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
-    succ, angles, track_mean, track_max, limited = [], [], [], [], []
+    succ, angles, track_mean, track_max, limited, collisions = [], [], [], [], [], []
     t0 = time.perf_counter()
     nsteps = 0
     bar = tqdm(range(episodes), desc=f"{desc} ({env_kwargs.get('dynamics', 'mujoco')})",
@@ -83,6 +84,8 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         errors.append(info["tip_error"])
         succ.append(bool(info.get("is_success", False)))
         limited.append(nlim)
+        if "episode_collisions" in info:  # constrained workspaces: steps in collision
+            collisions.append(int(info["episode_collisions"]))
         if "angle_error" in info:
             angles.append(float(info["angle_error"]))
         if track:
@@ -113,6 +116,9 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         "is_success": float(np.mean(succ)), "successes": succ,
         "limited_steps_per_episode": limited,
     }
+    if collisions:
+        res["collision_steps_per_episode"] = collisions
+        res["collision_episodes"] = float(np.mean(np.array(collisions) > 0))
     if angles:
         res["angle_errors_deg"] = [float(np.degrees(a)) for a in angles]
         res["mean_angle_error_deg"] = float(np.degrees(np.mean(angles)))
@@ -216,6 +222,9 @@ def table(res: dict) -> str:
     if "is_success" in res:  # the env's own criterion (pose: position and direction)
         cols.append("is_success")
         cells.append(f"{100 * res['is_success']:.1f} %")
+    if "collision_episodes" in res:
+        cols.append("episodes with a collision")
+        cells.append(f"{100 * res['collision_episodes']:.1f} %")
     if "mean_angle_error_deg" in res:
         cols.append("mean final angle error [deg]")
         cells.append(f"{res['mean_angle_error_deg']:.2f}")
