@@ -111,11 +111,13 @@ def test_sac_her_train_resume_evaluate(tmp_path):
 
 
 @pytest.mark.parametrize("env_id", ["cannula_env/CannulaReachPose-v0",
-                                    "cannula_env/CannulaPathFollow-v0"])
+                                    "cannula_env/CannulaPathFollow-v0",
+                                    "cannula_env/CannulaReachConstrained-v0"])
 def test_task_runs_train_evaluate_and_export_their_own_metrics(tmp_path, env_id):
     """The task configs (single envs in one process) train; the evaluation reports the task's
-    own measures: pose success (position and direction) and the final angle error, or the
-    tracking error of every step over one traversal of the path (the env's own time limit)."""
+    own measures: pose success (position and direction) and the final angle error, the
+    tracking error of every step over one traversal of the path (the env's own time limit),
+    or the episodes with a collision."""
     tiny = TINY
     if "Path" in env_id:  # its config's time limit is the env's own (null); keep it
         tiny = [a if a != "learning_starts=60" else "learning_starts=30" for a in TINY
@@ -133,6 +135,10 @@ def test_task_runs_train_evaluate_and_export_their_own_metrics(tmp_path, env_id)
         tr = res["tracking_error_mm"]
         assert len(tr["episode_means"]) == 2 and tr["max"] >= tr["mean"] > 0
         assert "mean tracking error [mm]" in (run / "eval_solver.md").read_text()
+    elif "Constrained" in env_id:
+        steps = res["collision_steps_per_episode"]
+        assert len(steps) == 2 and res["collision_episodes"] == np.mean(np.array(steps) > 0)
+        assert "episodes with a collision" in (run / "eval_solver.md").read_text()
     else:
         assert len(res["angle_errors_deg"]) == 2 and res["mean_angle_error_deg"] >= 0
         # success needs the direction too: never more often than the position alone
