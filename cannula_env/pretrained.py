@@ -42,7 +42,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PretrainedPolicy", "load_policy", "save_policy", "available", "POLICY_DIR"]
+__all__ = ["PretrainedPolicy", "load_policy", "save_policy", "available", "shipped",
+           "policy_folder", "default_robot", "POLICY_DIR"]
 
 #: Folder of the shipped policies.
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -54,15 +55,40 @@ def _name(env_id: str) -> str:
     return env_id.split("/")[-1]
 
 
-def available() -> tuple[str, ...]:
-    """Env ids that have a shipped policy."""
+def default_robot(env_id: str) -> str:
+    """The robot ``env_id`` builds without a ``robot`` argument (its registration's, else
+    :class:`cannula_env.EnvConfig`'s default)."""
+    import gymnasium as gym  # the ids are registered: the package imported this module
+
+    from .config import EnvConfig
+
+    return str(gym.spec(env_id).kwargs.get("robot", EnvConfig().robot))
+
+
+def policy_folder(env_id: str, robot: str | None = None) -> Path:
+    """Where the policy of ``env_id`` on ``robot`` is shipped: ``policies/<EnvName>`` for the
+    id's default robot, ``policies/<EnvName>@<robot>`` for another one (e.g. ``"family"``)."""
+    if robot is None or robot == default_robot(env_id):
+        return POLICY_DIR / _name(env_id)
+    return POLICY_DIR / f"{_name(env_id)}@{robot}"
+
+
+def shipped() -> tuple[tuple[str, str], ...]:
+    """(env id, robot) of every shipped policy."""
     out = []
     if POLICY_DIR.is_dir():
         for d in sorted(POLICY_DIR.iterdir()):
             card = d / "card.json"
             if card.is_file() and all((d / f).is_file() for f in _FILES):
-                out.append(json.loads(card.read_text())["env_id"])
+                c = json.loads(card.read_text())
+                out.append((c["env_id"], str((c.get("fixed") or {}).get(
+                    "robot", default_robot(c["env_id"])))))
     return tuple(out)
+
+
+def available() -> tuple[str, ...]:
+    """Env ids that have a shipped policy (on any robot: :func:`shipped`)."""
+    return tuple(dict.fromkeys(env_id for env_id, _ in shipped()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,11 +160,13 @@ def load_policy(env_id: str, *, folder: str | Path | None = None,
     env_id : str
         Registered id, e.g. ``"cannula_env/CannulaReachGoal-v0"``.
     folder : path, optional
-        A policy folder written by :func:`save_policy` (default: the shipped one).
+        A policy folder written by :func:`save_policy` (default: the shipped one for the
+        ``robot`` in ``env_kwargs``, :func:`policy_folder`).
     **env_kwargs
         Environment keyword arguments to evaluate under (e.g. ``dynamics="mujoco"``,
         ``tolerance=5e-4``); those the card lists as ``fixed`` (the robot, the observation
-        layout) must keep the training value.
+        layout) must keep the training value. ``robot="family"`` selects the multi-robot
+        policy where one is shipped.
 
     Raises
     ------
@@ -146,11 +174,14 @@ def load_policy(env_id: str, *, folder: str | Path | None = None,
         No shipped policy for ``env_id`` (the message lists those there are), or an
         ``env_kwargs`` entry the policy cannot work with.
     """
-    d = Path(folder) if folder is not None else POLICY_DIR / _name(env_id)
+    d = Path(folder) if folder is not None else policy_folder(env_id, env_kwargs.get("robot"))
+    if folder is None and not (d / "card.json").is_file():  # no variant: the card says why
+        d = policy_folder(env_id)
     missing = [f for f in _FILES if not (d / f).is_file()]
     if missing:
+        listed = ", ".join(f"{e} (robot={r!r})" for e, r in shipped()) or "none"
         raise ValueError(f"env_id={env_id!r}: no policy in {d} (missing {', '.join(missing)}); "
-                         f"shipped policies: {', '.join(available()) or 'none'}")
+                         f"shipped policies: {listed}")
     card = json.loads((d / "card.json").read_text())
     if card["env_id"] != env_id:
         raise ValueError(f"env_id={env_id!r}: the policy in {d} is for {card['env_id']!r}")

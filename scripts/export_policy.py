@@ -25,7 +25,7 @@ import yaml
 
 import cannula_env  # noqa: F401  (registers the ids)
 from cannula_env.config import EnvConfig
-from cannula_env.pretrained import POLICY_DIR, save_policy
+from cannula_env.pretrained import policy_folder, save_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -91,7 +91,8 @@ def main(argv: list[str] | None = None) -> Path:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("run", help="run folder written by scripts/train.py")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
-    ap.add_argument("--out", help="policy folder (default cannula_env/policies/<EnvName>)")
+    ap.add_argument("--out", help="policy folder (default cannula_env/policies/<EnvName>, "
+                    "<EnvName>@<robot> for a robot other than the id's default)")
     ap.add_argument("--overwrite", action="store_true",
                     help="replace an existing policy folder")
     args = ap.parse_args(argv)
@@ -99,7 +100,8 @@ def main(argv: list[str] | None = None) -> Path:
     if not (run / "config.yml").exists():
         raise SystemExit(f"{run}: not a run folder (no config.yml)")
     cfg = yaml.safe_load((run / "config.yml").read_text())
-    out = Path(args.out) if args.out else POLICY_DIR / cfg["env_id"].split("/")[-1]
+    robot = (cfg.get("env_kwargs") or {}).get("robot")
+    out = Path(args.out) if args.out else policy_folder(cfg["env_id"], robot)
     if (out / "card.json").exists() and not args.overwrite:
         raise SystemExit(f"{out} holds a policy already: pass --overwrite to replace it")
     kw = dict(cfg.get("env_kwargs") or {})

@@ -13,6 +13,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+import cannula_env  # noqa: E402
 from cannula_env import pretrained  # noqa: E402
 
 pytest.importorskip("stable_baselines3")
@@ -21,6 +22,19 @@ pytest.importorskip("stable_baselines3")
 def test_missing_policy_names_the_env_and_lists_the_shipped_ones():
     with pytest.raises(ValueError, match="env_id='cannula_env/Nope-v0'.*shipped policies"):
         pretrained.load_policy("cannula_env/Nope-v0")
+
+
+def test_policies_of_other_robots_have_their_own_folders():
+    reach = "cannula_env/CannulaReachGoal-v0"
+    assert pretrained.policy_folder(reach) == pretrained.policy_folder(reach, "three_tube")
+    assert pretrained.policy_folder(reach, "family").name == "CannulaReachGoal-v0@family"
+    # the snapping benchmark's registered robot is its default
+    assert pretrained.policy_folder(cannula_env.SNAP_ENV_ID, "table1").name == \
+        "CannulaReachSnap-v0"
+    assert set(pretrained.available()) == {e for e, _ in pretrained.shipped()}
+    if not pretrained.policy_folder(reach, "table1").exists():  # no variant: the card refuses
+        with pytest.raises(ValueError, match="robot='table1'.*three_tube"):
+            pretrained.load_policy(reach, robot="table1")
 
 
 def _episode(env, policy, seed: int, cap: int = 1000):
@@ -37,8 +51,8 @@ def _episode(env, policy, seed: int, cap: int = 1000):
     return info, track
 
 
-@pytest.mark.parametrize("env_id", pretrained.available())
-def test_shipped_policy_reaches_its_stated_success(env_id):
+@pytest.mark.parametrize(("env_id", "robot"), pretrained.shipped())
+def test_shipped_policy_reaches_its_stated_success(env_id, robot):
     """Fixed seeds on solver dynamics against what the card states for 100 evaluation episodes.
 
     Goal envs: 20 episodes; the env's own success (``is_success``: pose policies need the
@@ -49,7 +63,8 @@ def test_shipped_policy_reaches_its_stated_success(env_id):
     tracking error equals the stated one to 0.01 mm + 2 %. The card was measured with the
     training run's model, the shipped network is its copy (actions equal to ~1e-6, i.e. tip
     steps equal to ~1e-9 m), so only a broken export or a changed environment moves them."""
-    policy = pretrained.load_policy(env_id, dynamics="solver")
+    policy = pretrained.load_policy(env_id, robot=robot, dynamics="solver")
+    assert policy.card["fixed"]["robot"] == robot
     stated = policy.card["evaluation"]["solver"]
     env = policy.make_env()
     if "tracking_error_mm" in stated:
