@@ -7,7 +7,8 @@ reference point for ``CannulaPathFollow-v0`` (the point the reward compares the 
 the step), the goal for the reach ids. With solver dynamics its Jacobian is that of the
 equilibrium the dynamics follow (their branch, model and grid), so it knows the robot exactly;
 on MuJoCo dynamics the solver is a model of the rod. It sees what a policy sees (the measured
-tip) and reads the env's state directly (its actuation, target and action scale).
+tip) and reads the env's state directly (its actuation, target and action scale; with
+``robot="family"`` the episode's robot).
 
 Use it as a policy (``obs -> action``) bound to its env::
 
@@ -51,9 +52,6 @@ class JacobianTracker:
     def bind(self, env) -> JacobianTracker:
         """Start an episode on ``env`` (call after each ``reset``)."""
         u = env.unwrapped
-        if getattr(u, "family", None) is not None:
-            raise ValueError("JacobianTracker does not support robot='family' (the action "
-                             "layout is padded to 4 tubes)")
         self._env, self._J, self._guess, self._count = u, None, None, 0
         return self
 
@@ -85,7 +83,8 @@ class JacobianTracker:
                 self._J = jacobian(res).actuation[:3] * u._scale
         self._count += 1
         if self._J is None:  # no equilibrium at the start (never seen): hold still
-            return np.zeros(2 * u.n, dtype=np.float32)
+            return np.zeros(u.action_space.shape, dtype=np.float32)
         dp = self.target() - u._meas_tip
-        act = np.linalg.lstsq(self._J, dp, rcond=None)[0]
-        return np.clip(act, -1.0, 1.0).astype(np.float32)
+        act = np.clip(np.linalg.lstsq(self._J, dp, rcond=None)[0], -1.0, 1.0)
+        # robot="family": the episode's n tubes in the action slots of 4 (absent ones 0)
+        return u._pad_pairs(act).astype(np.float32)

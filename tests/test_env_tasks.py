@@ -378,8 +378,19 @@ def test_jacobian_baseline_checks_its_arguments():
             JacobianTracker(refresh=bad)
     with pytest.raises(RuntimeError, match="bind"):
         JacobianTracker()(None)
-    env = gym.make("cannula_env/CannulaReachGoal-v0", robot="family", dynamics="solver")
+
+def test_jacobian_baseline_drives_family_robots_in_their_action_slots():
+    """robot="family": the action covers the episode's n tubes, the padded slots stay 0, and
+    the controller reaches a goal of a 2-tube robot as on a preset."""
+    env = gym.make("cannula_env/CannulaReachGoal-v0", robot="family", dynamics="solver",
+                   family={"tubes": [2, 2]})
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="family"):
-        JacobianTracker().bind(env)
+    ctrl = JacobianTracker().bind(env)
+    for _ in range(100):
+        a = ctrl(None)
+        assert a.shape == (8,) and np.all(a[2:4] == 0) and np.all(a[6:] == 0)
+        _, _, _, truncated, info = env.step(a)
+        if truncated:
+            break
     env.close()
+    assert info["n_tubes"] == 2 and info["tip_error"] < 1e-3, info["tip_error"]
