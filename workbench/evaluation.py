@@ -157,9 +157,7 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
     res = {"run": str(run), "model": str(used),
            **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
                       f"evaluating {run.name}", progress)}
-    tag = tag or kw.get("dynamics", "mujoco")
-    (run / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
-    (run / f"eval_{tag}.md").write_text(table(res))
+    save(res, run, tag or kw.get("dynamics", "mujoco"))
     return res
 
 
@@ -179,10 +177,7 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                       max_episode_steps or policy.card.get("max_episode_steps"), video,
                       video_episodes, f"evaluating the shipped {env_id}", progress)}
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        tag = policy.env_kwargs.get("dynamics", "mujoco")
-        (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
-        (out / f"eval_{tag}.md").write_text(table(res))
+        save(res, out, policy.env_kwargs.get("dynamics", "mujoco"))
     return res
 
 
@@ -207,11 +202,15 @@ def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
            **rollouts(JacobianTracker(refresh), env_id, kw, episodes, seed, steps, video,
                       desc="evaluating the Jacobian baseline", progress=progress)}
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        tag = kw.get("dynamics", "mujoco")
-        (out / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
-        (out / f"eval_{tag}.md").write_text(table(res))
+        save(res, out, kw.get("dynamics", "mujoco"))
     return res
+
+
+def save(res: dict, folder: Path, tag: str) -> None:
+    """``folder/eval_<tag>.json`` (the results) and ``.md`` (:func:`table`)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / f"eval_{tag}.json").write_text(json.dumps(res, indent=2))
+    (folder / f"eval_{tag}.md").write_text(table(res))
 
 
 def table(res: dict) -> str:
