@@ -475,6 +475,15 @@ class PathConfig:
         default 3.
     reward_tracking_weight : float
         Reward per metre of tracking error [1/m], >= 0 (reward_tracking = -w e); default 100.
+    reachability_points : int
+        Points along the path (evenly spaced in arc length, its end included) that a reset
+        checks can be reached in turn from the start actuation within the actuation limits
+        (:func:`cannula_env.goals.trace_points`), in [0, 200]; a path that fails is drawn again
+        with a new start state (``info["placement_redraws"]``). 0 (default): no check, and
+        some paths leave the robot's reach in part (about a third of the default circles).
+    reachability_tolerance : float
+        Distance [m] within which a checked point counts as reached, in (0, 0.01]; default
+        1e-4.
     """
 
     path: str = "circle"
@@ -492,6 +501,8 @@ class PathConfig:
     spline_translation_step: float = 0.003
     lookahead: int = 3
     reward_tracking_weight: float = 100.0
+    reachability_points: int = 0
+    reachability_tolerance: float = 1e-4
 
     def __post_init__(self) -> None:
         from solver.validation import check_integer
@@ -513,6 +524,9 @@ class PathConfig:
         _finite("reward_tracking_weight", self.reward_tracking_weight, 0.0, unit=" [1/m]")
         check_integer("spline_points", self.spline_points, 2, 20)
         check_integer("lookahead", self.lookahead, 0, 50)
+        check_integer("reachability_points", self.reachability_points, 0, 200)
+        _finite("reachability_tolerance", self.reachability_tolerance, 0.0, 0.01, lo_open=True,
+                unit=" [m]")
         if self.placement == "fixed":
             if self.path == "spline":
                 raise ValueError("placement='fixed' needs a line, circle or helix path (a spline "

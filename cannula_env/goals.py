@@ -4,18 +4,23 @@
 sampling; each actuation is solved from scratch (the solver's default start:
 torsion-free Newton, then continuation, then the conjugate-point test), via the solver's batched
 forward kinematics (a serial loop over :func:`solver.solve` for small batches).
+:func:`trace_points` checks that a sequence of points (a path) can be reached in turn from a
+start actuation within the actuation limits.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver import Robot, solve, solve_batch
+from solver import Robot, jacobian, solve, solve_batch
 
 from .actuation import ActuationLimits
 
-__all__ = ["PlacementError", "reachable_tips", "reachable_poses", "sample_goal", "sample_pose"]
+__all__ = ["PlacementError", "TraceResult", "limited_step", "reachable_poses", "reachable_tips",
+           "sample_goal", "sample_pose", "trace_points"]
 
 
 class PlacementError(RuntimeError):
@@ -84,3 +89,111 @@ def sample_pose(robot: Robot, limits: ActuationLimits, rng: np.random.Generator,
         if ok[0]:
             return tips[0], tangents[0], a, b
     raise PlacementError(f"no stable equilibrium found in {tries} random actuations")
+
+
+@dataclass(frozen=True)
+class TraceResult:
+    """Result of :func:`trace_points`.
+
+    Attributes
+    ----------
+    success : bool
+        Every point was reached within the tolerance.
+    errors : (K,) ndarray
+        Tip distance [m] to each point after its iterations (NaN after the first miss).
+    rotations, translations : (K, n) ndarray
+        The actuation [rad], [m] that reached each point (NaN after the first miss).
+    solves : int
+        Solver calls made.
+    message : str
+    """
+
+    success: bool
+    errors: NDArray[np.float64]
+    rotations: NDArray[np.float64]
+    translations: NDArray[np.float64]
+    solves: int
+    message: str
+
+
+def limited_step(J: NDArray, d: NDArray, limits: ActuationLimits, rotations: NDArray,
+                 translations: NDArray, scale: NDArray, max_move: float) -> NDArray[np.float64]:
+    """The resolved-rate step (2n,) in units of ``scale`` that moves the tip by ``d`` (3,) [m]
+    to first order, with ``J`` (3, 2n) the tip Jacobian per unit.
+
+    The minimum-norm least-squares solution, shortened uniformly (its direction kept) to at
+    most ``max_move`` per component. A component that the actuation limits would stop at
+    (``rotations``, ``translations``) is taken out and the step recomputed over the others (an
+    active set), so that a tube resting on a limit does not divert the step of the rest.
+    """
+    n2 = J.shape[1]
+    n = n2 // 2
+    free = np.ones(n2, dtype=bool)
+    q = np.zeros(n2)
+    for _ in range(n2):
+        q = np.zeros(n2)
+        q[free] = np.linalg.lstsq(J[:, free], d, rcond=None)[0]
+        q *= min(1.0, max_move / max(float(np.max(np.abs(q))), 1e-300))
+        dq = q * scale
+        _, _, rep = limits.apply(rotations, translations, dq[:n], dq[n:])
+        stopped = rep.hit & free
+        if not stopped.any():
+            break
+        free &= ~stopped
+        if not free.any():
+            return np.zeros(n2)
+    return q
+
+
+def trace_points(robot: Robot, limits: ActuationLimits, rotations: ArrayLike,
+                 translations: ArrayLike, points: ArrayLike, scale: ArrayLike, *,
+                 tol: float = 1e-4, iterations: int = 10, max_move: float = 5.0,
+                 max_step: float | None = None, solver_tol: float = 1e-9) -> TraceResult:
+    """Bring the tip to each of ``points`` (K, 3) [m] in turn, from a valid actuation, by
+    damped least-squares steps on the solver's tip Jacobian within ``limits``.
+
+    Each iteration solves the equilibrium (warm-started from the previous one), takes the
+    minimum-norm actuation change that removes the tip error to first order (in units of
+    ``scale`` (2n,): rotations [rad], then translations [m] per unit, so that rotations and
+    translations weigh alike), shortened to at most ``max_move`` units per component (the
+    linearisation holds only nearby) with the limits' active set (:func:`limited_step`), and
+    applies it through :meth:`ActuationLimits.apply`. A point counts as
+    reached within ``tol`` [m] after at most ``iterations`` iterations; the next point starts
+    from its actuation. Success is a sufficient condition for the points to be reachable along
+    one continuous motion of stable equilibria; a failure can be a local minimum of the
+    least-squares descent rather than a point out of reach.
+    """
+    pts = np.atleast_2d(np.asarray(points, float))
+    w = np.asarray(scale, float)
+    a = np.array(rotations, float)
+    b = np.array(translations, float)
+    n = a.size
+    k_pts = len(pts)
+    errors = np.full(k_pts, np.nan)
+    rots = np.full((k_pts, n), np.nan)
+    trans = np.full((k_pts, n), np.nan)
+    guess = None
+    solves = 0
+    for k, p in enumerate(pts):
+        err = np.inf
+        for it in range(iterations + 1):
+            res = solve(robot, a, b, guess=guess, max_step=max_step, tol=solver_tol)
+            solves += 1
+            if not (res.success and res.stable):
+                return TraceResult(False, errors, rots, trans, solves,
+                                   f"no stable equilibrium on the way to point {k}: "
+                                   f"{res.message}")
+            guess = res.distal_angles
+            d = p - res.tip_position
+            err = float(np.linalg.norm(d))
+            if err <= tol or it == iterations:
+                break
+            q = limited_step(jacobian(res).actuation[:3] * w, d, limits, a, b, w, max_move)
+            a, b, _ = limits.apply(a, b, q[:n] * w[:n], q[n:] * w[n:])
+        errors[k] = err
+        if err > tol:
+            return TraceResult(False, errors, rots, trans, solves,
+                               f"point {k} of {k_pts} not reached: {err * 1e3:.3g} mm after "
+                               f"{iterations} iterations")
+        rots[k], trans[k] = a, b
+    return TraceResult(True, errors, rots, trans, solves, f"{k_pts} points reached")

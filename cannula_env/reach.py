@@ -35,9 +35,9 @@ def distance(x: NDArray, y: NDArray) -> NDArray:
     return np.sqrt(np.sum(d * d, axis=-1))
 
 
-#: Family designs a reset may draw in turn when the task cannot place its goal or scene for one
-#: (``info["family_redraws"]`` counts them).
-FAMILY_REDRAWS = 20
+#: Robots (family designs) and start states a reset may draw in turn when the task cannot place
+#: its goal, scene or path for one (``info["placement_redraws"]`` counts them).
+PLACEMENT_REDRAWS = 20
 
 
 class CannulaReachBase(gym.Env):
@@ -309,12 +309,13 @@ class CannulaReachBase(gym.Env):
                 break
             except PlacementError:
                 # a family design drawn at random may not fit the task's scene (a channel about
-                # a strongly curved robot's start): the episode takes another design, and says so
-                if self.family is None or "design" in options or redraws >= FAMILY_REDRAWS:
+                # a strongly curved robot's start), a random start may leave a path out of
+                # reach: the episode draws the design and the start again, and says so
+                if not self._can_redraw(options) or redraws >= PLACEMENT_REDRAWS:
                     raise
                 redraws += 1
         if redraws:
-            task_info["family_redraws"] = redraws
+            task_info["placement_redraws"] = redraws
         self._episode_snaps = 0
         self._measure()
         info = self._info(self._meas_tip)
@@ -329,6 +330,14 @@ class CannulaReachBase(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), info
+
+    def _can_redraw(self, options: Mapping[str, Any]) -> bool:
+        """Whether a reset draws something new when it tries again: a family design, or a
+        random start state (neither given in ``options``)."""
+        new_design = self.family is not None and "design" not in options
+        new_start = (self.config.initial_state == "random"
+                     and "rotations" not in options and "translations" not in options)
+        return new_design or new_start
 
     def _draw_family_robot(self, options: Mapping[str, Any]) -> None:
         """The episode's family robot: design ``options["design"]`` or a key from

@@ -18,7 +18,7 @@ from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
 from .config import EnvConfig, PathConfig, PoseConfig, split_config
-from .goals import reachable_tips, sample_goal, sample_pose
+from .goals import PlacementError, reachable_tips, sample_goal, sample_pose, trace_points
 from .paths import Helix, Line, Path, Spline
 from .reach import CannulaReachBase, CannulaReachGoalEnv, distance
 
@@ -26,7 +26,7 @@ __all__ = ["CannulaPathFollowEnv", "CannulaReachPoseEnv", "angle_between"]
 
 #: EnvConfig fields without a meaning for path following (an error if given).
 _PATH_UNUSED = ("goal_sampling", "goal", "terminate_on_success", "reward_type",
-                "reward_dist_weight", "reward_success_bonus")
+                "reward_dist_weight")
 
 
 def angle_between(u: NDArray, v: NDArray) -> NDArray:
@@ -68,8 +68,10 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
 
     ## Rewards
     With ``e = |reference - measured tip|`` [m]:
-    ``reward = reward_tracking + reward_ctrl + reward_snap + reward_limit``,
-    ``reward_tracking = -reward_tracking_weight * e`` (100 /m: -1 per cm), the other terms as in
+    ``reward = reward_tracking + reward_success + reward_ctrl + reward_snap + reward_limit``,
+    ``reward_tracking = -reward_tracking_weight * e`` (100 /m: -1 per cm),
+    ``reward_success = reward_success_bonus * 1[e <= goal_tolerance]`` (a bonus for every step
+    tracked within the tolerance, 1 mm or its curriculum; default 0), the other terms as in
     ``CannulaReach-v0`` (``reward_ctrl_weight``, ``snap_penalty``, ``limit_penalty``; default
     0). Each term is in ``info``, with ``tracking_error`` (e without sensor noise) [m].
 
@@ -86,7 +88,9 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
     ## Information
     ``tracking_error`` [m] (= ``tip_error``), ``reference`` (= ``goal``), ``path_progress``
     (arc length of the reference [m]), ``path_length`` [m], ``is_success`` (``tracking_error
-    <= goal_tolerance``), the reward terms and the step information of ``CannulaReach-v0``.
+    <= goal_tolerance``), the reward terms and the step information of ``CannulaReach-v0``;
+    at reset ``path_steps`` and, when a path was drawn again (``reachability_points``),
+    ``placement_redraws``.
 
     ## Arguments
     ``gym.make("cannula_env/CannulaPathFollow-v0", **kw)``: the robot's keyword arguments of
@@ -95,7 +99,9 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
     m), ``pitch`` (0.005 m per turn), ``turns`` (1), ``speed`` (0.005 m/s),
     ``control_period`` (0.1 s), ``placement`` (``"start"``/``"workspace"``/``"fixed"`` with
     ``center``), ``axis``, ``spline_points``, ``spline_rotation_step``,
-    ``spline_translation_step``, ``lookahead`` (3), ``reward_tracking_weight`` (100 /m).
+    ``spline_translation_step``, ``lookahead`` (3), ``reward_tracking_weight`` (100 /m),
+    ``reachability_points`` (0: unchecked; the training config checks 8) and
+    ``reachability_tolerance`` (0.1 mm); of the reach rewards ``reward_success_bonus`` (0).
 
     ## Version History
     * v0: initial version.
@@ -181,6 +187,21 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
                 raise RuntimeError("no stable spline control point in 50 random steps")
         return np.array(pts)
 
+    def _check_reach(self, path: Path) -> None:
+        """Raise :class:`PlacementError` if ``reachability_points`` points of ``path`` cannot
+        be reached in turn from the start actuation (the reset then draws a new start)."""
+        k = self.task.reachability_points
+        if not k:
+            return
+        pts = path.position(np.linspace(0.0, path.length, k + 1)[1:])
+        res = trace_points(self.robot, self.limits, self._a, self._b, pts, self._scale,
+                           tol=self.task.reachability_tolerance,
+                           max_step=self.config.solver_max_step,
+                           solver_tol=self.config.solver_tolerance)
+        if not res.success:
+            raise PlacementError(f"the path leaves the robot's reach from its start: "
+                                 f"{res.message}")
+
     def reference(self, step: int | NDArray) -> NDArray[np.float64]:
         """Reference point(s) [m] ``step`` env steps into the episode (arc length ``step *
         speed * control_period``, held at the path's end)."""
@@ -189,6 +210,7 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
     # ------------------------------------------------------------------ hooks
     def _reset_task(self, options: Mapping[str, Any]) -> dict[str, Any]:
         self._path = self._make_path()
+        self._check_reach(self._path)
         self._steps = 0
         # one traversal; the 1e-9 keeps an exact multiple of the step from adding a step
         self._max_steps = max(1, math.ceil(self._path.length / self.step_length - 1e-9))
@@ -203,8 +225,10 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
         return self._steps >= self._max_steps
 
     def _goal_reward_terms(self, achieved: NDArray, desired: NDArray) -> dict[str, NDArray]:
-        return {"reward_tracking": -self.task.reward_tracking_weight
-                * distance(achieved, desired)}
+        e = distance(achieved, desired)
+        _, success = self._goal_terms(e)
+        return {"reward_tracking": -self.task.reward_tracking_weight * e,
+                "reward_success": success}
 
     def _info(self, tip_meas: NDArray) -> dict[str, Any]:
         info = super()._info(tip_meas)

@@ -58,7 +58,11 @@ cannula_env/CannulaPathFollow-v0:
   # Track a 20 mm circle (default path) at 5 mm/s, 0.5 mm per step; the episode is one
   # traversal (126 steps; the env's own time limit: max_episode_steps null). The fast learner's
   # settings (64 envs, one update per 8 env steps, sbx) on single envs in one process (no native
-  # vector env for the task ids).
+  # vector env for the task ids). Circles within reach only: 8 points of each, traced from the
+  # start by least-squares steps within the limits (about 30 % of the unchecked circles leave
+  # the reach in part; a reset draws a new start instead, ~60 ms). Dense tracking reward
+  # (-100 e) plus 1 for every step within 0.5 mm (the tolerance's curriculum from 2 mm over the
+  # first 2,000 steps of each env).
   n_timesteps: 500000
   policy: MlpPolicy
   n_envs: 64
@@ -72,7 +76,11 @@ cannula_env/CannulaPathFollow-v0:
     radius: 0.01
     speed: 0.005
     control_period: 0.1
+    reachability_points: 8
     reward_ctrl_weight: 0.01
+    reward_success_bonus: 1.0
+    goal_tolerance: 0.0005
+    tolerance_curriculum: {start: 0.002, end: 0.0005, steps: 2000, schedule: exponential}
   learning_rate: 0.001
   buffer_size: 1000000
   batch_size: 256

@@ -83,12 +83,12 @@ def test_a_family_design_without_a_scene_is_redrawn_not_raised():
     env = make(robot="family", obstacles="channel")
     _, info = env.reset(seed=1020)  # this seed's first design has no channel in 200 draws
     u = env.unwrapped
-    assert info["family_redraws"] >= 1
+    assert info["placement_redraws"] >= 1
     radii = np.array([0.5 * t.outer_diameter for t in u.robot.tubes])
     start = u.dynamics.tube_polylines()
     assert clearances(u.obstacles, start, radii).min() >= u.task.margin - 1e-12
     _, info = env.reset(seed=0)
-    assert "family_redraws" not in info
+    assert "placement_redraws" not in info
 
 
 # ---------------------------------------------------------------------- scenes

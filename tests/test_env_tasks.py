@@ -14,6 +14,7 @@ from _checkers import tiny_her_sac
 
 import cannula_env
 from cannula_env.baselines import JacobianTracker
+from cannula_env.goals import PlacementError, trace_points
 from cannula_env.tasks import angle_between
 from solver import solve
 
@@ -170,10 +171,13 @@ def test_spline_is_reachable_seeded_and_uniform_in_speed():
 
 # ---------------------------------------------------------------------- reward and info
 def test_tracking_error_is_tip_to_reference_distance():
-    env = make(PATH, reward_ctrl_weight=0.1, limit_penalty=0.5)
+    # a 4 mm tolerance and random actions: some steps within it, some beyond (checked)
+    env = make(PATH, reward_ctrl_weight=0.1, limit_penalty=0.5, reward_success_bonus=2.0,
+               goal_tolerance=0.004)
     obs, info = env.reset(seed=4)
     n = env.unwrapped.n
     rng = np.random.default_rng(0)
+    within = []
     for _ in range(10):
         action = rng.uniform(-1, 1, 2 * n).astype(np.float32)
         obs, reward, _, _, info = env.step(action)
@@ -183,8 +187,10 @@ def test_tracking_error_is_tip_to_reference_distance():
         assert info["reward_ctrl"] == pytest.approx(-0.1 * float(np.sum(action.astype(float)
                                                                         ** 2)), rel=1e-6)
         assert info["reward_limit"] == -0.5 * info["actuation_limited"]
-        total = sum(info[k] for k in ("reward_tracking", "reward_ctrl", "reward_snap",
-                                      "reward_limit"))
+        within.append(info["tracking_error"] <= 0.004)
+        assert info["reward_success"] == 2.0 * within[-1] and info["is_success"] == within[-1]
+        total = sum(info[k] for k in ("reward_tracking", "reward_success", "reward_ctrl",
+                                      "reward_snap", "reward_limit"))
         assert reward == pytest.approx(total, rel=1e-14, abs=1e-15)
         # observation: reference - tip, then the next references - tip (float32)
         ref_rel = obs[3 * n + 3:3 * n + 6]
@@ -192,6 +198,7 @@ def test_tracking_error_is_tip_to_reference_distance():
         step = env.unwrapped._steps
         ahead = env.unwrapped.reference(step + np.arange(1, 4)) - info["tip_position"]
         assert np.allclose(obs[3 * n + 6:].reshape(3, 3), ahead, atol=1e-7)
+    assert 0 < sum(within) < len(within), within
 
 
 def _pinv_tracker(env, refresh: int):
@@ -220,6 +227,55 @@ def test_jacobian_controller_tracks_a_20_mm_circle():
     env.reset(seed=1)
     _, infos = references(env, seed=1)
     assert max(i["tracking_error"] for i in infos) > 0.015
+
+
+def test_trace_points_reaches_reachable_points_and_names_the_miss():
+    env = make(PATH)
+    env.reset(seed=3)
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    acts = [u.limits.sample(rng) for _ in range(3)]
+    goals = np.array([solve(u.robot, a, b).tip_position for a, b in acts])
+    res = trace_points(u.robot, u.limits, u._a, u._b, goals, u._scale, tol=1e-4, iterations=30)
+    assert res.success, res.message
+    assert np.all(res.errors <= 1e-4)
+    # the recorded actuations are valid and put the tip on the points (the solver's own tip)
+    for k, p in enumerate(goals):
+        assert not u.limits.violations(res.rotations[k], res.translations[k])
+        tip = solve(u.robot, res.rotations[k], res.translations[k]).tip_position
+        assert np.linalg.norm(tip - p) <= 1e-4 + 1e-9
+    # a point 0.5 m beyond the exit: no actuation reaches it (the robot is ~0.2 m long)
+    far = np.vstack([goals[:1], [0.0, 0.0, 0.5], goals[1:]])
+    res = trace_points(u.robot, u.limits, u._a, u._b, far, u._scale)
+    assert not res.success and "point 1 of 4 not reached" in res.message
+    assert res.errors[0] <= 1e-4 and res.errors[1] > 0.2 and np.isnan(res.errors[2:]).all()
+
+
+def test_reachability_check_redraws_a_circle_out_of_reach():
+    # Seed 14's default circle leaves the reach in part: the Jacobian baseline, which tracks a
+    # reachable circle to ~0.03 mm (above), lags by 4.2 mm on average (10 mm at worst) while
+    # the limits stop its tubes. With the check the reset draws another start (one redraw) and
+    # the baseline tracks the circle it keeps (measured: mean 0.024 mm, max 0.091 mm).
+    plain, checked = make(PATH), make(PATH, reachability_points=8)
+    _, info = plain.reset(seed=14)
+    assert "placement_redraws" not in info
+    errors, _ = _pinv_tracker(plain, refresh=5)
+    assert errors.mean() > 1e-3
+    _, info = checked.reset(seed=14)
+    assert info["placement_redraws"] >= 1
+    kept = checked.unwrapped.reference(np.arange(126))
+    errors, _ = _pinv_tracker(checked, refresh=5)
+    assert errors.mean() < 1e-4 and errors.max() < 5e-4, (errors.mean(), errors.max())
+    # a start given in the options is not redrawn: the placement error says why
+    u = checked.unwrapped
+    plain.reset(seed=14)
+    start = {"rotations": plain.unwrapped._a, "translations": plain.unwrapped._b}
+    with pytest.raises(PlacementError, match="leaves the robot's reach"):
+        checked.reset(seed=14, options=start)
+    # seeded: the same seed gives the same redrawn circle
+    _, again = checked.reset(seed=14)
+    assert again["placement_redraws"] == info["placement_redraws"]
+    np.testing.assert_array_equal(u.reference(np.arange(126)), kept)
 
 
 # ---------------------------------------------------------------------- pose env
@@ -342,6 +398,9 @@ def test_pose_env_with_consistent_her_buffer():
     ({"goal_sampling": "fixed"}, "goal_sampling"),
     ({"reward_dist_weight": 3.0}, "reward_dist_weight"),
     ({"spline_points": 1}, "spline_points"),
+    ({"reachability_points": 1.5}, "reachability_points"),
+    ({"reachability_points": 201}, "reachability_points"),
+    ({"reachability_tolerance": 0.0}, "reachability_tolerance"),
 ])
 def test_path_bad_options_name_the_field(kw, field):
     with pytest.raises(ValueError, match=field):
