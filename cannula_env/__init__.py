@@ -80,6 +80,10 @@ _TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig,
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
     """Validate an id's keyword arguments without building the env (errors name the field)."""
+    if kwargs.get("observe_goal_delta") and env_id in (ENV_IDS[0], TASK_ENV_IDS[0]):
+        from .reach import BOX_GOAL_DELTA_ERROR
+
+        raise ValueError(BOX_GOAL_DELTA_ERROR)
     task = _TASK_CONFIGS.get(env_id)
     if task is None:
         EnvConfig(**kwargs)

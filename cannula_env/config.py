@@ -194,6 +194,10 @@ class EnvConfig:
         observe_branch : append cos and sin of each outer tube's distal twist relative to the
             innermost tube's (n - 1 each) to the observation: the equilibrium branch the robot
             is on (the stable states of one actuation differ in it; a snap jumps it).
+        observe_goal_delta : goal envs only: add the key ``"goal_delta"`` (desired_goal -
+            achieved_goal, float32) to the Dict observation, so a policy sees its goal error
+            directly rather than as the difference of two absolute positions. HER relabelling
+            recomputes it (:class:`cannula_env.sb3.ConsistentHerReplayBuffer`).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
@@ -243,6 +247,7 @@ class EnvConfig:
     tolerance_curriculum: Any = None
     terminate_on_success: bool = False
     observe_branch: bool = False
+    observe_goal_delta: bool = False
     reward_type: str = "dense"
     reward_dist_weight: float = 100.0
     reward_ctrl_weight: float = 0.0
@@ -305,6 +310,9 @@ class EnvConfig:
             raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
         if not isinstance(self.observe_branch, bool):
             raise ValueError(f"observe_branch must be a bool, got {self.observe_branch!r}")
+        if not isinstance(self.observe_goal_delta, bool):
+            raise ValueError(f"observe_goal_delta must be a bool, got "
+                             f"{self.observe_goal_delta!r}")
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")

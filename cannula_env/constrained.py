@@ -177,12 +177,8 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         lo = np.concatenate([jlo, -p, [-ob], np.tile(row_lo, self._rows)])
         hi = np.concatenate([jhi, p, [ob], np.tile(row_hi, self._rows)])
         box = spaces.Box(-p.astype(np.float32), p.astype(np.float32), dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            "observation": spaces.Box(lo.astype(np.float32), hi.astype(np.float32),
-                                      dtype=np.float32),
-            "achieved_goal": box,
-            "desired_goal": box,
-        })
+        self.observation_space = self._goal_space(
+            spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32), box)
         self._obstacles: Obstacles | None = None
         self._clearances = np.zeros(1)
         self._collided = False

@@ -35,15 +35,34 @@ def distance(x: NDArray, y: NDArray) -> NDArray:
     return np.sqrt(np.sum(d * d, axis=-1))
 
 
+#: Observation key of the goal error (``observe_goal_delta``)
+GOAL_DELTA = "goal_delta"
+
+
+def goal_delta(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
+    """desired_goal - achieved_goal of a goal env's observation (or a batch of them), in
+    float32: the value the env observes and the one HER relabelling recomputes."""
+    return (np.asarray(obs["desired_goal"], np.float32)
+            - np.asarray(obs["achieved_goal"], np.float32))
+
+
 #: Robots (family designs) and start states a reset may draw in turn when the task cannot place
 #: its goal, scene or path for one (``info["placement_redraws"]`` counts them).
 PLACEMENT_REDRAWS = 20
+
+
+#: observe_goal_delta on an env without a Dict observation (one message for the env and the
+#: validation without an env)
+BOX_GOAL_DELTA_ERROR = ("observe_goal_delta is only for the goal envs (Dict observations); "
+                        "this env's observation holds the goal error already")
 
 
 class CannulaReachBase(gym.Env):
     """Shared machinery (see :class:`CannulaReachEnv` for the documentation)."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+    #: ``"box"`` (a flat observation) or ``"goal"`` (Gymnasium-Robotics' Dict observation)
+    observation_space_kind = "box"
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -51,6 +70,8 @@ class CannulaReachBase(gym.Env):
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
         self.config = cfg = self._make_config(kwargs)
+        if cfg.observe_goal_delta and self.observation_space_kind != "goal":
+            raise ValueError(BOX_GOAL_DELTA_ERROR)
         self._renderer = None
         fam = cfg.family_config
         #: The robot family of ``robot="family"`` (None for one robot).
@@ -329,7 +350,11 @@ class CannulaReachBase(gym.Env):
             info.update(self.family_info())
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), info
+        return self._observation(), info
+
+    def _observation(self) -> Any:
+        """The observation step and reset return (goal envs may add derived keys)."""
+        return self._get_obs()
 
     def _can_redraw(self, options: Mapping[str, Any]) -> bool:
         """Whether a reset draws something new when it tries again: a family design, or a
@@ -505,7 +530,7 @@ class CannulaReachBase(gym.Env):
             info["truncation_reason"] = "end of the task"
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), reward, terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -701,6 +726,8 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
     * v0: initial version.
     """
 
+    observation_space_kind = "goal"
+
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         kwargs.setdefault("reward_type", "sparse")
         utils.EzPickle.__init__(self, render_mode=render_mode, **kwargs)
@@ -708,13 +735,24 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         jlo, jhi = self._joint_bounds()
         p = np.full(3, self._pos_bound)
         box = spaces.Box(-p.astype(np.float32), p.astype(np.float32), dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            "observation": spaces.Box(np.concatenate([jlo, -p]).astype(np.float32),
-                                      np.concatenate([jhi, p]).astype(np.float32),
-                                      dtype=np.float32),
-            "achieved_goal": box,
-            "desired_goal": box,
-        })
+        self.observation_space = self._goal_space(
+            spaces.Box(np.concatenate([jlo, -p]).astype(np.float32),
+                       np.concatenate([jhi, p]).astype(np.float32), dtype=np.float32), box)
+
+    def _goal_space(self, observation: spaces.Box, goal: spaces.Box) -> spaces.Dict:
+        """The Dict observation space of a goal env: ``observation``, ``achieved_goal`` and
+        ``desired_goal`` (both ``goal``), and with ``observe_goal_delta`` ``goal_delta``."""
+        keys = {"observation": observation, "achieved_goal": goal, "desired_goal": goal}
+        if self.config.observe_goal_delta:
+            span = (goal.high - goal.low).astype(np.float32)
+            keys[GOAL_DELTA] = spaces.Box(-span, span, dtype=np.float32)
+        return spaces.Dict(keys)
+
+    def _observation(self) -> dict[str, NDArray[np.float32]]:
+        obs = self._get_obs()
+        if self.config.observe_goal_delta:
+            obs[GOAL_DELTA] = goal_delta(obs)
+        return obs
 
     def _get_obs(self) -> dict[str, NDArray[np.float32]]:
         return {

@@ -21,6 +21,7 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from .reach import GOAL_DELTA, goal_delta
 from .vector import CannulaReachVectorEnv
 
 __all__ = ["SB3VecEnv", "INFO_KEYS", "ConsistentHerReplayBuffer", "StoredInfo"]
@@ -152,7 +153,9 @@ class ConsistentHerReplayBuffer(HerReplayBuffer):
     same (achieved, desired) pair gets two rewards. And SB3 passes ``compute_reward`` empty infos
     unless ``copy_info_dict`` is set, which drops the goal-independent terms (control cost, snap
     and limit penalties) from every relabelled reward. Here ``copy_info_dict`` defaults to True
-    and real samples are recomputed too.
+    and real samples are recomputed too. A ``goal_delta`` key (``observe_goal_delta``) is
+    recomputed from the sampled (relabelled) desired and achieved goals of the observation and
+    the next observation.
 
     The infos are stored read-only (:class:`StoredInfo`): ``compute_reward`` only reads them,
     so SB3's deep copy of every relabelled sample's infos (a fifth of a 64-env SAC run's wall
@@ -164,6 +167,13 @@ class ConsistentHerReplayBuffer(HerReplayBuffer):
 
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
         super().add(obs, next_obs, action, reward, done, [StoredInfo(i) for i in infos])
+
+    def _normalize_obs(self, obs, env=None):
+        # SB3 relabels desired_goal in place of the stored one and normalises right after,
+        # here: a goal error in the observation (observe_goal_delta) follows the new goal
+        if isinstance(obs, dict) and GOAL_DELTA in obs:
+            obs = {**obs, GOAL_DELTA: goal_delta(obs)}
+        return super()._normalize_obs(obs, env)
 
     def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env=None
                           ) -> DictReplayBufferSamples:

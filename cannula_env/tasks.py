@@ -304,13 +304,10 @@ class CannulaReachPoseEnv(CannulaReachGoalEnv):
         jlo, jhi = self._joint_bounds()
         lo = np.concatenate([np.full(3, -self._pos_bound), -np.ones(3)]).astype(np.float32)
         hi = -lo
-        self.observation_space = spaces.Dict({
-            "observation": spaces.Box(np.concatenate([jlo, lo]).astype(np.float32),
-                                      np.concatenate([jhi, hi]).astype(np.float32),
-                                      dtype=np.float32),
-            "achieved_goal": spaces.Box(lo, hi, dtype=np.float32),
-            "desired_goal": spaces.Box(lo, hi, dtype=np.float32),
-        })
+        self.observation_space = self._goal_space(
+            spaces.Box(np.concatenate([jlo, lo]).astype(np.float32),
+                       np.concatenate([jhi, hi]).astype(np.float32), dtype=np.float32),
+            spaces.Box(lo, hi, dtype=np.float32))
         self._goal_dir = np.array([0.0, 0.0, 1.0])
         self._meas_dir = np.array([0.0, 0.0, 1.0])
 

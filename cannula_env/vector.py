@@ -47,10 +47,12 @@ from .dynamics import Dynamics, DynamicsError, MujocoDynamics, polylines
 from .family import FAMILY
 from .reach import (
     _GOAL_INDEPENDENT_TERMS,
+    GOAL_DELTA,
     CannulaReachBase,
     CannulaReachEnv,
     CannulaReachGoalEnv,
     distance,
+    goal_delta,
 )
 
 __all__ = ["CannulaReachVectorEnv", "CannulaReachGoalVectorEnv", "CannulaReachBoxVectorEnv"]
@@ -447,9 +449,12 @@ class CannulaReachVectorEnv(VectorEnv):
         joint = np.concatenate(parts, axis=1)
         tip, goal = self.meas_tip, self.goal
         if self.goal_conditioned:
-            return {"observation": np.concatenate([joint, tip], axis=1).astype(np.float32),
-                    "achieved_goal": tip.astype(np.float32),
-                    "desired_goal": goal.astype(np.float32)}
+            obs = {"observation": np.concatenate([joint, tip], axis=1).astype(np.float32),
+                   "achieved_goal": tip.astype(np.float32),
+                   "desired_goal": goal.astype(np.float32)}
+            if self.config.observe_goal_delta:
+                obs[GOAL_DELTA] = goal_delta(obs)
+            return obs
         return np.concatenate([joint, tip, goal, goal - tip], axis=1).astype(np.float32)
 
     # ------------------------------------------------------------------ extras

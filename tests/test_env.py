@@ -78,6 +78,34 @@ def test_sb3_check_env(env_id):
     assert [str(w.message) for w in caught] == []
 
 
+@pytest.mark.parametrize("env_id", [GOAL, *cannula_env.TASK_ENV_IDS[1:]])
+def test_goal_error_observed_passes_the_checkers(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+    env = make(env_id, observe_goal_delta=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3.check_env(env.unwrapped, warn=True)
+    assert [str(w.message) for w in caught] == []
+    obs, _ = env.reset(seed=1)
+    for _ in range(3):
+        # measured (noisy) tip: the error is the float32 difference of the two observed goals
+        np.testing.assert_array_equal(obs["goal_delta"], obs["desired_goal"] - obs["achieved_goal"])
+        obs = env.step(env.action_space.sample())[0]
+
+
+@pytest.mark.parametrize("env_id", [BOX, cannula_env.TASK_ENV_IDS[0]])
+def test_goal_error_option_is_refused_by_flat_observations(env_id):
+    with pytest.raises(ValueError, match="observe_goal_delta is only for the goal envs"):
+        make(env_id, observe_goal_delta=True)
+    with pytest.raises(ValueError, match="observe_goal_delta is only for the goal envs"):
+        cannula_env.validate_env_kwargs(env_id, {"observe_goal_delta": True})
+    with pytest.raises(ValueError, match="observe_goal_delta must be a bool"):
+        make(GOAL, observe_goal_delta=1)
+
+
 @pytest.mark.parametrize("env_id", cannula_env.ENV_IDS)
 def test_rgb_array_render_draws_robot_and_goal(env_id):
     from gymnasium.utils.passive_env_checker import env_render_passive_checker

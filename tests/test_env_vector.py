@@ -60,6 +60,14 @@ def test_solver_vector_env_matches_single_envs_across_episodes():
     compare(native, sync, 70, seed=11)
 
 
+def test_vector_env_matches_single_envs_with_the_goal_error_observed():
+    native, sync = pair(GOAL, 3, dynamics="solver", max_episode_steps=15,
+                        observe_goal_delta=True, observation_noise_tip=1e-4)
+    o, _ = native.reset(seed=2)
+    np.testing.assert_array_equal(o["goal_delta"], o["desired_goal"] - o["achieved_goal"])
+    compare(native, sync, 20, seed=2)
+
+
 def test_vector_env_matches_with_snaps_noise_curriculum_and_limits():
     # Table 1 pair with large rotation steps: folds and snaps (the full tracker per env), sensor
     # and actuation noise (the envs' own random streams), a curriculum and the translation limits
