@@ -484,8 +484,9 @@ class PathConfig:
     reward_tracking_weight : float
         Reward per metre of tracking error [1/m], >= 0 (reward_tracking = -w e); default 100.
     reachability_points : int
-        Points along the path (evenly spaced in arc length, its end included) that a reset
-        checks can be reached in turn from the start actuation within the actuation limits
+        Points along the path (evenly spaced in arc length up to its end, after its start) that
+        a reset checks, with its start, can be reached in turn from the start actuation within
+        the actuation limits
         (:func:`cannula_env.goals.trace_points`), in [0, 200]; a path that fails is drawn again
         with a new start state (``info["placement_redraws"]``). 0 (default): no check, and
         some paths leave the robot's reach in part (about a third of the default circles).

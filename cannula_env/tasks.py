@@ -193,7 +193,9 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
         k = self.task.reachability_points
         if not k:
             return
-        pts = path.position(np.linspace(0.0, path.length, k + 1)[1:])
+        # its start (where the reference begins; the start tip itself with placement "start")
+        # and k points up to its end
+        pts = path.position(np.linspace(0.0, path.length, k + 1))
         res = trace_points(self.robot, self.limits, self._a, self._b, pts, self._scale,
                            tol=self.task.reachability_tolerance,
                            max_step=self.config.solver_max_step,
