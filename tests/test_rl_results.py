@@ -67,3 +67,34 @@ def test_rl_results_table(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps({"success": {}}))
     with pytest.raises(SystemExit, match="errors_mm"):
         rl_results.main(["--group", "x", str(tmp_path / "bad.json")])
+
+
+def test_rl_results_task_measures(tmp_path):
+    # pose: the env's own success per episode; path: each traversal's mean tracking error
+    files = []
+    for k, (succ, track) in enumerate([([1, 1, 0, 1], [0.2, 0.4, 3.0, 0.2]),
+                                       ([1, 0, 0, 1], [0.3, 0.5, 0.7, 0.1])]):
+        f = tmp_path / f"eval_{k}.json"
+        f.write_text(json.dumps({"errors_mm": [0.1] * 4, "successes": succ,
+                                 "tracking_error_mm": {"episode_means": track}}))
+        files.append(str(f))
+    out = tmp_path / "s.json"
+    text = rl_results.main(["--measure", "is_success", "--group", "pose", *files,
+                            "--json", str(out)])
+    row = json.loads(out.read_text())[0]
+    assert row["per_seed"] == [0.75, 0.5] and row["mean"] == pytest.approx(0.625)
+    assert row["wilson"] == pytest.approx(list(wilson_interval(5, 8)))
+    assert "62.5 %" in text and "75 / 50 %" in text
+    text = rl_results.main(["--measure", "tracking_error", "--group", "path", *files,
+                            "--json", str(out)])
+    row = json.loads(out.read_text())[0]
+    # per-seed means 0.95 and 0.4 mm; the median of the 8 traversals 0.35 mm
+    assert row["per_seed"] == pytest.approx([0.95, 0.4]) and row["mean"] == pytest.approx(0.675)
+    assert row["median"] == pytest.approx(0.35)
+    lo, hi = row["bootstrap"]
+    assert 0.1 <= lo < 0.675 < hi <= 3.0
+    assert "| path | 2 x 4 | 0.675 [" in text
+    # an evaluation without the measure's field names it
+    (tmp_path / "old.json").write_text(json.dumps({"errors_mm": [0.1]}))
+    with pytest.raises(SystemExit, match="successes"):
+        rl_results.main(["--measure", "is_success", "--group", "x", str(tmp_path / "old.json")])

@@ -40,7 +40,8 @@ DEFAULT_CONDITIONS = ROOT / "configs" / "robustness.yml"
 
 __all__ = ["publish_table", "THRESHOLDS_MM", "rollouts", "evaluate", "evaluate_pretrained",
            "evaluate_baseline", "table",
-           "write_video", "load_group", "group_row", "markdown", "load_conditions", "slug",
+           "write_video", "load_group", "group_row", "markdown", "MEASURES", "task_row",
+           "task_markdown", "load_conditions", "slug",
            "evaluate_conditions", "DEFAULT_CONDITIONS"]
 
 THRESHOLDS_MM = (0.5, 1.0, 2.0)
@@ -256,7 +257,8 @@ def write_video(path: Path, frames: list, fps: int = 20) -> Path:
 
 
 def load_group(files: list[str]) -> list[dict]:
-    """The evaluation results of one group; each must carry per-episode errors."""
+    """The evaluation results of one group; each must carry per-episode final errors (every
+    evaluation does; :func:`task_row` checks its own measure's fields)."""
     out = []
     for f in files:
         res = json.loads(Path(f).read_text())
@@ -285,6 +287,70 @@ def group_row(label: str, results: list[dict], seed: int = 0) -> dict:
             "bootstrap": hierarchical_bootstrap_ci(hits, seed=seed),
             "wilson": wilson_interval(k, n), "iqm": iqm(per_seed)}
     return row
+
+
+#: What a group's table row measures: final tip errors (success at each tolerance), the env's
+#: own ``is_success`` at the end (pose goals), or the mean tracking error of each traversal
+MEASURES = ("final_error", "is_success", "tracking_error")
+
+
+def task_row(label: str, results: list[dict], measure: str, seed: int = 0) -> dict:
+    """Statistics of one group by ``measure`` (see :data:`MEASURES`): ``final_error`` is
+    :func:`group_row`; ``is_success``: the success rate (fraction) over seeds with the
+    two-stage bootstrap and the Wilson interval; ``tracking_error``: the mean over seeds of
+    each seed's mean tracking error per traversal [mm], its two-stage bootstrap interval, and
+    the IQM and the median over seeds and episodes."""
+    if measure not in MEASURES:
+        raise ValueError(f"measure must be one of {MEASURES}, got {measure!r}")
+    if measure == "final_error":
+        return group_row(label, results, seed)
+    key = "successes" if measure == "is_success" else "tracking_error_mm"
+    missing = [r.get("run", r.get("env_id", "?")) for r in results if key not in r]
+    if missing:
+        raise SystemExit(f"no {key!r} in the evaluation of {missing}; evaluate again with the "
+                         f"current scripts/evaluate.py")
+    if measure == "is_success":
+        xs = [np.asarray(r["successes"], dtype=float) for r in results]
+    else:
+        xs = [np.asarray(r["tracking_error_mm"]["episode_means"], dtype=float) for r in results]
+    per_seed = np.array([x.mean() for x in xs])
+    row: dict = {"label": label, "measure": measure, "seeds": len(xs),
+                 "episodes": [int(x.size) for x in xs], "mean": float(per_seed.mean()),
+                 "per_seed": per_seed.tolist(),
+                 "bootstrap": hierarchical_bootstrap_ci(xs, seed=seed), "iqm": iqm(per_seed)}
+    if measure == "is_success":
+        k, n = int(sum(x.sum() for x in xs)), int(sum(x.size for x in xs))
+        row["wilson"] = wilson_interval(k, n)
+    else:
+        row["median"] = float(np.median(np.concatenate(xs)))
+    return row
+
+
+def task_markdown(rows: list[dict]) -> str:
+    """Table of :func:`task_row` rows of one measure (``is_success`` or ``tracking_error``)."""
+    measures = {r["measure"] for r in rows}
+    if len(measures) != 1:
+        raise ValueError(f"one measure per table, got {sorted(measures)}")
+    if measures == {"is_success"}:
+        out = ["| result | seeds x episodes | success [bootstrap] [Wilson] | per seed | IQM |\n",
+               "|---|---|---|---|---|\n"]
+        for r in rows:
+            b, w = r["bootstrap"], r["wilson"]
+            eps = "/".join(str(e) for e in sorted(set(r["episodes"])))
+            seeds = " / ".join(f"{100 * x:.0f}" for x in r["per_seed"])
+            out.append(f"| {r['label']} | {r['seeds']} x {eps} | {100 * r['mean']:.1f} % "
+                       f"[{100 * b[0]:.1f}, {100 * b[1]:.1f}] [{100 * w[0]:.1f}, "
+                       f"{100 * w[1]:.1f}] | {seeds} % | {100 * r['iqm']:.1f} % |\n")
+        return "".join(out)
+    out = ["| result | seeds x episodes | mean tracking error [mm] [bootstrap] | per seed [mm] "
+           "| IQM [mm] | median traversal [mm] |\n", "|---|---|---|---|---|---|\n"]
+    for r in rows:
+        b = r["bootstrap"]
+        eps = "/".join(str(e) for e in sorted(set(r["episodes"])))
+        seeds = " / ".join(f"{x:.3f}" for x in r["per_seed"])
+        out.append(f"| {r['label']} | {r['seeds']} x {eps} | {r['mean']:.3f} [{b[0]:.3f}, "
+                   f"{b[1]:.3f}] | {seeds} | {r['iqm']:.3f} | {r['median']:.3f} |\n")
+    return "".join(out)
 
 
 def markdown(rows: list[dict]) -> str:
