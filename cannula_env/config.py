@@ -487,9 +487,13 @@ class PathConfig:
         Points along the path (evenly spaced in arc length up to its end, after its start) that
         a reset checks, with its start, can be reached in turn from the start actuation within
         the actuation limits
-        (:func:`cannula_env.goals.trace_points`), in [0, 200]; a path that fails is drawn again
-        with a new start state (``info["placement_redraws"]``). 0 (default): no check, and
-        some paths leave the robot's reach in part (about a third of the default circles).
+        (:func:`cannula_env.goals.trace_points`, under the episode's loads), in [0, 200]; a
+        path that fails is drawn again (``info["placement_redraws"]``) with a new random start,
+        family design, or path (placement ``"workspace"``, splines); with none of these to
+        draw (a start given in ``reset(options=)``, or ``initial_state="fixed"`` with a
+        line, circle or helix at the start or a fixed centre) the reset raises
+        :class:`cannula_env.goals.PlacementError`. 0 (default): no check, and some paths leave
+        the robot's reach in part (about a third of the default circles).
     reachability_tolerance : float
         Distance [m] within which a checked point counts as reached, in (0, 0.01]; default
         1e-4.

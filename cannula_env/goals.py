@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver import Robot, jacobian, solve, solve_batch
+from solver import Loads, Robot, jacobian, solve, solve_batch
 
 from .actuation import ActuationLimits
 
@@ -148,7 +148,8 @@ def limited_step(J: NDArray, d: NDArray, limits: ActuationLimits, rotations: NDA
 def trace_points(robot: Robot, limits: ActuationLimits, rotations: ArrayLike,
                  translations: ArrayLike, points: ArrayLike, scale: ArrayLike, *,
                  tol: float = 1e-4, iterations: int = 10, max_move: float = 5.0,
-                 max_step: float | None = None, solver_tol: float = 1e-9) -> TraceResult:
+                 max_step: float | None = None, solver_tol: float = 1e-9,
+                 loads: Loads | None = None) -> TraceResult:
     """Bring the tip to each of ``points`` (K, 3) [m] in turn, from a valid actuation, by
     damped least-squares steps on the solver's tip Jacobian within ``limits``.
 
@@ -159,7 +160,8 @@ def trace_points(robot: Robot, limits: ActuationLimits, rotations: ArrayLike,
     linearisation holds only nearby) with the limits' active set (:func:`limited_step`), and
     applies it through :meth:`ActuationLimits.apply`. A point counts as
     reached within ``tol`` [m] after at most ``iterations`` iterations; the next point starts
-    from its actuation. Success is a sufficient condition for the points to be reachable along
+    from its actuation. ``loads`` (tip wrench, gravity) are those of every equilibrium. Success
+    is a sufficient condition for the points to be reachable along
     one continuous motion of stable equilibria; a failure can be a local minimum of the
     least-squares descent rather than a point out of reach.
     """
@@ -177,7 +179,8 @@ def trace_points(robot: Robot, limits: ActuationLimits, rotations: ArrayLike,
     for k, p in enumerate(pts):
         err = np.inf
         for it in range(iterations + 1):
-            res = solve(robot, a, b, guess=guess, max_step=max_step, tol=solver_tol)
+            res = solve(robot, a, b, guess=guess, max_step=max_step, tol=solver_tol,
+                        loads=loads)
             solves += 1
             if not (res.success and res.stable):
                 return TraceResult(False, errors, rots, trans, solves,

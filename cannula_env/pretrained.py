@@ -143,8 +143,23 @@ class PretrainedPolicy:
         return gym.make(self.env_id, **{**self.env_kwargs, **overrides})
 
 
+#: Environment arguments a policy cannot do without: the robot it has learnt, the action scale
+#: (a Box(-1, 1) action is a fraction of the largest step per control period) and the options
+#: that change the observation's layout.
+FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step",
+              "observe_branch", "observe_goal_delta")
+
+
 def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None:
-    for key, value in (card.get("fixed") or {}).items():
+    import gymnasium as gym
+
+    from .config import EnvConfig
+
+    fixed = dict(card.get("fixed") or {})
+    trained = {**dict(gym.spec(card["env_id"]).kwargs), **(card.get("env_kwargs") or {})}
+    for key in FIXED_KEYS:  # cards written before a key was fixed: the training's value
+        fixed.setdefault(key, trained.get(key, getattr(EnvConfig(), key)))
+    for key, value in fixed.items():
         if key in env_kwargs and env_kwargs[key] != value:
             raise ValueError(f"{key}={env_kwargs[key]!r}: the shipped policy for "
                              f"{card['env_id']} was trained with {key}={value!r} and works only "

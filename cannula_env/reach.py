@@ -46,8 +46,9 @@ def goal_delta(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
             - np.asarray(obs["achieved_goal"], np.float32))
 
 
-#: Robots (family designs) and start states a reset may draw in turn when the task cannot place
-#: its goal, scene or path for one (``info["placement_redraws"]`` counts them).
+#: Draws a reset may make in turn when the task cannot place its goal, scene or path (family
+#: designs; for the path env also start states and paths; ``info["placement_redraws"]``
+#: counts them).
 PLACEMENT_REDRAWS = 20
 
 
@@ -330,8 +331,8 @@ class CannulaReachBase(gym.Env):
                 break
             except PlacementError:
                 # a family design drawn at random may not fit the task's scene (a channel about
-                # a strongly curved robot's start), a random start may leave a path out of
-                # reach: the episode draws the design and the start again, and says so
+                # a strongly curved robot's start), a path may leave the robot's reach: the
+                # episode draws again where something new can be drawn, and says so
                 if not self._can_redraw(options) or redraws >= PLACEMENT_REDRAWS:
                     raise
                 redraws += 1
@@ -357,12 +358,10 @@ class CannulaReachBase(gym.Env):
         return self._get_obs()
 
     def _can_redraw(self, options: Mapping[str, Any]) -> bool:
-        """Whether a reset draws something new when it tries again: a family design, or a
-        random start state (neither given in ``options``)."""
-        new_design = self.family is not None and "design" not in options
-        new_start = (self.config.initial_state == "random"
-                     and "rotations" not in options and "translations" not in options)
-        return new_design or new_start
+        """Whether a reset that could not place its task tries again: with a family design
+        drawn at random (not given in ``options``). Tasks that place from the start state
+        extend it (the path env)."""
+        return self.family is not None and "design" not in options
 
     def _draw_family_robot(self, options: Mapping[str, Any]) -> None:
         """The episode's family robot: design ``options["design"]`` or a key from

@@ -187,6 +187,16 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
                 raise RuntimeError("no stable spline control point in 50 random steps")
         return np.array(pts)
 
+    def _can_redraw(self, options: Mapping[str, Any]) -> bool:
+        """A path out of reach is drawn again with a new family design, a new random start
+        (not given in ``options``), or a new path where the path itself is random (placement
+        ``"workspace"``, splines)."""
+        t = self.task
+        new_start = (self.config.initial_state == "random"
+                     and "rotations" not in options and "translations" not in options)
+        return (super()._can_redraw(options) or new_start or t.placement == "workspace"
+                or t.path == "spline")
+
     def _check_reach(self, path: Path) -> None:
         """Raise :class:`PlacementError` if ``reachability_points`` points of ``path`` cannot
         be reached in turn from the start actuation (the reset then draws a new start)."""
@@ -197,7 +207,7 @@ class CannulaPathFollowEnv(CannulaReachBase, utils.EzPickle):
         # and k points up to its end
         pts = path.position(np.linspace(0.0, path.length, k + 1))
         res = trace_points(self.robot, self.limits, self._a, self._b, pts, self._scale,
-                           tol=self.task.reachability_tolerance,
+                           tol=self.task.reachability_tolerance, loads=self._loads,
                            max_step=self.config.solver_max_step,
                            solver_tol=self.config.solver_tolerance)
         if not res.success:

@@ -25,13 +25,10 @@ import yaml
 
 import cannula_env  # noqa: F401  (registers the ids)
 from cannula_env.config import EnvConfig
-from cannula_env.pretrained import policy_folder, save_policy
+from cannula_env.pretrained import FIXED_KEYS, policy_folder, save_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Environment arguments a policy cannot do without: the robot it has learnt and the action
-#: scale (a Box(-1, 1) action is a fraction of the largest step per control period).
-FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step")
 
 
 def _portable(command: str) -> str:

@@ -17,6 +17,7 @@ from test_env_tasks import check  # Gymnasium's check_env with no warnings allow
 
 import cannula_env
 from cannula_env.constrained import backbones
+from cannula_env.goals import PlacementError
 from cannula_env.obstacles import Obstacles, clearances, point_segment_distance
 from solver import solve
 
@@ -89,6 +90,14 @@ def test_a_family_design_without_a_scene_is_redrawn_not_raised():
     assert clearances(u.obstacles, start, radii).min() >= u.task.margin - 1e-12
     _, info = env.reset(seed=0)
     assert "placement_redraws" not in info
+
+
+def test_one_robot_without_a_scene_raises_and_is_not_redrawn():
+    # only family designs are drawn again: with one robot the reset's scene comes from its
+    # start and np_random, and a scene that cannot be placed is an error naming the options
+    env = make(obstacles="channel", placement_tries=1)
+    with pytest.raises(PlacementError, match="no goal and obstacles placed in 1 draws"):
+        env.reset(seed=0)
 
 
 # ---------------------------------------------------------------------- scenes

@@ -14,7 +14,7 @@ from _checkers import tiny_her_sac
 
 import cannula_env
 from cannula_env.baselines import JacobianTracker
-from cannula_env.goals import PlacementError, trace_points
+from cannula_env.goals import PlacementError, limited_step, trace_points
 from cannula_env.tasks import angle_between
 from solver import solve
 
@@ -251,6 +251,30 @@ def test_trace_points_reaches_reachable_points_and_names_the_miss():
     assert res.errors[0] <= 1e-4 and res.errors[1] > 0.2 and np.isnan(res.errors[2:]).all()
 
 
+def test_limited_step_leaves_a_tube_on_its_limit_out():
+    from cannula_env.actuation import ActuationLimits
+
+    robot = cannula_env.robots.load_robot("three_tube").robot
+    lim = ActuationLimits(robot, rotation_limits=[-1.0, 1.0])
+    a = np.array([1.0, 0.0, 0.0])  # tube 0 at its upper rotation limit
+    b = lim.sample(np.random.default_rng(0))[1]
+    J = np.random.default_rng(1).normal(size=(3, 6))
+    d = 0.5 * J[:, 0]  # the plain least-squares step turns tube 0 further up
+    plain = np.linalg.lstsq(J, d, rcond=None)[0]
+    assert plain[0] > 0.1
+    # per unit: 1 rad, 1 um (translations from an interior sample stay clear of their limits)
+    w = np.array([1.0, 1.0, 1.0, 1e-6, 1e-6, 1e-6])
+    q = limited_step(J, d, lim, a, b, w, max_move=100.0)
+    # the others make the whole motion; the step passes the limits untouched
+    assert q[0] == 0.0 and np.allclose(J @ q, d, atol=1e-12)
+    dq = q * w
+    assert not lim.apply(a, b, dq[:3], dq[3:])[2].any
+    # shortened uniformly to max_move: the direction is kept
+    short = limited_step(J, d, lim, a, b, w, max_move=0.01)
+    assert np.max(np.abs(short)) == pytest.approx(0.01)
+    assert np.allclose(short * (q[1] / short[1]), q)
+
+
 def test_reachability_check_redraws_a_circle_out_of_reach():
     # Seed 14's default circle leaves the reach in part: the Jacobian baseline, which tracks a
     # reachable circle to ~0.03 mm (above), lags by 4.2 mm on average (10 mm at worst) while
@@ -272,6 +296,18 @@ def test_reachability_check_redraws_a_circle_out_of_reach():
     start = {"rotations": plain.unwrapped._a, "translations": plain.unwrapped._b}
     with pytest.raises(PlacementError, match="leaves the robot's reach"):
         checked.reset(seed=14, options=start)
+    # a fixed start has nothing to redraw with a circle at the start: the error again, while a
+    # circle about a random workspace point is drawn anew
+    fixed = make(PATH, reachability_points=8, initial_state="fixed",
+                 initial_rotations=[float(x) for x in start["rotations"]],
+                 initial_translations=[float(x) for x in start["translations"]])
+    with pytest.raises(PlacementError, match="leaves the robot's reach"):
+        fixed.reset(seed=14)
+    ws = make(PATH, reachability_points=8, initial_state="fixed", placement="workspace",
+              initial_rotations=[float(x) for x in start["rotations"]],
+              initial_translations=[float(x) for x in start["translations"]])
+    redrawn = [ws.reset(seed=s)[1].get("placement_redraws", 0) for s in range(6)]
+    assert max(redrawn) >= 1, redrawn
     # seeded: the same seed gives the same redrawn circle
     _, again = checked.reset(seed=14)
     assert again["placement_redraws"] == info["placement_redraws"]

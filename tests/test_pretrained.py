@@ -6,6 +6,7 @@ tests/test_env_scripts.py on a tiny training run."""
 
 from __future__ import annotations
 
+import json
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -35,6 +36,17 @@ def test_policies_of_other_robots_have_their_own_folders():
     if not pretrained.policy_folder(reach, "table1").exists():  # no variant: the card refuses
         with pytest.raises(ValueError, match="robot='table1'.*three_tube"):
             pretrained.load_policy(reach, robot="table1")
+
+
+@pytest.mark.parametrize("env_id", [e for e, r in pretrained.shipped()
+                                    if r == pretrained.default_robot(e)])
+def test_a_policy_refuses_an_observation_layout_it_was_not_trained_on(env_id):
+    # options that change the observation's layout are fixed, for cards written before they
+    # were listed too (then the training's env_kwargs, else the default)
+    card = json.loads((pretrained.policy_folder(env_id) / "card.json").read_text())
+    trained = card["env_kwargs"].get("observe_branch", False)
+    with pytest.raises(ValueError, match="observe_branch"):
+        pretrained.load_policy(env_id, observe_branch=not trained)
 
 
 def _episode(env, policy, seed: int, cap: int = 1000):
