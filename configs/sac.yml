@@ -11,6 +11,9 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
   # The curriculum's steps count each env's own steps: 2,000 per env = 128k in all.
+  # observe_goal_delta: the policy sees desired - achieved goal (recomputed after HER
+  # relabelling). Without it the final tip rests 0.2-0.7 mm off the goal (the policy's fixed
+  # point, not jitter) and 0.5 mm succeeds in ~60 %; with it 86 % (seed 0, solver).
   n_timesteps: 500000
   policy: MultiInputPolicy
   n_envs: 64
@@ -22,6 +25,7 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
     dynamics: solver
     reward_type: dense
     reward_success_bonus: 1.0
+    observe_goal_delta: true
     tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: {n_sampled_goal: 4, goal_selection_strategy: future}
