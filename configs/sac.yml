@@ -6,14 +6,14 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
   # Fast learner (benchmarks/learner.md): 64 native vector envs (one compiled solver step for
   # all), one SAC update per 8 env steps (train_freq 1 vector step, gradient_steps 8), HER,
   # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.7x slower).
-  # 500k steps take ~16 min on the 2-core machine: 97 / 95 / 93 % at 1 mm on MuJoCo dynamics
-  # over 3 seeds (cannula_env/README.md, "Fast learner").
+  # 500k steps take ~13-16 min alone on the 2-core machine (18-23 min beside a second training).
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
   # The curriculum's steps count each env's own steps: 2,000 per env = 128k in all.
   # observe_goal_delta: the policy sees desired - achieved goal (recomputed after HER
   # relabelling). Without it the final tip rests 0.2-0.7 mm off the goal (the policy's fixed
-  # point, not jitter) and 0.5 mm succeeds in ~60 %; with it 86 % (seed 0, solver).
+  # point, not jitter) and 0.5 mm succeeds in ~60 %; with it 87 / 90 / 91 % and 98 / 100 / 98 %
+  # at 1 mm over 3 seeds on MuJoCo (cannula_env/README.md, "Fast learner").
   n_timesteps: 500000
   policy: MultiInputPolicy
   n_envs: 64
