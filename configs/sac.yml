@@ -6,7 +6,7 @@ cannula_env/CannulaReachGoal-v0: &reach_goal
   # Fast learner (benchmarks/learner.md): 64 native vector envs (one compiled solver step for
   # all), one SAC update per 8 env steps (train_freq 1 vector step, gradient_steps 8), HER,
   # sbx's JAX SAC (the "jax" extra; without it the same SAC runs on torch, ~2.7x slower).
-  # 500k steps take ~13-16 min alone on the 2-core machine (18-23 min beside a second training).
+  # 500k steps take ~10 min alone on the 2-core machine (18-23 min beside a second training).
   # Dense reward (-100 d per step, +1 within the tolerance) with HER learnt 1 mm reaching; the
   # sparse reward (-1 / 0) with the same curriculum had 0 % at 1 mm after 50k steps (dense: 18 %).
   # The curriculum's steps count each env's own steps: 2,000 per env = 128k in all.
