@@ -80,10 +80,14 @@ _TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig,
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
     """Validate an id's keyword arguments without building the env (errors name the field)."""
-    if kwargs.get("observe_goal_delta") and env_id in (ENV_IDS[0], TASK_ENV_IDS[0]):
+    if kwargs.get("observe_goal_delta"):  # the env class knows its observation's kind
+        import gymnasium as gym
+        from gymnasium.envs.registration import load_env_creator
+
         from .reach import BOX_GOAL_DELTA_ERROR
 
-        raise ValueError(BOX_GOAL_DELTA_ERROR)
+        if load_env_creator(gym.spec(env_id).entry_point).observation_space_kind != "goal":
+            raise ValueError(BOX_GOAL_DELTA_ERROR)
     task = _TASK_CONFIGS.get(env_id)
     if task is None:
         EnvConfig(**kwargs)

@@ -129,7 +129,6 @@ def limited_step(J: NDArray, d: NDArray, limits: ActuationLimits, rotations: NDA
     n2 = J.shape[1]
     n = n2 // 2
     free = np.ones(n2, dtype=bool)
-    q = np.zeros(n2)
     for _ in range(n2):
         q = np.zeros(n2)
         q[free] = np.linalg.lstsq(J[:, free], d, rcond=None)[0]

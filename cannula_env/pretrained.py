@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["PretrainedPolicy", "load_policy", "save_policy", "available", "shipped",
-           "policy_folder", "default_robot", "POLICY_DIR"]
+           "policy_folder", "default_robot", "fixed_values", "FIXED_KEYS", "POLICY_DIR"]
 
 #: Folder of the shipped policies.
 POLICY_DIR = Path(__file__).resolve().parent / "policies"
@@ -150,15 +150,23 @@ FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step"
               "observe_branch", "observe_goal_delta")
 
 
-def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None:
+def fixed_values(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`FIXED_KEYS` values of ``env_id`` made with ``env_kwargs``: the given ones
+    over the id's registered keyword arguments (e.g. the snapping benchmark's robot) over
+    :class:`cannula_env.EnvConfig`'s defaults."""
     import gymnasium as gym
 
     from .config import EnvConfig
 
-    fixed = dict(card.get("fixed") or {})
-    trained = {**dict(gym.spec(card["env_id"]).kwargs), **(card.get("env_kwargs") or {})}
-    for key in FIXED_KEYS:  # cards written before a key was fixed: the training's value
-        fixed.setdefault(key, trained.get(key, getattr(EnvConfig(), key)))
+    given = {**dict(gym.spec(env_id).kwargs), **env_kwargs}
+    defaults = EnvConfig()
+    return {k: given.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
+
+
+def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None:
+    # cards written before a key was fixed: the value of its training's env_kwargs
+    fixed = {**fixed_values(card["env_id"], card.get("env_kwargs") or {}),
+             **(card.get("fixed") or {})}
     for key, value in fixed.items():
         if key in env_kwargs and env_kwargs[key] != value:
             raise ValueError(f"{key}={env_kwargs[key]!r}: the shipped policy for "

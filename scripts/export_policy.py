@@ -20,12 +20,10 @@ import shlex
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import yaml
 
 import cannula_env  # noqa: F401  (registers the ids)
-from cannula_env.config import EnvConfig
-from cannula_env.pretrained import FIXED_KEYS, policy_folder, save_policy
+from cannula_env.pretrained import fixed_values, policy_folder, save_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,10 +55,7 @@ def _portable(command: str) -> str:
 def card_of(run: Path, cfg: dict, model, model_path: Path) -> dict:
     """The policy card of a run (see :mod:`cannula_env.pretrained`)."""
     kw = {k: v for k, v in (cfg.get("env_kwargs") or {}).items() if k != "tolerance_curriculum"}
-    defaults = EnvConfig()
-    # the id's registered keyword arguments (e.g. the snapping benchmark's robot) under the run's
-    registered = dict(gym.spec(cfg["env_id"]).kwargs)
-    fixed = {k: {**registered, **kw}.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
+    fixed = fixed_values(cfg["env_id"], kw)
     args = yaml.safe_load((run / "args.yml").read_text()) if (run / "args.yml").exists() else {}
     evaluation = {p.stem.removeprefix("eval_"): json.loads(p.read_text())
                   for p in sorted(run.glob("eval_*.json"))}
