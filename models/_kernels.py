@@ -3,20 +3,30 @@
 The environment calls ``set_actuation`` and reads the tube twists every step; in numpy these
 short sequential loops (parallel transport along ~20 edges, the rest polygon) cost milliseconds
 because every call handles arrays of three numbers. The kernels below are the same formulas as
-:mod:`models.frames` and :func:`models.grid.rest_polygon` (tests/test_models_kernels.py compares
-them).
+:mod:`models.frames`, :func:`models.grid.rest_polygon` and the numpy references in
+:mod:`models.flex` (tests/test_models_kernels.py compares them).
+
+:func:`flex_substeps_kernel` runs a whole batch of mj_steps with the flex backend's corrections
+between them, calling MuJoCo's C ``mj_step`` directly (:func:`mj_step_function`) without the
+GIL: the rods of a vector env then step in parallel threads.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import glob
 import math
+import os
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.jit import njit
+from solver.jit import njit, njit_nogil
 
-__all__ = ["cell_fields_constant_kernel", "rest_polygon_kernel", "tangent_factors_kernel",
+__all__ = ["arc_points_kernel", "cell_fields_constant_kernel", "flex_substeps_kernel",
+           "mj_step_function", "rest_polygon_kernel", "tangent_factors_kernel",
            "tube_twist_kernel"]
 
 
@@ -216,3 +226,110 @@ def tangent_factors_kernel(x: NDArray[np.float64]) -> NDArray[np.float64]:
                                 a[0] * b[0] + a[1] * b[1] + a[2] * b[2])
         out[j] = 1.0 + half * half / 3.0 if half < 1e-4 else math.tan(half) / half
     return out
+
+
+@njit
+def arc_points_kernel(x: NDArray[np.float64], h: float,
+                      s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k, 3) points at arc lengths ``s`` (k,) [m] of the rod with vertices ``x`` (N+2, 3) [m] and
+    cell length ``h`` [m] (see :func:`models.flex._arc_point`, the numpy reference)."""
+    nseg = x.shape[0] - 2
+    out = np.empty((s.shape[0], 3))
+    for q in range(s.shape[0]):
+        j = int(min(max(math.floor(s[q] / h) + 1.0, 1.0), float(nseg)))
+        sig = min(max(s[q] / h - (j - 1), 0.0), 1.0)
+        a0, a1, a2 = x[j, 0] - x[j - 1, 0], x[j, 1] - x[j - 1, 1], x[j, 2] - x[j - 1, 2]
+        na = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / na, a1 / na, a2 / na
+        b0, b1, b2 = x[j + 1, 0] - x[j, 0], x[j + 1, 1] - x[j, 1], x[j + 1, 2] - x[j, 2]
+        nb = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+        b0, b1, b2 = b0 / nb, b1 / nb, b2 / nb
+        half_phi = 0.5 * math.acos(min(max(a0 * b0 + a1 * b1 + a2 * b2, -1.0), 1.0))
+        tau = 1.0 + half_phi * half_phi / 3.0 if abs(half_phi) < 1e-4 else (
+            math.tan(half_phi) / half_phi)
+        half = 0.5 * h * tau
+        w0, w1, w2 = (1.0 - sig) ** 2, 2.0 * sig * (1.0 - sig), sig ** 2
+        out[q, 0] = w0 * (x[j, 0] - half * a0) + w1 * x[j, 0] + w2 * (x[j, 0] + half * b0)
+        out[q, 1] = w0 * (x[j, 1] - half * a1) + w1 * x[j, 1] + w2 * (x[j, 1] + half * b1)
+        out[q, 2] = w0 * (x[j, 2] - half * a2) + w1 * x[j, 2] + w2 * (x[j, 2] + half * b2)
+    return out
+
+
+@functools.cache
+def mj_step_function() -> Any:
+    """MuJoCo's C ``mj_step(const mjModel*, mjData*)`` from the library the ``mujoco`` package
+    loaded (the same process-wide copy), as a ctypes function for compiled callers; None if it
+    cannot be found (the caller then steps through the Python bindings)."""
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - depends on the installation
+        return None
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*")))
+    for path in libs:
+        try:
+            fn = ctypes.CDLL(path).mj_step
+        except (OSError, AttributeError):  # pragma: no cover - other platforms' layouts
+            continue
+        fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        fn.restype = None
+        return fn
+    return None  # pragma: no cover
+
+
+@njit_nogil
+def flex_substeps_kernel(mj_step: Any, model: int, data: int, nstep: int, gain: float,
+                         eq_data: NDArray[np.float64], eq_active: NDArray[np.bool_],
+                         xpos: NDArray[np.float64], qpos: NDArray[np.float64],
+                         ties: NDArray[np.int64], tie_b1: NDArray[np.int64],
+                         tie_b2: NDArray[np.int64], rot_eqs: NDArray[np.int64],
+                         hinge_qpos: NDArray[np.int64], rotations: NDArray[np.float64],
+                         rot_corr: NDArray[np.float64], vbody: NDArray[np.int64], h: float,
+                         edge_starts: NDArray[np.int64], length0: NDArray[np.float64],
+                         length: NDArray[np.float64]) -> None:
+    """``nstep`` mj_steps of a flex rod model, each followed by the integral corrections of
+    :meth:`models.flex.FlexRodModel._after_step` with gain ``gain`` (the same operations in the
+    same order: tie anchors, base-rotation equalities, edge lengths; tests compare the two
+    paths).
+
+    Parameters
+    ----------
+    mj_step : ctypes function
+        :func:`mj_step_function`.
+    model, data : int
+        Addresses of the mjModel and mjData (``MjModel._address``); the arrays below are views of
+        their fields, edited in place: ``eq_data`` (neq, 11), ``eq_active`` (neq,), ``xpos``
+        (nbody, 3) [m], ``qpos`` (nq,), ``length0`` = ``flexedge_length0`` and ``length`` =
+        ``flexedge_length`` (nflexedge,) [m].
+    ties, tie_b1, tie_b2 : (k,) int
+        Connect equalities of the ties and their two bodies.
+    rot_eqs, hinge_qpos : (n,) int
+        Base-rotation joint equalities and their hinges' qpos addresses.
+    rotations, rot_corr : (n,) float
+        Commanded base rotations [rad] and their integral corrections [rad] (edited in place).
+    vbody : (N+2,) int
+        Tube 1's vertex bodies; ``h`` [m] the cell length.
+    edge_starts : (n,) int
+        Each tube's flexedge address of its edge 1 (edges 1..N follow).
+    """
+    nseg = vbody.shape[0] - 2
+    x = np.empty((vbody.shape[0], 3))
+    for _ in range(nstep):
+        mj_step(model, data)
+        if gain <= 0.0:
+            continue
+        for t in range(ties.shape[0]):
+            q, b1, b2 = ties[t], tie_b1[t], tie_b2[t]
+            for c in range(3):
+                eq_data[q, c] += gain * (xpos[b1, c] - xpos[b2, c])
+        for i in range(rot_eqs.shape[0]):
+            if eq_active[rot_eqs[i]]:
+                rot_corr[i] += gain * (rotations[i] - qpos[hinge_qpos[i]])
+                eq_data[rot_eqs[i], 0] = rotations[i] + rot_corr[i]
+        for j in range(vbody.shape[0]):
+            for c in range(3):
+                x[j, c] = xpos[vbody[j], c]
+        tau = tangent_factors_kernel(x)
+        for start in edge_starts:
+            for e in range(nseg):
+                target = 0.5 * h * (tau[e + 1] + tau[e + 2])
+                length0[start + e] += gain * (target - length[start + e])

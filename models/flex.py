@@ -62,7 +62,13 @@ from numpy.typing import NDArray
 
 from solver import Robot
 
-from ._kernels import tangent_factors_kernel, tube_twist_kernel
+from ._kernels import (
+    arc_points_kernel,
+    flex_substeps_kernel,
+    mj_step_function,
+    tangent_factors_kernel,
+    tube_twist_kernel,
+)
 from .base import RodModel, TubeIndex
 from .grid import Grid, bending_only_guess, cell_fields, rest_polygon, twist_offset
 from .options import ModelOptions, tube_density
@@ -220,6 +226,17 @@ class FlexRodModel(RodModel):
         self._index_shared(np.zeros((sum(t.tie_eq.size for t in self._tubes), 3)))
         # compiled edge lengths (h), restored by reset(); _correct_edges moves them
         self._edge_nominal = self._model.flexedge_length0.copy()
+        # what the compiled substep loop edits and reads: views of the model's and data's
+        # fields (in place: set_state and reset write into the same buffers) and index arrays
+        d = self._data
+        as_index = np.ascontiguousarray
+        self._substep_views = (
+            m.eq_data, d.eq_active, d.xpos, d.qpos, as_index(self._ties, dtype=np.int64),
+            as_index(self._tie_b1, dtype=np.int64), as_index(self._tie_b2, dtype=np.int64),
+            as_index(self._rot_eqs, dtype=np.int64), as_index(self._hinge_qpos, dtype=np.int64))
+        self._edge_views = (as_index(self._tubes[0].vbody, dtype=np.int64), float(g.h),
+                            as_index([t.edges.start for t in self._tubes], dtype=np.int64),
+                            m.flexedge_length0, d.flexedge_length)
 
     def _set_constraint_weights(self) -> None:
         """Give the tube-to-tube ties the stiffness they are specified with.
@@ -328,6 +345,35 @@ class FlexRodModel(RodModel):
         super().reset()
 
     # ---- stepping hooks -----------------------------------------------------------------
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` mj_steps with the per-step corrections (:meth:`RodModel.step`).
+
+        The loop runs compiled, without the GIL (:func:`models._kernels.flex_substeps_kernel`:
+        the same corrections in the same order), unless a tip moment is applied: its split into
+        a force couple and a twist torque follows the tip edge, so it is recomputed before every
+        mj_step in Python (as are subclasses with hooks of their own). The other loads do not
+        change within the batch and are applied once.
+        """
+        fn = mj_step_function()
+        if fn is None or self._tip_moment.any() or not self._compiled_hooks():
+            super().step(nstep)
+            return
+        self._before_step()
+        flex_substeps_kernel(fn, self._model._address, self._data._address, int(nstep),
+                             float(self.options.tie_gain), *self._substep_views,
+                             self._rotations, self._rot_corr, *self._edge_views)
+        self._after_steps()
+        self.check_health()
+
+    @classmethod
+    def _compiled_hooks(cls) -> bool:
+        """Whether the per-step hooks are this class's own, which the compiled loop replicates
+        (a subclass with other hooks, e.g. the physical mode's, steps in Python)."""
+        return (cls._before_step is RodModel._before_step
+                and all(getattr(cls, h) is getattr(FlexRodModel, h) for h in (
+                    "_after_step", "_correct_ties", "_correct_edges", "_edge_targets",
+                    "_apply_gravity", "_apply_tip_wrench")))
+
     def _correct_ties(self, gain: float) -> None:
         # integral correction of the soft constraints' steady-state gap (models/README.md)
         m, d = self._model, self._data
@@ -420,8 +466,16 @@ class FlexRodModel(RodModel):
 
     def _point(self, s: float) -> NDArray[np.float64]:
         """Point at arc length s on the arc of its vertex cell [m] (:func:`_arc_point`)."""
-        return _arc_point(np.asarray(self._data.xpos[self._tubes[0].vbody], dtype=float),
-                          self.grid.h, s)
+        return self._points(np.array([s], dtype=float))[0]
+
+    def _points(self, s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(k, 3) points at arc lengths s (k,) [m], compiled (:func:`_arc_point`'s formula)."""
+        return arc_points_kernel(np.ascontiguousarray(self._data.xpos[self._tubes[0].vbody]),
+                                 self.grid.h, s)
+
+    def tip_positions(self) -> NDArray[np.float64]:
+        """(n, 3) tube tip positions [m], innermost first (points on tube 1's rod)."""
+        return self._points(np.asarray(self._translations + self.robot.lengths, dtype=float))
 
     def tip_speed(self) -> float:
         """Speed of the innermost tip [m/s]: the tip point on the rod moved by dt times the
@@ -430,9 +484,10 @@ class FlexRodModel(RodModel):
         x = np.asarray(d.xpos[self._tubes[0].vbody], dtype=float)
         moved = x.copy()
         moved[2:] += dt * np.asarray(d.qvel[self._tubes[0].vdof])  # vertices 0, 1 are fixed
-        s = float(self._translations[0] + self.robot.lengths[0])
+        s = np.array([self._translations[0] + self.robot.lengths[0]], dtype=float)
         h = self.grid.h
-        return float(np.linalg.norm(_arc_point(moved, h, s) - _arc_point(x, h, s)) / dt)
+        return float(np.linalg.norm(arc_points_kernel(moved, h, s)[0]
+                                    - arc_points_kernel(x, h, s)[0]) / dt)
 
     def _twist_rows(self) -> NDArray[np.float64]:
         """(n, N+1) psi_i at every edge centre [rad] (solver convention, unwrapped)."""

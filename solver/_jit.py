@@ -32,6 +32,14 @@ def njit(fn: Callable[..., Any]) -> Callable[..., Any]:
     return fn
 
 
+def njit_nogil(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """:func:`njit` that releases the GIL while it runs, for kernels that other Python threads
+    run at the same time (the MuJoCo rods' substep loops of a vector env)."""
+    if HAVE_NUMBA:
+        return numba.njit(cache=True, fastmath=False, nogil=True)(fn)
+    return fn
+
+
 def njit_inline(fn: Callable[..., Any]) -> Callable[..., Any]:
     """:func:`njit` inlined into its compiled callers (numba IR inlining).
 

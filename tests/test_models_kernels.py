@@ -9,10 +9,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import models
 from models import frames, grid
-from models._kernels import rest_polygon_kernel, tangent_factors_kernel, tube_twist_kernel
-from models.flex import _tangent_factors
-from solver import Tube
+from models._kernels import (
+    arc_points_kernel,
+    mj_step_function,
+    rest_polygon_kernel,
+    tangent_factors_kernel,
+    tube_twist_kernel,
+)
+from models.base import RodModel
+from models.flex import _arc_point, _tangent_factors
+from solver import Tube, presets
 
 
 def _rotvec(v):
@@ -135,3 +143,55 @@ def test_tangent_factors_kernel_matches_numpy(seed):
     assert tau[0] == 1.0 and tau[-1] == 1.0
     straight = np.stack([np.zeros(12), np.zeros(12), h * np.arange(12.0)], axis=1)
     np.testing.assert_allclose(tangent_factors_kernel(straight), 1.0, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_arc_points_kernel_matches_numpy(seed):
+    """Points on the tangent polygon's arcs, on a random polygon and a straight one (the series
+    branch of tau), at cell boundaries, inside cells and beyond both ends (clamped to the first
+    and last cell, as the numpy reference does)."""
+    rng = np.random.default_rng(seed)
+    h = 0.01
+    for x in (rest_polygon_kernel(h, rng.normal(scale=30.0, size=(15, 2))),
+              np.stack([np.zeros(17), np.zeros(17), h * (np.arange(17.0) - 0.5)], axis=1)):
+        s = np.concatenate([h * np.arange(16.0), rng.uniform(-0.01, 0.17, 20)])
+        ref = np.stack([_arc_point(x, h, float(q)) for q in s])
+        np.testing.assert_allclose(arc_points_kernel(x, h, s), ref, rtol=0, atol=1e-15)
+
+
+def _rod_pair():
+    robot = presets.get("three_tube").robot
+    opts = models.dynamics_options()
+    return robot, [models.build(robot, segments_per_tube=8, options=opts) for _ in range(2)]
+
+
+@pytest.mark.parametrize("loads", ["none", "gravity and tip force", "tip moment"])
+def test_compiled_substeps_match_the_python_loop(loads):
+    """The flex model's compiled substep loop (mj_step through the C library, then the tie,
+    base-rotation and edge-length corrections) leaves exactly the state of RodModel.step's
+    Python loop, bit for bit (the same operations in the same order), over commands that
+    rotate and translate the tubes. With a tip moment the flex model takes the Python loop
+    itself (the moment's split follows the tip edge before every mj_step)."""
+    assert mj_step_function() is not None  # else both sides would be the Python loop
+    robot, (fast, ref) = _rod_pair()
+    if loads != "none":
+        for rod in (fast, ref):
+            if loads == "tip moment":
+                rod.set_tip_wrench((0.0, 0.0, 0.0), (0.0, 2e-4, 0.0))
+            else:
+                rod.set_tip_wrench((0.02, 0.0, -0.01))
+    rng = np.random.default_rng(3)
+    b0 = np.array(fast.translations)
+    for _ in range(12):
+        a = rng.uniform(-1.0, 1.0, robot.n)
+        b = b0 + rng.uniform(-0.004, 0.0)  # all tubes drawn back together: order kept
+        for rod in (fast, ref):
+            rod.set_actuation(a, b)
+        fast.step(6)
+        RodModel.step(ref, 6)
+    for name in ("qpos", "qvel", "xpos", "mocap_pos"):
+        np.testing.assert_array_equal(getattr(fast.data, name), getattr(ref.data, name), name)
+    for name in ("eq_data", "flexedge_length0"):
+        np.testing.assert_array_equal(getattr(fast.model, name), getattr(ref.model, name), name)
+    np.testing.assert_array_equal(fast._rot_corr, ref._rot_corr)
+    assert fast.data.time == ref.data.time > 0.0
