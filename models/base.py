@@ -428,7 +428,8 @@ class RodModel(abc.ABC):
     def check_health(self) -> None:
         """Raise :class:`ModelInstabilityError` on NaN/Inf state or any ``data.warning``."""
         d = self.data
-        bad = [mujoco.mjtWarning(i).name for i in range(len(d.warning)) if d.warning[i].number]
+        bad = [] if not d.warning.number.any() else [  # the counters as one array: cheap
+            mujoco.mjtWarning(i).name for i in range(len(d.warning)) if d.warning[i].number]
         # an inextensible rod cannot reach beyond its arc length: a vertex 50 % farther out is a
         # blown-up state even when MuJoCo raised no warning and the numbers are finite
         grid = self.grid
