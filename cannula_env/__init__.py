@@ -80,14 +80,19 @@ _TASK_CONFIGS = {TASK_ENV_IDS[0]: PathConfig, TASK_ENV_IDS[1]: PoseConfig,
 
 def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
     """Validate an id's keyword arguments without building the env (errors name the field)."""
-    if kwargs.get("observe_goal_delta"):  # the env class knows its observation's kind
+    if kwargs.get("observe_goal_delta") or kwargs.get("observe_model_step"):
+        # the env class knows its observation's kind and its goal's
         import gymnasium as gym
         from gymnasium.envs.registration import load_env_creator
 
-        from .reach import BOX_GOAL_DELTA_ERROR
+        from .reach import BOX_GOAL_DELTA_ERROR, MODEL_STEP_ERROR
 
-        if load_env_creator(gym.spec(env_id).entry_point).observation_space_kind != "goal":
+        cls = load_env_creator(gym.spec(env_id).entry_point)
+        if kwargs.get("observe_goal_delta") and cls.observation_space_kind != "goal":
             raise ValueError(BOX_GOAL_DELTA_ERROR)
+        if kwargs.get("observe_model_step") and not (cls.observation_space_kind == "goal"
+                                                     and cls.point_goal):
+            raise ValueError(MODEL_STEP_ERROR)
     task = _TASK_CONFIGS.get(env_id)
     if task is None:
         EnvConfig(**kwargs)

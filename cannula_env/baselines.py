@@ -2,7 +2,9 @@
 
 :class:`JacobianTracker` steps the measured tip toward its target with the least-squares
 inverse of the solver's tip Jacobian (``solver.jacobian``: d tip / d actuation at the current
-equilibrium), the classic resolved-rate controller of continuum robots. Targets: the next
+equilibrium, from the env's :meth:`~cannula_env.reach.CannulaReachBase.model_jacobian`), the
+classic resolved-rate controller of continuum robots; the goal envs' ``observe_model_step``
+observes the same step. Targets: the next
 reference point for ``CannulaPathFollow-v0`` (the point the reward compares the tip with after
 the step), the goal for the reach ids. With solver dynamics its Jacobian is that of the
 equilibrium the dynamics follow (their branch, model and grid), so it knows the robot exactly;
@@ -26,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver import jacobian, solve
+from .reach import least_squares_inverse
 
 __all__ = ["JacobianTracker"]
 
@@ -46,13 +48,12 @@ class JacobianTracker:
         self.refresh = int(refresh)
         self._env: Any = None
         self._J: NDArray[np.float64] | None = None
-        self._guess: NDArray[np.float64] | None = None
         self._count = 0
 
     def bind(self, env) -> JacobianTracker:
         """Start an episode on ``env`` (call after each ``reset``)."""
         u = env.unwrapped
-        self._env, self._J, self._guess, self._count = u, None, None, 0
+        self._env, self._J, self._count = u, None, 0
         return self
 
     def target(self) -> NDArray[np.float64]:
@@ -62,29 +63,18 @@ class JacobianTracker:
             return np.asarray(u.reference(u._steps + 1), dtype=float)
         return np.asarray(u._goal, dtype=float)
 
-    def _equilibrium(self):
-        u = self._env
-        tr = getattr(u.dynamics, "tracker", None)
-        if tr is not None:  # solver dynamics: the state they follow, on their model and grid
-            a, b = tr.actuation
-            return solve(tr.robot, a, b, model=u.dynamics.options.model, guess=tr.distal_angles,
-                         max_step=tr.max_step)
-        return solve(u.robot, u._a, u._b, guess=self._guess, max_step=u.config.solver_max_step)
-
     def __call__(self, obs: Any) -> NDArray[np.float32]:
         u = self._env
         if u is None:
             raise RuntimeError("call bind(env) after env.reset() first")
         if self._J is None or self._count % self.refresh == 0:
-            res = self._equilibrium()
-            if res.success:
-                self._guess = res.distal_angles
-                # per action unit: an action of 1 moves by the env's largest step
-                self._J = jacobian(res).actuation[:3] * u._scale
+            jac = u.model_jacobian()  # per action unit (None: no equilibrium, keep the last)
+            if jac is not None:
+                self._J = jac
         self._count += 1
         if self._J is None:  # no equilibrium at the start (never seen): hold still
             return np.zeros(u.action_space.shape, dtype=np.float32)
         dp = self.target() - u._meas_tip
-        act = np.clip(np.linalg.lstsq(self._J, dp, rcond=None)[0], -1.0, 1.0)
+        act = np.clip(least_squares_inverse(self._J) @ dp, -1.0, 1.0)
         # robot="family": the episode's n tubes in the action slots of 4 (absent ones 0)
         return u._pad_pairs(act).astype(np.float32)

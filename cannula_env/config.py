@@ -198,6 +198,16 @@ class EnvConfig:
             achieved_goal, float32) to the Dict observation, so a policy sees its goal error
             directly rather than as the difference of two absolute positions. HER relabelling
             recomputes it (:class:`cannula_env.sb3.ConsistentHerReplayBuffer`).
+        observe_model_step : goal envs with a point goal only: add the keys ``"model_inverse"``
+            (the least-squares inverse P of the solver's tip Jacobian per action unit at the
+            current state, (2 slots, 3) flattened [action units per m]; zeros where the solver
+            finds no equilibrium) and ``"model_step"`` (clip(P (desired_goal - achieved_goal),
+            -1, 1): the resolved-rate action toward the goal, what
+            :class:`cannula_env.baselines.JacobianTracker` does), so that a policy starts from
+            the model's step and learns what it misses (limits, the rod's dynamics, the last
+            millimetre). With ``robot="family"`` the model is the episode's robot. HER
+            relabelling recomputes the step from P. It costs one solve and one Jacobian per
+            step (~1.4 ms for three tubes).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
@@ -248,6 +258,7 @@ class EnvConfig:
     terminate_on_success: bool = False
     observe_branch: bool = False
     observe_goal_delta: bool = False
+    observe_model_step: bool = False
     reward_type: str = "dense"
     reward_dist_weight: float = 100.0
     reward_ctrl_weight: float = 0.0
@@ -310,9 +321,9 @@ class EnvConfig:
             raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
         if not isinstance(self.observe_branch, bool):
             raise ValueError(f"observe_branch must be a bool, got {self.observe_branch!r}")
-        if not isinstance(self.observe_goal_delta, bool):
-            raise ValueError(f"observe_goal_delta must be a bool, got "
-                             f"{self.observe_goal_delta!r}")
+        for name in ("observe_goal_delta", "observe_model_step"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")

@@ -147,7 +147,7 @@ class PretrainedPolicy:
 #: (a Box(-1, 1) action is a fraction of the largest step per control period) and the options
 #: that change the observation's layout.
 FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step",
-              "observe_branch", "observe_goal_delta")
+              "observe_branch", "observe_goal_delta", "observe_model_step")
 
 
 def fixed_values(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from solver import Loads
+from solver import Loads, jacobian, solve
 
 from .actuation import ActuationLimits
 from .config import EnvConfig
@@ -46,6 +46,42 @@ def goal_delta(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
             - np.asarray(obs["achieved_goal"], np.float32))
 
 
+#: Observation keys of the model's step toward the goal (``observe_model_step``)
+MODEL_INVERSE = "model_inverse"
+MODEL_STEP = "model_step"
+
+
+def model_step(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
+    """clip(P (desired_goal - achieved_goal), -1, 1) of a goal env's observation (or a batch),
+    P being its ``model_inverse`` ((..., 2 slots * 3), rows of 3): the resolved-rate action
+    toward the goal, in float32; the value the env observes and the one HER relabelling
+    recomputes."""
+    inv = np.asarray(obs[MODEL_INVERSE], np.float32)
+    inv = inv.reshape(inv.shape[:-1] + (-1, 3))
+    step = np.einsum("...ij,...j->...i", inv, goal_delta(obs))
+    return np.clip(step, -1.0, 1.0).astype(np.float32)
+
+
+#: Tip motion [m per action unit] below which a direction of the tip Jacobian counts as lost
+#: (a full action moves the tip less than a micrometre that way): the least-squares inverse
+#: leaves it out, which also bounds every entry of the inverse by 1 / MODEL_MIN_SINGULAR.
+MODEL_MIN_SINGULAR = 1e-6
+
+
+def least_squares_inverse(jac: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(k, 3) the minimum-norm least-squares inverse of a tip Jacobian ``jac`` (3, k) [m per
+    action unit], without the directions whose singular value is below
+    :data:`MODEL_MIN_SINGULAR` (the resolved-rate step of a robot that cannot move that way)."""
+    u, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    keep = sv >= MODEL_MIN_SINGULAR
+    return np.asarray((vt[keep].T / sv[keep]) @ u[:, keep].T, dtype=float)
+
+
+#: observe_model_step on an env whose goal is not a tip position
+MODEL_STEP_ERROR = ("observe_model_step is only for the goal envs whose goal is a tip position "
+                    "(CannulaReachGoal-v0, CannulaReachConstrained-v0, CannulaReachSnap-v0)")
+
+
 #: Draws a reset may make in turn when the task cannot place its goal, scene or path (family
 #: designs; for the path env also start states and paths; ``info["placement_redraws"]``
 #: counts them).
@@ -64,6 +100,8 @@ class CannulaReachBase(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
     #: ``"box"`` (a flat observation) or ``"goal"`` (Gymnasium-Robotics' Dict observation)
     observation_space_kind = "box"
+    #: whether the goal is a tip position (3,) [m] (``observe_model_step`` needs one)
+    point_goal = False
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -73,6 +111,10 @@ class CannulaReachBase(gym.Env):
         self.config = cfg = self._make_config(kwargs)
         if cfg.observe_goal_delta and self.observation_space_kind != "goal":
             raise ValueError(BOX_GOAL_DELTA_ERROR)
+        if cfg.observe_model_step and not (self.observation_space_kind == "goal"
+                                           and self.point_goal):
+            raise ValueError(MODEL_STEP_ERROR)
+        self._model_guess: NDArray[np.float64] | None = None  # model_jacobian's warm start
         self._renderer = None
         fam = cfg.family_config
         #: The robot family of ``robot="family"`` (None for one robot).
@@ -171,6 +213,41 @@ class CannulaReachBase(gym.Env):
         """(2n,) rotation and translation entries in the (2 slots,) action layout."""
         n = self.n
         return np.concatenate([self._pad(x[:n]), self._pad(x[n:])])
+
+    # ------------------------------------------------------------------ the model
+    def model_jacobian(self) -> NDArray[np.float64] | None:
+        """(3, 2n) d tip / d action [m per action unit] at the current state, from the solver;
+        None when it finds no equilibrium there.
+
+        With solver dynamics it is the equilibrium they follow (their branch, model and grid),
+        so the model is exact; otherwise (MuJoCo) the solver's equilibrium at the commanded
+        actuation, warm-started from the previous one. The episode's loads are included. An
+        action of 1 moves by the env's largest step per control period.
+        """
+        tr = getattr(self.dynamics, "tracker", None)
+        loads = self._loads
+        if tr is not None:  # solver dynamics
+            a, b = tr.actuation
+            res = solve(tr.robot, a, b, model=self.dynamics.options.model,
+                        guess=tr.distal_angles, max_step=tr.max_step, loads=loads)
+        else:
+            res = solve(self.robot, self._a, self._b, guess=self._model_guess,
+                        max_step=self.config.solver_max_step, loads=loads)
+        if not res.success:
+            return None
+        self._model_guess = res.distal_angles
+        return np.asarray(jacobian(res).actuation[:3] * self._scale, dtype=float)
+
+    def _model_inverse(self) -> NDArray[np.float32]:
+        """(2 slots * 3,) the least-squares inverse of :meth:`model_jacobian` in the action
+        layout, rows of 3 [action units per m] (absent tubes' rows zero; all zero without an
+        equilibrium): the ``model_inverse`` observation."""
+        jac = self.model_jacobian()
+        rows = np.zeros((self.action_space.shape[0], 3))
+        if jac is not None:
+            inv = least_squares_inverse(jac)  # (2n, 3)
+            rows = np.stack([self._pad_pairs(inv[:, c]) for c in range(3)], axis=1)
+        return rows.ravel().astype(np.float32)
 
     # ------------------------------------------------------------------ tolerance
     @property
@@ -322,6 +399,7 @@ class CannulaReachBase(gym.Env):
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: "
                              + ", ".join(allowed))
         redraws = 0
+        self._model_guess = None
         while True:
             if self.family is not None:
                 self._draw_family_robot(options)
@@ -726,6 +804,7 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
     """
 
     observation_space_kind = "goal"
+    point_goal = True
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         kwargs.setdefault("reward_type", "sparse")
@@ -745,12 +824,20 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
         if self.config.observe_goal_delta:
             span = (goal.high - goal.low).astype(np.float32)
             keys[GOAL_DELTA] = spaces.Box(-span, span, dtype=np.float32)
+        if self.config.observe_model_step:
+            k = self.action_space.shape[0]
+            bound = np.float32(1.0 / MODEL_MIN_SINGULAR)  # |entries| <= 1 / sigma_min
+            keys[MODEL_INVERSE] = spaces.Box(-bound, bound, (3 * k,), dtype=np.float32)
+            keys[MODEL_STEP] = spaces.Box(-1.0, 1.0, (k,), dtype=np.float32)
         return spaces.Dict(keys)
 
     def _observation(self) -> dict[str, NDArray[np.float32]]:
         obs = self._get_obs()
         if self.config.observe_goal_delta:
             obs[GOAL_DELTA] = goal_delta(obs)
+        if self.config.observe_model_step:
+            obs[MODEL_INVERSE] = self._model_inverse()
+            obs[MODEL_STEP] = model_step(obs)
         return obs
 
     def _get_obs(self) -> dict[str, NDArray[np.float32]]:

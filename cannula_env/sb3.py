@@ -21,7 +21,7 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .reach import GOAL_DELTA, goal_delta
+from .reach import GOAL_DELTA, MODEL_STEP, goal_delta, model_step
 from .vector import CannulaReachVectorEnv
 
 __all__ = ["SB3VecEnv", "INFO_KEYS", "ConsistentHerReplayBuffer", "StoredInfo"]
@@ -153,7 +153,8 @@ class ConsistentHerReplayBuffer(HerReplayBuffer):
     same (achieved, desired) pair gets two rewards. And SB3 passes ``compute_reward`` empty infos
     unless ``copy_info_dict`` is set, which drops the goal-independent terms (control cost, snap
     and limit penalties) from every relabelled reward. Here ``copy_info_dict`` defaults to True
-    and real samples are recomputed too. A ``goal_delta`` key (``observe_goal_delta``) is
+    and real samples are recomputed too. A ``goal_delta`` key (``observe_goal_delta``) and a
+    ``model_step`` key (``observe_model_step``, from the stored ``model_inverse``) are
     recomputed from the sampled (relabelled) desired and achieved goals of the observation and
     the next observation.
 
@@ -173,6 +174,8 @@ class ConsistentHerReplayBuffer(HerReplayBuffer):
         # here: a goal error in the observation (observe_goal_delta) follows the new goal
         if isinstance(obs, dict) and GOAL_DELTA in obs:
             obs = {**obs, GOAL_DELTA: goal_delta(obs)}
+        if isinstance(obs, dict) and MODEL_STEP in obs:  # observe_model_step: the same
+            obs = {**obs, MODEL_STEP: model_step(obs)}
         return super()._normalize_obs(obs, env)
 
     def _get_real_samples(self, batch_indices: np.ndarray, env_indices: np.ndarray, env=None

@@ -305,6 +305,7 @@ class CannulaReachPoseEnv(CannulaReachGoalEnv):
     """
 
     _reset_options = ("goal", "goal_direction", "rotations", "translations")
+    point_goal = False  # the goal holds a direction too
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         kwargs.setdefault("reward_type", "sparse")

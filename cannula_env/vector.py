@@ -145,6 +145,11 @@ class CannulaReachVectorEnv(VectorEnv):
                 "a new robot per episode): use gym.make_vec(id, num_envs, "
                 "vectorization_mode='sync') or 'async', or scripts/train.py --vec-env dummy / "
                 "subproc")
+        if kwargs.get("observe_model_step"):
+            raise ValueError(
+                "observe_model_step is not supported by the native vector env (it solves for "
+                "each env's Jacobian in Python, one env at a time): use gym.make_vec(id, "
+                "num_envs, vectorization_mode='sync') or scripts/train.py --vec-env dummy")
         cls = CannulaReachGoalEnv if goal_conditioned else CannulaReachEnv
         self.goal_conditioned = bool(goal_conditioned)
         self.envs: list[CannulaReachBase] = [cls(render_mode=render_mode, **kwargs)

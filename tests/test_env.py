@@ -78,17 +78,22 @@ def test_sb3_check_env(env_id):
     assert [str(w.message) for w in caught] == []
 
 
-@pytest.mark.parametrize("env_id", [GOAL, *cannula_env.TASK_ENV_IDS[1:]])
-def test_goal_error_observed_passes_the_checkers(env_id):
+def _passes_both_checkers(env) -> None:
+    """Gymnasium's and SB3's env checkers, without a warning."""
     from gymnasium.utils.env_checker import check_env
 
     sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
-    env = make(env_id, observe_goal_delta=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped, skip_render_check=True)
         sb3.check_env(env.unwrapped, warn=True)
     assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize("env_id", [GOAL, *cannula_env.TASK_ENV_IDS[1:]])
+def test_goal_error_observed_passes_the_checkers(env_id):
+    env = make(env_id, observe_goal_delta=True)
+    _passes_both_checkers(env)
     obs, _ = env.reset(seed=1)
     for _ in range(3):
         # measured (noisy) tip: the error is the float32 difference of the two observed goals
@@ -104,6 +109,48 @@ def test_goal_error_option_is_refused_by_flat_observations(env_id):
         cannula_env.validate_env_kwargs(env_id, {"observe_goal_delta": True})
     with pytest.raises(ValueError, match="observe_goal_delta must be a bool"):
         make(GOAL, observe_goal_delta=1)
+
+
+@pytest.mark.parametrize("env_id", [GOAL, cannula_env.TASK_ENV_IDS[2]])
+@pytest.mark.parametrize("robot", [None, "family"])
+def test_model_step_observed_is_the_jacobian_baselines_step(env_id, robot):
+    """observe_model_step: ``model_step`` is clip(P (desired - achieved)) with P the observed
+    least-squares inverse of the solver's tip Jacobian; on solver dynamics it is exactly the
+    resolved-rate action of JacobianTracker at the same state (both from the env's
+    model_jacobian; float32 rounding of P and of the goals: 1e-5 of an action unit). Family
+    robots: absent tubes' rows are zero. The env passes both checkers."""
+    from cannula_env.baselines import JacobianTracker
+    from cannula_env.reach import model_step
+
+    kw = {} if robot is None else {"robot": robot}
+    env = make(env_id, observe_model_step=True, **kw)
+    _passes_both_checkers(env)
+    obs, _ = env.reset(seed=2)
+    ctrl = JacobianTracker().bind(env)
+    u = env.unwrapped
+    moved = False
+    for _ in range(4):
+        k = u.action_space.shape[0]
+        assert obs["model_inverse"].shape == (3 * k,) and obs["model_step"].shape == (k,)
+        np.testing.assert_array_equal(obs["model_step"], model_step(obs))
+        np.testing.assert_allclose(obs["model_step"], ctrl(obs), rtol=0, atol=1e-5)
+        absent = np.concatenate([np.arange(u.n, u.slots), u.slots + np.arange(u.n, u.slots)])
+        assert not obs["model_inverse"].reshape(k, 3)[absent].any()
+        moved |= bool(np.abs(obs["model_step"]).max() > 0.1)
+        obs = env.step(obs["model_step"])[0]
+    assert moved  # the goal is far enough for a step that the test can tell from zero
+
+
+def test_model_step_option_is_refused_where_the_goal_is_not_a_tip_position():
+    for env_id in (BOX, *cannula_env.TASK_ENV_IDS[:2]):  # flat, path, pose
+        with pytest.raises(ValueError, match="observe_model_step is only for the goal envs"):
+            make(env_id, observe_model_step=True)
+        with pytest.raises(ValueError, match="observe_model_step is only for the goal envs"):
+            cannula_env.validate_env_kwargs(env_id, {"observe_model_step": True})
+    with pytest.raises(ValueError, match="observe_model_step must be a bool"):
+        make(GOAL, observe_model_step="yes")
+    with pytest.raises(ValueError, match="observe_model_step is not supported by the native"):
+        gym.make_vec(GOAL, num_envs=2, dynamics="solver", observe_model_step=True)
 
 
 @pytest.mark.parametrize("env_id", cannula_env.ENV_IDS)

@@ -122,11 +122,23 @@ def test_stored_infos_are_read_only_and_not_copied_when_sampled(filled):
     assert type(back[0, 0]) is StoredInfo and back[0, 0] == ours.infos[0, 0]
 
 
-def test_relabelled_goal_delta_follows_the_new_goal():
-    # observe_goal_delta: the observation's goal error is desired - achieved; HER replaces the
-    # desired goal of a sample, so the buffer recomputes the error from the new goal (else the
-    # policy would learn from the error to a goal the sample no longer has)
-    venv = SB3VecEnv.make(GOAL, N, observe_goal_delta=True, **KW)
+@pytest.mark.parametrize("key", ["goal_delta", "model_step"])
+def test_relabelled_goal_terms_follow_the_new_goal(key):
+    # observe_goal_delta: the observation's goal error is desired - achieved; observe_model_step:
+    # the model's step toward the goal is P (desired - achieved) from the stored Jacobian
+    # inverse P. HER replaces the desired goal of a sample, so the buffer recomputes both from
+    # the new goal (else the policy would learn from values for a goal the sample no longer has)
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from cannula_env.reach import goal_delta, model_step
+
+    if key == "goal_delta":
+        venv = SB3VecEnv.make(GOAL, N, observe_goal_delta=True, **KW)
+        recompute, tol = goal_delta, 1e-4
+    else:  # single envs (the native vector env does not take the option)
+        venv = DummyVecEnv([lambda: gym.make(GOAL, observe_model_step=True, **KW)] * N)
+        recompute, tol = model_step, 1e-3
     spaces = (venv.observation_space, venv.action_space)
     buf = ConsistentHerReplayBuffer(400, *spaces, env=venv, n_envs=N, n_sampled_goal=4)
     _collect(venv, (buf,), 20)
@@ -135,13 +147,12 @@ def test_relabelled_goal_delta_follows_the_new_goal():
     bi, ei = np.repeat(np.arange(16), N), np.tile(np.arange(N), 16)
     np.random.seed(5)  # noqa: NPY002 - SB3 samples HER goals from the global stream
     data = buf._get_virtual_samples(bi, ei)
-    stale = buf.observations["goal_delta"][bi, ei]
+    stale = buf.observations[key][bi, ei]
     for obs in (data.observations, data.next_observations):
         got = {k: v.numpy() for k, v in obs.items()}
-        np.testing.assert_array_equal(got["goal_delta"],
-                                      got["desired_goal"] - got["achieved_goal"])
-    assert np.any(np.abs(data.observations["goal_delta"].numpy() - stale) > 1e-4)
-    # real samples keep the stored value (the same float32 difference the env observed)
+        np.testing.assert_array_equal(got[key], recompute(got))
+    assert np.any(np.abs(data.observations[key].numpy() - stale) > tol)
+    # real samples keep the stored value (the same float32 arithmetic the env observed)
     real = buf._get_real_samples(bi, ei)
-    np.testing.assert_array_equal(real.observations["goal_delta"].numpy(), stale)
+    np.testing.assert_array_equal(real.observations[key].numpy(), stale)
     venv.close()
