@@ -3,9 +3,11 @@
 Steps ``cannula_env/CannulaReach-v0`` with seeded random actions: single envs (``gym.make``;
 episodes of ``--episode-steps``, reset time measured separately and excluded from steps/s) and
 the native vector env (``gym.make_vec``, N envs per call; its autoresets are included, as a
-training loop sees them). Every row records the machine load (``uptime``'s 1-minute average)
-beside its figure. Results go to ``--out`` (JSON and a Markdown table; default a temporary
-folder), or to ``benchmarks/env.json`` and ``benchmarks/env.md`` with ``--update``.
+training loop sees them), alternating ``--repeats`` times; the summary gives the medians and the
+median of the paired ratios (each vector run over the single run just before it). Every row
+records the machine load (``uptime``'s 1-minute average) beside its figure. Results go to
+``--out`` (JSON and a Markdown table; default a temporary folder), or to ``benchmarks/env.json``
+and ``benchmarks/env.md`` with ``--update``.
 
     python scripts/bench_env.py                                  # both dynamics, three_tube
     python scripts/bench_env.py --dynamics solver --num-envs 256 --vector-steps 100
@@ -119,18 +121,43 @@ def bench_vector(robot: str, dynamics: str, num_envs: int, vector_steps: int,
 
 
 def table(rows: list[dict]) -> str:
-    out = ["| dynamics | robot | envs | env steps/s incl. resets | env steps/s (steps only) "
-           "| us/step | ratio to single | load (1 min) |",
-           "|---|---|---|---|---|---|---|---|"]
-    single = {(r["dynamics"], r["robot"]): r["steps_per_s_with_resets"] for r in rows
-              if r["kind"] == "single"}
+    """One line per measurement; the ratio is to the single env of the same repeat."""
+    out = ["| dynamics | robot | envs | repeat | env steps/s incl. resets "
+           "| env steps/s (steps only) | us/step | ratio to single | load (1 min) |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    single = {(r["dynamics"], r["robot"], r.get("repeat", 0)): r["steps_per_s_with_resets"]
+              for r in rows if r["kind"] == "single"}
     for r in rows:
-        base = single.get((r["dynamics"], r["robot"]))
+        base = single.get((r["dynamics"], r["robot"], r.get("repeat", 0)))
         ratio = f"{r['steps_per_s_with_resets'] / base:.1f}x" if base else "-"
         only = f"{r['steps_per_s']:.0f}" if "steps_per_s" in r else "-"
         out.append(f"| {r['dynamics']} | {r['robot']} | {r['num_envs']} | "
-                   f"{r['steps_per_s_with_resets']:.0f} | {only} | {r['us_per_step']:.0f} | "
-                   f"{ratio} | {r['load_1min']:.2f} |")
+                   f"{r.get('repeat', 0) + 1} | {r['steps_per_s_with_resets']:.0f} | {only} | "
+                   f"{r['us_per_step']:.0f} | {ratio} | {r['load_1min']:.2f} |")
+    return "\n".join(out) + "\n"
+
+
+def summary(rows: list[dict]) -> str:
+    """Medians over the repeats (min-max beside them): steps/s and the paired ratios, each
+    vector run over the single run just before it. On a shared 2-core machine one run's figures
+    vary ~1.5x with the neighbours' load; alternating the two and pairing them lets drifts cancel
+    in the ratio."""
+    out = ["| dynamics | robot | envs | repeats | env steps/s incl. resets, median (min-max) "
+           "| ratio to single, median of pairs (min-max) |", "|---|---|---|---|---|---|"]
+    keys = sorted({(r["dynamics"], r["robot"], r["num_envs"]) for r in rows},
+                  key=lambda k: (k[0], k[1], k[2]))
+    for dyn, robot, n in keys:
+        mine = [r for r in rows if (r["dynamics"], r["robot"], r["num_envs"]) == (dyn, robot, n)]
+        rate = np.array([r["steps_per_s_with_resets"] for r in mine])
+        cell = f"{np.median(rate):.0f} ({rate.min():.0f}-{rate.max():.0f})"
+        ratio = "1.0x"
+        if n > 1:
+            base = {r.get("repeat", 0): r["steps_per_s_with_resets"] for r in rows
+                    if r["kind"] == "single" and (r["dynamics"], r["robot"]) == (dyn, robot)}
+            q = np.array([r["steps_per_s_with_resets"] / base[r.get("repeat", 0)] for r in mine
+                          if r.get("repeat", 0) in base])
+            ratio = f"{np.median(q):.2f}x ({q.min():.2f}-{q.max():.2f})" if q.size else "-"
+        out.append(f"| {dyn} | {robot} | {n} | {len(mine)} | {cell} | {ratio} |")
     return "\n".join(out) + "\n"
 
 
@@ -160,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--threads", type=int, default=None,
                     help="numba threads and MuJoCo worker threads of the vector envs (default: "
                     "the usable CPUs)")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="single and vector runs alternate this many times (default 3); the "
+                    "summary gives medians and the median of the paired ratios")
     ap.add_argument("--no-vector", action="store_true", help="single envs only")
     ap.add_argument("--out", default=None,
                     help="output folder (default: a new temporary folder); ignored with --update")
@@ -177,20 +207,26 @@ def main(argv: list[str] | None = None) -> list[dict]:
             numba.set_num_threads(args.threads)
         except ImportError:  # pragma: no cover
             pass
+    if args.repeats < 1:
+        raise SystemExit(f"--repeats must be >= 1, got {args.repeats}")
     rows = []
+    print(table([]).splitlines()[0], flush=True)
     for dyn in args.dynamics:
         extra = {"segments_per_tube": args.segments} if dyn == "mujoco" else {}
         for robot in args.robots:
-            steps = args.steps if dyn == "solver" else args.mujoco_steps
-            rows.append(bench_single(robot, dyn, steps, args.episode_steps, env_kwargs=extra))
-            print(table(rows).splitlines()[-1], flush=True)
-            if args.no_vector:
-                continue
-            N = args.num_envs if dyn == "solver" else args.mujoco_num_envs
-            vs = args.vector_steps if dyn == "solver" else args.mujoco_vector_steps
-            rows.append(bench_vector(robot, dyn, N, vs, args.episode_steps, env_kwargs=extra,
-                                     threads=args.threads))
-            print(table(rows).splitlines()[-1], flush=True)
+            for rep in range(args.repeats):
+                steps = args.steps if dyn == "solver" else args.mujoco_steps
+                rows.append({**bench_single(robot, dyn, steps, args.episode_steps,
+                                            env_kwargs=extra), "repeat": rep})
+                print(table(rows).splitlines()[-1], flush=True)
+                if args.no_vector:
+                    continue
+                N = args.num_envs if dyn == "solver" else args.mujoco_num_envs
+                vs = args.vector_steps if dyn == "solver" else args.mujoco_vector_steps
+                rows.append({**bench_vector(robot, dyn, N, vs, args.episode_steps,
+                                            env_kwargs=extra, threads=args.threads),
+                             "repeat": rep})
+                print(table(rows).splitlines()[-1], flush=True)
     meta = {"python": sys.version.split()[0], "platform": platform.platform(),
             "cpu_count": os.cpu_count(),
             "usable_cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
@@ -204,8 +240,9 @@ def main(argv: list[str] | None = None) -> list[dict]:
         folder.mkdir(parents=True, exist_ok=True)
         out = folder / "env.json"
     out.write_text(json.dumps({"meta": meta, "results": rows}, indent=2))
-    md = table(rows) + (f"\nLoad average at the end: {meta['load_average_end']}; "
-                        f"{meta['usable_cpus']} usable CPUs; {meta['date']} UTC.\n")
+    md = (summary(rows) + "\n" + table(rows)
+          + (f"\nLoad average at the end: {meta['load_average_end']}; "
+             f"{meta['usable_cpus']} usable CPUs; {meta['date']} UTC.\n"))
     out.with_suffix(".md").write_text(md)
     print()
     print(md)

@@ -182,12 +182,18 @@ def test_ppo_on_the_box_env(tmp_path):
 def test_bench_env_writes_results(tmp_path):
     rows = bench_env.main(["--robots", "three_tube", "--dynamics", "solver", "--steps", "200",
                            "--episode-steps", "50", "--num-envs", "4", "--vector-steps", "60",
-                           "--out", str(tmp_path)])
-    single, vector = rows
+                           "--repeats", "2", "--out", str(tmp_path)])
+    assert [(r["kind"], r["repeat"]) for r in rows] == [("single", 0), ("vector", 0),
+                                                          ("single", 1), ("vector", 1)]
+    single, vector = rows[:2]
     assert single["steps_per_s"] > 0 and single["resets"] == 4
     assert vector["kind"] == "vector" and vector["steps"] == 240 and vector["load_1min"] >= 0
     assert json.loads((tmp_path / "env.json").read_text())["results"][0]["tubes"] == 3
-    assert "ratio to single" in (tmp_path / "env.md").read_text()
+    md = (tmp_path / "env.md").read_text()
+    # the summary's ratio is the median of the two pairs' ratios
+    pairs = [rows[k + 1]["steps_per_s_with_resets"] / rows[k]["steps_per_s_with_resets"]
+             for k in (0, 2)]
+    assert "| solver | three_tube | 4 | 2 |" in md and f"{np.median(pairs):.2f}x" in md
 
 
 def test_train_on_native_vector_envs(tmp_path):
