@@ -2,9 +2,9 @@
 
 :class:`JacobianTracker` steps the measured tip toward its target with the least-squares
 inverse of the solver's tip Jacobian (``solver.jacobian``: d tip / d actuation at the current
-equilibrium, from the env's :meth:`~cannula_env.reach.CannulaReachBase.model_jacobian`), the
-classic resolved-rate controller of continuum robots; the goal envs' ``observe_model_step``
-observes the same step. Targets: the next
+equilibrium, from the env's :meth:`~cannula_env.reach.CannulaReachBase.model_jacobian` with
+``oracle=True``), the classic resolved-rate controller of continuum robots; the goal envs'
+``observe_model_step`` observes the same kind of step from the observed state. Targets: the next
 reference point for ``CannulaPathFollow-v0`` (the point the reward compares the tip with after
 the step), the goal for the reach ids. With solver dynamics its Jacobian is that of the
 equilibrium the dynamics follow (their branch, model and grid), so it knows the robot exactly;
@@ -68,7 +68,8 @@ class JacobianTracker:
         if u is None:
             raise RuntimeError("call bind(env) after env.reset() first")
         if self._J is None or self._count % self.refresh == 0:
-            jac = u.model_jacobian()  # per action unit (None: no equilibrium, keep the last)
+            # per action unit; None (no stable equilibrium found): keep the last one
+            jac = u.model_jacobian(oracle=True)
             if jac is not None:
                 self._J = jac
         self._count += 1

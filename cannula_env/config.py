@@ -199,15 +199,16 @@ class EnvConfig:
             directly rather than as the difference of two absolute positions. HER relabelling
             recomputes it (:class:`cannula_env.sb3.ConsistentHerReplayBuffer`).
         observe_model_step : goal envs with a point goal only: add the keys ``"model_inverse"``
-            (the least-squares inverse P of the solver's tip Jacobian per action unit at the
-            current state, (2 slots, 3) flattened [action units per m]; zeros where the solver
-            finds no equilibrium) and ``"model_step"`` (clip(P (desired_goal - achieved_goal),
-            -1, 1): the resolved-rate action toward the goal, what
-            :class:`cannula_env.baselines.JacobianTracker` does), so that a policy starts from
-            the model's step and learns what it misses (limits, the rod's dynamics, the last
-            millimetre). With ``robot="family"`` the model is the episode's robot. HER
-            relabelling recomputes the step from P. It costs one solve and one Jacobian per
-            step (~1.4 ms for three tubes).
+            (the least-squares inverse P of the solver's tip Jacobian per action unit, (2 slots,
+            3) flattened [action units per m]) and ``"model_step"`` (clip(P (desired_goal -
+            achieved_goal), -1, 1): the resolved-rate action toward the goal), so that a policy
+            starts from the model's step and learns what it misses (limits, the rod's dynamics,
+            the last millimetre). The model uses only what the policy observes: the nominal
+            robot (not its domain randomisation), the measured actuation, no loads, and its
+            own equilibrium branch (``CannulaReachBase.model_jacobian``); P is zero where it
+            finds no stable equilibrium. With ``robot="family"`` it is the episode's design.
+            HER relabelling recomputes the step from P. It costs one solve and one Jacobian
+            per step (~1.4 ms for three tubes).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).

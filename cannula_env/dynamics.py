@@ -463,10 +463,11 @@ class MujocoDynamics(Dynamics):
         tip = rod.tip_positions()[0]
         return speed < o.tip_speed_tol, o.substeps, tip
 
-    def _move(self, rotations: ArrayLike, translations: ArrayLike):
+    def move(self, rotations: ArrayLike, translations: ArrayLike):
         """The rod part of :meth:`step` (no snap detection): command and advance.
 
         Returns (StepResult of a failure, None) or (None, (settled, substeps, tip, psi)).
+        Vector envs run it for many rods in threads (mj_step releases the GIL).
         """
         rod = self.rod
         self.stats["steps"] += 1
@@ -492,7 +493,7 @@ class MujocoDynamics(Dynamics):
             self.stats["unsettled"] += 1
         return None, (settled, nsub, np.array(tip, dtype=float), psi)
 
-    def _finish(self, moved, report) -> StepResult:
+    def finish(self, moved, report) -> StepResult:
         """The StepResult of a :meth:`move` and its :class:`SnapReport`."""
         settled, nsub, tip, _psi = moved
         self.stats["snaps"] += report.snaps
@@ -504,14 +505,12 @@ class MujocoDynamics(Dynamics):
                                    "shadow_ok": self.snap_detector.ok})
 
     def step(self, rotations: ArrayLike, translations: ArrayLike) -> StepResult:
-        # a vector env runs this for many rods in threads: the rod's substeps and the snap
-        # shadow's step are compiled without the GIL
-        failed, moved = self._move(rotations, translations)
+        failed, moved = self.move(rotations, translations)
         if failed is not None:
             return failed
         report = self.snap_detector.update(self.robot, moved[3], self.rod.rotations,
                                            self.rod.translations)
-        return self._finish(moved, report)
+        return self.finish(moved, report)
 
     # ------------------------------------------------------------------ state
     @property

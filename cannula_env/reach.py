@@ -6,6 +6,7 @@ Both share :class:`CannulaReachBase`; they differ only in the observation and in
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -14,7 +15,7 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from solver import Loads, jacobian, solve
+from solver import ActuationError, Loads, RotationUnitsWarning, jacobian, solve
 
 from .actuation import ActuationLimits
 from .config import EnvConfig
@@ -114,7 +115,8 @@ class CannulaReachBase(gym.Env):
         if cfg.observe_model_step and not (self.observation_space_kind == "goal"
                                            and self.point_goal):
             raise ValueError(MODEL_STEP_ERROR)
-        self._model_guess: NDArray[np.float64] | None = None  # model_jacobian's warm start
+        # model_jacobian's warm starts (the observer's and the oracle's own branches)
+        self._model_guess: dict[bool, NDArray[np.float64] | None] = {False: None, True: None}
         self._renderer = None
         fam = cfg.family_config
         #: The robot family of ``robot="family"`` (None for one robot).
@@ -215,27 +217,48 @@ class CannulaReachBase(gym.Env):
         return np.concatenate([self._pad(x[:n]), self._pad(x[n:])])
 
     # ------------------------------------------------------------------ the model
-    def model_jacobian(self) -> NDArray[np.float64] | None:
+    def model_jacobian(self, oracle: bool = False) -> NDArray[np.float64] | None:
         """(3, 2n) d tip / d action [m per action unit] at the current state, from the solver;
-        None when it finds no equilibrium there.
+        None when it finds no stable equilibrium there. An action of 1 moves by the env's
+        largest step per control period.
 
-        With solver dynamics it is the equilibrium they follow (their branch, model and grid),
-        so the model is exact; otherwise (MuJoCo) the solver's equilibrium at the commanded
-        actuation, warm-started from the previous one. The episode's loads are included. An
-        action of 1 moves by the env's largest step per control period.
+        Parameters
+        ----------
+        oracle : bool
+            False (the ``model_step`` observation): the model a controller has, built from what
+            the policy observes: the nominal robot (no domain randomisation), the measured
+            actuation (with its noise), no loads (they are not observed), following its own
+            equilibrium (Newton from the previous step's, from the default start when that
+            fails). True (:class:`cannula_env.baselines.JacobianTracker`): the equilibrium the
+            solver dynamics follow (their branch, model and grid: the robot known exactly);
+            other dynamics (MuJoCo, where the solver is a model of the rod): the episode's
+            robot at its actuation.
         """
-        tr = getattr(self.dynamics, "tracker", None)
-        loads = self._loads
-        if tr is not None:  # solver dynamics
-            a, b = tr.actuation
-            res = solve(tr.robot, a, b, model=self.dynamics.options.model,
-                        guess=tr.distal_angles, max_step=tr.max_step, loads=loads)
+        tr = getattr(self.dynamics, "tracker", None) if oracle else None
+        if tr is not None:  # solver dynamics, exactly
+            (a, b), robot = tr.actuation, tr.robot
+            kw: dict[str, Any] = {"model": self.dynamics.options.model, "max_step": tr.max_step}
+            guess: NDArray[np.float64] | None = tr.distal_angles
         else:
-            res = solve(self.robot, self._a, self._b, guess=self._model_guess,
-                        max_step=self.config.solver_max_step, loads=loads)
-        if not res.success:
-            return None
-        self._model_guess = res.distal_angles
+            robot = self.robot if oracle else self.nominal_robot
+            a, b = (self._a, self._b) if oracle else (self._meas_a, self._meas_b)
+            kw = {"max_step": self.config.solver_max_step}
+            guess = self._model_guess[oracle]
+        res = None
+        with warnings.catch_warnings():
+            # the env's rotations may pass 4 pi: they are radians, not degrees
+            warnings.simplefilter("ignore", RotationUnitsWarning)
+            for start in ([guess] if guess is not None else []) + [None]:
+                try:
+                    res = solve(robot, a, b, guess=start, **kw)
+                except ActuationError:  # a measured actuation outside the valid set (noise)
+                    return None
+                if res.success and res.stable:
+                    break
+            else:
+                return None
+        if tr is None:
+            self._model_guess[oracle] = res.distal_angles
         return np.asarray(jacobian(res).actuation[:3] * self._scale, dtype=float)
 
     def _model_inverse(self) -> NDArray[np.float32]:
@@ -399,7 +422,7 @@ class CannulaReachBase(gym.Env):
             raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: "
                              + ", ".join(allowed))
         redraws = 0
-        self._model_guess = None
+        self._model_guess = {False: None, True: None}
         while True:
             if self.family is not None:
                 self._draw_family_robot(options)

@@ -376,13 +376,20 @@ class CannulaReachVectorEnv(VectorEnv):
             return out
         rows = np.flatnonzero(stepping)
         dyns: list[MujocoDynamics] = [self.envs[i].dynamics for i in rows]  # type: ignore[misc]
-        # each worker steps one env's rod and its snap shadow (both compiled without the GIL)
-        stepped = list(self._pool.map(lambda k: dyns[k].step(a_new[rows[k]], b_new[rows[k]]),
-                                      range(len(rows))))
-        for i, r in zip(rows, stepped, strict=True):
-            if not r.ok:
-                out.ok[i], out.messages[i] = False, r.message
+        moved = list(self._pool.map(lambda k: dyns[k].move(a_new[rows[k]], b_new[rows[k]]),
+                                    range(len(rows))))
+        # the snap shadows step here, one at a time: their slow path (a full solve at a fold)
+        # launches numba's parallel kernels, which not every threading layer may run from
+        # several threads at once
+        for k, i in enumerate(rows):
+            failed, mv = moved[k]
+            dyn = dyns[k]
+            if failed is not None:
+                out.ok[i], out.messages[i] = False, failed.message
                 continue
+            rep = dyn.snap_detector.update(dyn.robot, mv[3], dyn.rod.rotations,
+                                           dyn.rod.translations)
+            r = dyn.finish(mv, rep)
             out.snaps[i], out.energy[i] = r.snaps, r.energy_released
             out.settled[i] = r.details["settled"]
         return out

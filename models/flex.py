@@ -61,6 +61,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver import Robot
+from solver.jit import HAVE_NUMBA
 
 from ._kernels import (
     arc_points_kernel,
@@ -126,6 +127,7 @@ class FlexRodModel(RodModel):
         self._frac = np.zeros((robot.n, grid.segments))
         self._phi = np.zeros((robot.n, grid.segments + 1))
         self._coupled_edge: dict[int, int] = {}  # last twist-coupled edge of each outer tube
+        self._stepped = False  # whether step() ran once (through the bindings)
         self._apply_actuation(rotations, translations)
         self._rotations, self._translations = rotations.copy(), translations.copy()
         self._initial_shape(rotations, translations)
@@ -348,15 +350,22 @@ class FlexRodModel(RodModel):
     def step(self, nstep: int = 1) -> None:
         """Advance ``nstep`` mj_steps with the per-step corrections (:meth:`RodModel.step`).
 
-        The loop runs compiled, without the GIL (:func:`models._kernels.flex_substeps_kernel`:
-        the same corrections in the same order), unless a tip moment is applied: its split into
+        After the first call, the loop runs compiled, without the GIL
+        (:func:`models._kernels.flex_substeps_kernel`: the same corrections in the same order;
+        without numba, in Python), unless a tip moment is applied: its split into
         a force couple and a twist torque follows the tip edge, so it is recomputed before every
         mj_step in Python (as are subclasses with hooks of their own). The other loads do not
         change within the batch and are applied once.
         """
         fn = mj_step_function()
-        if fn is None or self._tip_moment.any() or not self._compiled_hooks():
+        if (fn is None or not HAVE_NUMBA or not self._stepped or self._tip_moment.any()
+                or not self._compiled_hooks()):
             super().step(nstep)
+            # MuJoCo's fatal errors (mju_error) end the process when mj_step is called through
+            # ctypes, where the bindings raise mujoco.FatalError; they come from the options and
+            # sizes (integrator, arena), fixed once the model is compiled (no contacts: the
+            # constraints are the same every step), so the first step takes the bindings
+            self._stepped = True
             return
         self._before_step()
         flex_substeps_kernel(fn, self._model._address, self._data._address, int(nstep),

@@ -144,14 +144,15 @@ def summary(rows: list[dict]) -> str:
     in the ratio."""
     out = ["| dynamics | robot | envs | repeats | env steps/s incl. resets, median (min-max) "
            "| ratio to single, median of pairs (min-max) |", "|---|---|---|---|---|---|"]
-    keys = sorted({(r["dynamics"], r["robot"], r["num_envs"]) for r in rows},
-                  key=lambda k: (k[0], k[1], k[2]))
-    for dyn, robot, n in keys:
-        mine = [r for r in rows if (r["dynamics"], r["robot"], r["num_envs"]) == (dyn, robot, n)]
+    keys = sorted({(r["dynamics"], r["robot"], r["kind"] == "vector", r["num_envs"])
+                   for r in rows})
+    for dyn, robot, vector, n in keys:
+        mine = [r for r in rows if (r["dynamics"], r["robot"], r["kind"] == "vector",
+                                    r["num_envs"]) == (dyn, robot, vector, n)]
         rate = np.array([r["steps_per_s_with_resets"] for r in mine])
         cell = f"{np.median(rate):.0f} ({rate.min():.0f}-{rate.max():.0f})"
         ratio = "1.0x"
-        if n > 1:
+        if vector:
             base = {r.get("repeat", 0): r["steps_per_s_with_resets"] for r in rows
                     if r["kind"] == "single" and (r["dynamics"], r["robot"]) == (dyn, robot)}
             q = np.array([r["steps_per_s_with_resets"] / base[r.get("repeat", 0)] for r in mine

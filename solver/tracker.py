@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import _kernels as K
-from ._jit import njit, njit_nogil, njit_parallel, prange
+from ._jit import njit, njit_parallel, prange
 from .continuation import SnapEvent, follow, track
 from .equilibria import equilibria
 from .loads import Loads
@@ -280,7 +280,7 @@ def _broyden(guess, J0, s, present, comp, ustar, EI, GJ, beta, offset, trans, to
     return out, norm, r0
 
 
-@njit_nogil  # a MuJoCo vector env's threads run their rods' snap shadows at once
+@njit
 def step_const(phi_prev, Jg_prev, off_prev, alpha, beta, lengths, straight, ucon, EI, GJ, model,
                max_step, min_steps, tol, maxiter, max_jump, full_stability):
     """One fast-path step for constant-precurvature robots.

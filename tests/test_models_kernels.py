@@ -159,9 +159,9 @@ def test_arc_points_kernel_matches_numpy(seed):
         np.testing.assert_allclose(arc_points_kernel(x, h, s), ref, rtol=0, atol=1e-15)
 
 
-def _rod_pair():
+def _rod_pair(**options):
     robot = presets.get("three_tube").robot
-    opts = models.dynamics_options()
+    opts = models.dynamics_options(**options)
     return robot, [models.build(robot, segments_per_tube=8, options=opts) for _ in range(2)]
 
 
@@ -173,7 +173,7 @@ def test_compiled_substeps_match_the_python_loop(loads):
     rotate and translate the tubes. With a tip moment the flex model takes the Python loop
     itself (the moment's split follows the tip edge before every mj_step)."""
     assert mj_step_function() is not None  # else both sides would be the Python loop
-    robot, (fast, ref) = _rod_pair()
+    robot, (fast, ref) = _rod_pair(gravity=loads == "gravity and tip force")
     if loads != "none":
         for rod in (fast, ref):
             if loads == "tip moment":
@@ -182,12 +182,16 @@ def test_compiled_substeps_match_the_python_loop(loads):
                 rod.set_tip_wrench((0.02, 0.0, -0.01))
     rng = np.random.default_rng(3)
     b0 = np.array(fast.translations)
-    for _ in range(12):
+    for k in range(12):
         a = rng.uniform(-1.0, 1.0, robot.n)
         b = b0 + rng.uniform(-0.004, 0.0)  # all tubes drawn back together: order kept
         for rod in (fast, ref):
             rod.set_actuation(a, b)
-        fast.step(6)
+            if k == 6:  # a snapshot restored and a reset between compiled batches
+                rod.set_state(rod.get_state())
+            if k == 9:
+                rod.reset()
+        fast.step(6)  # the first call goes through the bindings, the others compiled
         RodModel.step(ref, 6)
     for name in ("qpos", "qvel", "xpos", "mocap_pos"):
         np.testing.assert_array_equal(getattr(fast.data, name), getattr(ref.data, name), name)
