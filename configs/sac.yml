@@ -110,9 +110,10 @@ cannula_env/CannulaReachPose-v0:
 cannula_env/CannulaReachConstrained-v0:
   # Reach with spheres beside the straight approach (default scene) and HER, the fast
   # learner's settings of CannulaReachGoal-v0 on single envs in one process (no native vector
-  # env for this id); a collision costs 1 per step (info["cost"]) and success needs a clean
-  # episode. The greedy Jacobian controller: 30 % success, 50 % of episodes collide
-  # (cannula_env/README.md).
+  # env for this id); success needs a clean episode, info["cost"] is 1 per step in collision.
+  # The goal error and the model's step observed and a collision penalty of 5 per step:
+  # success 55 % with 35 % of the episodes colliding (solver dynamics, seed 0), against 18 %
+  # / 45 % without them and the greedy Jacobian baseline's 47 % / 46 % (cannula_env/README.md).
   <<: *reach_goal
   vec_env: dummy
   env_kwargs:
@@ -120,17 +121,24 @@ cannula_env/CannulaReachConstrained-v0:
     obstacles: spheres
     reward_type: dense
     reward_success_bonus: 1.0
-    collision_penalty: 1.0
+    collision_penalty: 5.0
+    observe_goal_delta: true
+    observe_model_step: true
     tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
 
 cannula_env/CannulaReachSnap-v0:
   # The snapping benchmark (Table 1 pair, branch observed): the CannulaReachGoal-v0 settings
-  # with a penalty of 1 per snap (the reward's unit is the success bonus), so that the policy
-  # learns to reach without snapping; info["cost"] counts the snaps. Untuned.
+  # with a penalty of 1 per snap (the reward's unit is the success bonus); info["cost"] counts
+  # the snaps. The model's step in the observation (observe_model_step: single envs, no native
+  # vector env) took 1 mm success from 39-42 % to 95 % (solver) / 94 % (MuJoCo), seed 0; snaps
+  # stay in ~20 % of the episodes (cannula_env/README.md, "The snapping benchmark").
   <<: *reach_goal
+  vec_env: dummy
   env_kwargs:
     dynamics: solver
     reward_type: dense
     reward_success_bonus: 1.0
     snap_penalty: 1.0
+    observe_goal_delta: true
+    observe_model_step: true
     tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}

@@ -44,7 +44,7 @@ def test_a_policy_refuses_an_observation_layout_it_was_not_trained_on(env_id):
     # options that change the observation's layout are fixed, for cards written before they
     # were listed too (then the training's env_kwargs, else the default)
     card = json.loads((pretrained.policy_folder(env_id) / "card.json").read_text())
-    trained = card["env_kwargs"].get("observe_branch", False)
+    trained = card["fixed"].get("observe_branch", card["env_kwargs"].get("observe_branch", False))
     with pytest.raises(ValueError, match="observe_branch"):
         pretrained.load_policy(env_id, observe_branch=not trained)
 
