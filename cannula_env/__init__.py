@@ -85,14 +85,8 @@ def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
         import gymnasium as gym
         from gymnasium.envs.registration import load_env_creator
 
-        from .reach import BOX_GOAL_DELTA_ERROR, MODEL_STEP_ERROR
-
-        cls = load_env_creator(gym.spec(env_id).entry_point)
-        if kwargs.get("observe_goal_delta") and cls.observation_space_kind != "goal":
-            raise ValueError(BOX_GOAL_DELTA_ERROR)
-        if kwargs.get("observe_model_step") and not (cls.observation_space_kind == "goal"
-                                                     and cls.point_goal):
-            raise ValueError(MODEL_STEP_ERROR)
+        load_env_creator(gym.spec(env_id).entry_point).check_observation_options(
+            bool(kwargs.get("observe_goal_delta")), bool(kwargs.get("observe_model_step")))
     task = _TASK_CONFIGS.get(env_id)
     if task is None:
         EnvConfig(**kwargs)

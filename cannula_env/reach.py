@@ -104,17 +104,22 @@ class CannulaReachBase(gym.Env):
     #: whether the goal is a tip position (3,) [m] (``observe_model_step`` needs one)
     point_goal = False
 
+    @classmethod
+    def check_observation_options(cls, observe_goal_delta: bool, observe_model_step: bool
+                                  ) -> None:
+        """Raise ValueError for an observation option this env class cannot have."""
+        if observe_goal_delta and cls.observation_space_kind != "goal":
+            raise ValueError(BOX_GOAL_DELTA_ERROR)
+        if observe_model_step and not (cls.observation_space_kind == "goal" and cls.point_goal):
+            raise ValueError(MODEL_STEP_ERROR)
+
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or "
                              f"None, got {render_mode!r}")
         self.render_mode = render_mode
         self.config = cfg = self._make_config(kwargs)
-        if cfg.observe_goal_delta and self.observation_space_kind != "goal":
-            raise ValueError(BOX_GOAL_DELTA_ERROR)
-        if cfg.observe_model_step and not (self.observation_space_kind == "goal"
-                                           and self.point_goal):
-            raise ValueError(MODEL_STEP_ERROR)
+        self.check_observation_options(cfg.observe_goal_delta, cfg.observe_model_step)
         # model_jacobian's warm starts (the observer's and the oracle's own branches)
         self._model_guess: dict[bool, NDArray[np.float64] | None] = {False: None, True: None}
         self._renderer = None

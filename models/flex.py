@@ -128,6 +128,9 @@ class FlexRodModel(RodModel):
         self._phi = np.zeros((robot.n, grid.segments + 1))
         self._coupled_edge: dict[int, int] = {}  # last twist-coupled edge of each outer tube
         self._stepped = False  # whether step() ran once (through the bindings)
+        # the C mj_step for the compiled substep loop, None where the loop stays in Python
+        self._mj_step = (mj_step_function() if HAVE_NUMBA and self._compiled_hooks()
+                         else None)
         self._apply_actuation(rotations, translations)
         self._rotations, self._translations = rotations.copy(), translations.copy()
         self._initial_shape(rotations, translations)
@@ -357,9 +360,8 @@ class FlexRodModel(RodModel):
         mj_step in Python (as are subclasses with hooks of their own). The other loads do not
         change within the batch and are applied once.
         """
-        fn = mj_step_function()
-        if (fn is None or not HAVE_NUMBA or not self._stepped or self._tip_moment.any()
-                or not self._compiled_hooks()):
+        fn = self._mj_step
+        if fn is None or not self._stepped or self._tip_moment.any():
             super().step(nstep)
             # MuJoCo's fatal errors (mju_error) end the process when mj_step is called through
             # ctypes, where the bindings raise mujoco.FatalError; they come from the options and
