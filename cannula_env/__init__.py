@@ -95,7 +95,10 @@ def validate_env_kwargs(env_id: str, kwargs: dict) -> None:
 
         split_config(kwargs, task, env_id, _PATH_UNUSED)
     else:
-        split_config(kwargs, task, env_id)
+        cfg, options = split_config(kwargs, task, env_id)
+        check = getattr(options, "check_with", None)
+        if check is not None:
+            check(cfg)
 
 
 def _register() -> None:

@@ -12,6 +12,11 @@ on MuJoCo dynamics the solver is a model of the rod. It sees what a policy sees 
 tip) and reads the env's state directly (its actuation, target and action scale; with
 ``robot="family"`` the episode's robot).
 
+In ``CannulaReachConstrained-v0`` it also keeps clear of the obstacles (``avoid_obstacles``):
+its step is projected onto the linearised clearance constraints of the whole body
+(:func:`cannula_env.obstacles.safe_step` on the env's ``model_clearance(oracle=True)``), the
+velocity damper of resolved-rate collision avoidance.
+
 Use it as a policy (``obs -> action``) bound to its env::
 
     env = gym.make("cannula_env/CannulaPathFollow-v0", dynamics="solver")
@@ -28,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .obstacles import safe_step
 from .reach import least_squares_inverse
 
 __all__ = ["JacobianTracker"]
@@ -40,12 +46,19 @@ class JacobianTracker:
     ----------
     refresh : int
         The Jacobian is recomputed every ``refresh`` env steps (1: every step), >= 1.
+    avoid_obstacles : bool
+        In an env with obstacles (``model_clearance``), keep the step clear of them to first
+        order (recomputed every step; 2n extra solves when an obstacle is within
+        :data:`cannula_env.obstacles.SAFE_INFLUENCE`). False: head straight for the target.
     """
 
-    def __init__(self, refresh: int = 1):
+    def __init__(self, refresh: int = 1, avoid_obstacles: bool = True):
         if isinstance(refresh, bool) or not isinstance(refresh, int | np.integer) or refresh < 1:
             raise ValueError(f"refresh must be an int >= 1, got {refresh!r}")
+        if not isinstance(avoid_obstacles, bool):
+            raise ValueError(f"avoid_obstacles must be a bool, got {avoid_obstacles!r}")
         self.refresh = int(refresh)
+        self.avoid_obstacles = avoid_obstacles
         self._env: Any = None
         self._J: NDArray[np.float64] | None = None
         self._count = 0
@@ -78,4 +91,7 @@ class JacobianTracker:
         dp = self.target() - u._meas_tip
         act = np.clip(least_squares_inverse(self._J) @ dp, -1.0, 1.0)
         # robot="family": the episode's n tubes in the action slots of 4 (absent ones 0)
-        return u._pad_pairs(act).astype(np.float32)
+        act = u._pad_pairs(act)
+        if self.avoid_obstacles and hasattr(u, "model_clearance"):
+            return safe_step(act, u.model_clearance(oracle=True))
+        return act.astype(np.float32)

@@ -679,6 +679,12 @@ class ConstrainedConfig:
     placement_tries : int
         Goal and obstacle draws before reset gives up (RuntimeError), in [1, 10000]; default
         200.
+    observe_clearance : bool
+        With ``observe_model_step``: add the key ``"model_clearance"`` (per obstacle row the
+        model's clearance [m] and its gradient per action unit [m]: the linearised whole-body
+        constraints) and keep the observed ``model_step`` clear of the obstacles to first order
+        (:func:`cannula_env.obstacles.safe_step`). 2n extra solves per step while an obstacle is
+        within :data:`cannula_env.obstacles.SAFE_INFLUENCE` of the model's body. Default False.
     """
 
     obstacles: str = "spheres"
@@ -695,6 +701,14 @@ class ConstrainedConfig:
     collision: str = "penalty"
     collision_penalty: float = 1.0
     placement_tries: int = 200
+    observe_clearance: bool = False
+
+    def check_with(self, config: EnvConfig) -> None:
+        """Raise ValueError for an option that conflicts with the env's ``config`` (the one
+        check of the env and of :func:`cannula_env.validate_env_kwargs`)."""
+        if self.observe_clearance and not config.observe_model_step:
+            raise ValueError("observe_clearance needs observe_model_step=True (it constrains "
+                             "the observed model step)")
 
     def __post_init__(self) -> None:
         from solver.validation import check_integer
@@ -726,6 +740,8 @@ class ConstrainedConfig:
                 unit=" [m]")
         _finite("collision_penalty", self.collision_penalty, 0.0)
         check_integer("placement_tries", self.placement_tries, 1, 10000)
+        if not isinstance(self.observe_clearance, bool):
+            raise ValueError(f"observe_clearance must be a bool, got {self.observe_clearance!r}")
 
     @property
     def rows(self) -> int:

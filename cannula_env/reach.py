@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -15,13 +16,14 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from solver import ActuationError, Loads, RotationUnitsWarning, jacobian, solve
+from solver import ActuationError, Loads, Robot, RotationUnitsWarning, SolveResult, jacobian, solve
 
 from .actuation import ActuationLimits
 from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
 from .goals import PlacementError, sample_goal
+from .obstacles import safe_step
 from .robots import load_robot, randomize_robot
 
 __all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
@@ -50,17 +52,24 @@ def goal_delta(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
 #: Observation keys of the model's step toward the goal (``observe_model_step``)
 MODEL_INVERSE = "model_inverse"
 MODEL_STEP = "model_step"
+#: The constrained env's model clearances and their gradients (``observe_model_step`` there):
+#: the model's step is then kept clear of the obstacles (:func:`cannula_env.obstacles.safe_step`)
+MODEL_CLEARANCE = "model_clearance"
 
 
 def model_step(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
     """clip(P (desired_goal - achieved_goal), -1, 1) of a goal env's observation (or a batch),
     P being its ``model_inverse`` ((..., 2 slots * 3), rows of 3): the resolved-rate action
     toward the goal, in float32; the value the env observes and the one HER relabelling
-    recomputes."""
+    recomputes. With a ``model_clearance`` key (the constrained env) that step is projected
+    onto the model's linearised clearance constraints (:func:`cannula_env.obstacles.safe_step`);
+    they do not depend on the goal, so a relabelled goal's step is recomputed the same way."""
     inv = np.asarray(obs[MODEL_INVERSE], np.float32)
     inv = inv.reshape(inv.shape[:-1] + (-1, 3))
-    step = np.einsum("...ij,...j->...i", inv, goal_delta(obs))
-    return np.clip(step, -1.0, 1.0).astype(np.float32)
+    step = np.clip(np.einsum("...ij,...j->...i", inv, goal_delta(obs)), -1.0, 1.0)
+    if MODEL_CLEARANCE in obs:
+        return safe_step(step, obs[MODEL_CLEARANCE])
+    return step.astype(np.float32)
 
 
 #: Tip motion [m per action unit] below which a direction of the tip Jacobian counts as lost
@@ -95,6 +104,30 @@ BOX_GOAL_DELTA_ERROR = ("observe_goal_delta is only for the goal envs (Dict obse
                         "this env's observation holds the goal error already")
 
 
+@dataclass(frozen=True, kw_only=True)
+class ModelEquilibrium:
+    """An equilibrium of the env's model (:meth:`CannulaReachBase.model_equilibrium`).
+
+    Attributes
+    ----------
+    result : SolveResult
+        The solver's stable equilibrium.
+    robot : Robot
+        The robot it was solved for.
+    rotations, translations : (n,) ndarray
+        Its actuation [rad], [m].
+    solve_options : dict
+        The :func:`solver.solve` keyword arguments it was solved with (grid, model), for
+        neighbouring solves on the same discretisation.
+    """
+
+    result: SolveResult
+    robot: Robot
+    rotations: NDArray[np.float64]
+    translations: NDArray[np.float64]
+    solve_options: dict[str, Any]
+
+
 class CannulaReachBase(gym.Env):
     """Shared machinery (see :class:`CannulaReachEnv` for the documentation)."""
 
@@ -122,6 +155,8 @@ class CannulaReachBase(gym.Env):
         self.check_observation_options(cfg.observe_goal_delta, cfg.observe_model_step)
         # model_jacobian's warm starts (the observer's and the oracle's own branches)
         self._model_guess: dict[bool, NDArray[np.float64] | None] = {False: None, True: None}
+        # model_equilibrium's last result per oracle flag, with the state it belongs to
+        self._model_cache: dict[bool, tuple[Any, ModelEquilibrium | None]] = {}
         self._renderer = None
         fam = cfg.family_config
         #: The robot family of ``robot="family"`` (None for one robot).
@@ -222,10 +257,9 @@ class CannulaReachBase(gym.Env):
         return np.concatenate([self._pad(x[:n]), self._pad(x[n:])])
 
     # ------------------------------------------------------------------ the model
-    def model_jacobian(self, oracle: bool = False) -> NDArray[np.float64] | None:
-        """(3, 2n) d tip / d action [m per action unit] at the current state, from the solver;
-        None when it finds no stable equilibrium there. An action of 1 moves by the env's
-        largest step per control period.
+    def model_equilibrium(self, oracle: bool = False) -> ModelEquilibrium | None:
+        """The solver's equilibrium at the current state, as the model of the ``model_*``
+        observations and the baselines see it; None when it finds no stable one there.
 
         Parameters
         ----------
@@ -238,6 +272,8 @@ class CannulaReachBase(gym.Env):
             solver dynamics follow (their branch, model and grid: the robot known exactly);
             other dynamics (MuJoCo, where the solver is a model of the rod): the episode's
             robot at its actuation.
+
+        One solve per state: the result is kept until the actuation or the robot changes.
         """
         tr = getattr(self.dynamics, "tracker", None) if oracle else None
         if tr is not None:  # solver dynamics, exactly
@@ -249,6 +285,11 @@ class CannulaReachBase(gym.Env):
             a, b = (self._a, self._b) if oracle else (self._meas_a, self._meas_b)
             kw = {"max_step": self.config.solver_max_step}
             guess = self._model_guess[oracle]
+        key = (oracle, id(robot), np.asarray(a, float).tobytes(), np.asarray(b, float).tobytes(),
+               None if guess is None else np.asarray(guess, float).tobytes())
+        cached = self._model_cache.get(oracle)
+        if cached is not None and cached[0] == key:
+            return cached[1]
         res = None
         with warnings.catch_warnings():
             # the env's rotations may pass 4 pi: they are radians, not degrees
@@ -257,14 +298,35 @@ class CannulaReachBase(gym.Env):
                 try:
                     res = solve(robot, a, b, guess=start, **kw)
                 except ActuationError:  # a measured actuation outside the valid set (noise)
-                    return None
+                    res = None
+                    break
                 if res.success and res.stable:
                     break
             else:
-                return None
-        if tr is None:
+                res = None
+        out = None if res is None else ModelEquilibrium(result=res, robot=robot,
+                                                        rotations=np.array(a, float),
+                                                        translations=np.array(b, float),
+                                                        solve_options=kw)
+        if tr is None and res is not None:
             self._model_guess[oracle] = res.distal_angles
-        return np.asarray(jacobian(res).actuation[:3] * self._scale, dtype=float)
+            key = key[:-1] + (np.asarray(res.distal_angles, float).tobytes(),)
+        self._model_cache[oracle] = (key, out)
+        return out
+
+    def model_jacobian(self, oracle: bool = False) -> NDArray[np.float64] | None:
+        """(3, 2n) d tip / d action [m per action unit] at the current state, from the solver
+        (:meth:`model_equilibrium`, whose ``oracle`` it takes); None when it finds no stable
+        equilibrium there. An action of 1 moves by the env's largest step per control period.
+        """
+        eq = self.model_equilibrium(oracle)
+        if eq is None:
+            return None
+        return np.asarray(jacobian(eq.result).actuation[:3] * self._scale, dtype=float)
+
+    def _model_observation(self) -> dict[str, NDArray[np.float32]]:
+        """Task-specific ``model_*`` keys that :func:`model_step` uses (none here)."""
+        return {}
 
     def _model_inverse(self) -> NDArray[np.float32]:
         """(2 slots * 3,) the least-squares inverse of :meth:`model_jacobian` in the action
@@ -428,6 +490,7 @@ class CannulaReachBase(gym.Env):
                              + ", ".join(allowed))
         redraws = 0
         self._model_guess = {False: None, True: None}
+        self._model_cache = {}
         while True:
             if self.family is not None:
                 self._draw_family_robot(options)
@@ -865,6 +928,7 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
             obs[GOAL_DELTA] = goal_delta(obs)
         if self.config.observe_model_step:
             obs[MODEL_INVERSE] = self._model_inverse()
+            obs.update(self._model_observation())
             obs[MODEL_STEP] = model_step(obs)
         return obs
 

@@ -111,22 +111,28 @@ def test_goal_error_option_is_refused_by_flat_observations(env_id):
         make(GOAL, observe_goal_delta=1)
 
 
-@pytest.mark.parametrize("env_id", [GOAL, cannula_env.TASK_ENV_IDS[2]])
+@pytest.mark.parametrize("env_id", [GOAL, cannula_env.TASK_ENV_IDS[2],
+                                    cannula_env.TASK_ENV_IDS[2] + ":clearance"])
 @pytest.mark.parametrize("robot", [None, "family"])
 def test_model_step_observed_is_the_jacobian_baselines_step(env_id, robot):
     """observe_model_step: ``model_step`` is clip(P (desired - achieved)) with P the observed
     least-squares inverse of the solver's tip Jacobian; on solver dynamics it is exactly the
     resolved-rate action of JacobianTracker at the same state (both from the env's
     model_jacobian; float32 rounding of P and of the goals: 1e-5 of an action unit). Family
-    robots: absent tubes' rows are zero. The env passes both checkers."""
+    robots: absent tubes' rows are zero. With the constrained env's observe_clearance both steps
+    are kept clear of the obstacles (safe_step on the model's clearances). The env passes both
+    checkers."""
     from cannula_env.baselines import JacobianTracker
     from cannula_env.reach import model_step
 
     kw = {} if robot is None else {"robot": robot}
+    env_id, _, clearance = env_id.partition(":")
+    if clearance:  # the constrained env's step kept clear of its obstacles, like the baseline's
+        kw.update(observe_clearance=True, path_clearance=[-0.004, -0.002])
     env = make(env_id, observe_model_step=True, **kw)
     _passes_both_checkers(env)
     obs, _ = env.reset(seed=2)
-    ctrl = JacobianTracker().bind(env)
+    ctrl = JacobianTracker(avoid_obstacles=bool(clearance)).bind(env)
     u = env.unwrapped
     moved = False
     for _ in range(4):

@@ -22,7 +22,7 @@ from cannula_env.obstacles import Obstacles, clearances, point_segment_distance
 from solver import solve
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
-from constrained_baseline import greedy_action  # noqa: E402 - the scripted baseline
+from constrained_baseline import avoiding_action, greedy_action  # noqa: E402 - the scripted baseline
 
 ENV = "cannula_env/CannulaReachConstrained-v0"
 KINDS = ("spheres", "capsules", "channel")
@@ -247,6 +247,15 @@ def test_terminate_option_ends_the_episode_at_the_first_collision():
     assert [o[4]["collision"] for o in out[:steps]] == [False] * (steps - 1) + [True]
 
 
+def _final_info(env, seed: int, action) -> dict:
+    """The last info of an episode of ``env`` from ``seed`` under the controller ``action``."""
+    env.reset(seed=seed)
+    while True:
+        _, _, terminated, truncated, info = env.step(action(env))
+        if terminated or truncated:
+            return info
+
+
 def test_obstacles_blocking_the_path_stop_a_greedy_controller():
     # spheres on the straight tip path (negative path clearance): the scripted baseline's
     # Jacobian controller heads straight for the goal and runs into them; the goal itself
@@ -255,17 +264,55 @@ def test_obstacles_blocking_the_path_stop_a_greedy_controller():
                max_episode_steps=60)
     hits = 0
     for seed in range(6):
-        env.reset(seed=seed)
-        while True:
-            _, _, terminated, truncated, info = env.step(greedy_action(env))
-            if terminated or truncated:
-                break
+        info = _final_info(env, seed, greedy_action)
         hits += info["episode_collisions"] > 0
         if info["episode_collisions"]:
             assert not info["is_success"]
     # measured: 3 of these 6 episodes collide (the others skirt the spheres: the tip's path
     # under a clipped least-squares step is not the straight line)
     assert hits >= 2
+    # the same step kept clear of the obstacles to first order (safe_step on the model's
+    # clearances): measured 0 of 6. Not a guarantee: the constraints are linearised, and the
+    # damper leaves half the clearance above the margin for their curvature within one step
+    avoided = reached = 0
+    for seed in range(6):
+        info = _final_info(env, seed, avoiding_action)
+        avoided += info["episode_collisions"] == 0
+        reached += info["is_success"]
+    assert avoided >= 5 and reached >= 3
+
+
+def test_model_clearance_predicts_the_clearance_after_a_step():
+    # the gradient rows of model_clearance (oracle: the solver dynamics' own equilibrium) are d
+    # clearance / d action: the clearance after a real env step of a = 0.1 (a random direction)
+    # matches c + g . a to within 5 % of the change. Forward differences of 0.02 action units
+    # and the second-order term of a 0.1 step each leave about 1 %; measured 0.1-2.5 %.
+    env = make(path_clearance=[-0.004, -0.002], count=[2, 2], radius=[0.004, 0.006])
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    checked = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        actions = []
+        for _ in range(40):  # approach until an obstacle is near
+            rows = u.model_clearance(oracle=True)
+            near = (rows[:2, 0] < 5e-3) & (rows[:2, 0] > 0)
+            if near.any():
+                break
+            actions.append(greedy_action(env))
+            env.step(actions[-1])
+        else:
+            continue
+        c0, g = rows[:2, 0], rows[:2, 1:]
+        assert rows.shape == (2, 1 + u.action_space.shape[0])
+        d = rng.normal(size=g.shape[1])
+        a = (0.1 * d / np.abs(d).max()).astype(np.float32)
+        info = env.step(a)[-1]
+        change = g @ a
+        err = info["clearances"][:2] - (c0 + change)
+        assert np.all(np.abs(err[near]) <= 0.05 * np.abs(change[near]) + 1e-7), (seed, err, change)
+        checked += 1
+    assert checked >= 5
 
 
 # ---------------------------------------------------------------------- rewards
@@ -389,3 +436,40 @@ def test_consistent_her_buffer_rewards_are_compute_reward_of_stored_infos():
     assert set(np.round(r, 6)) <= {0.0, -1.0, -2.0, -3.0}
     reached = np.linalg.norm(ag - dg, axis=1) <= env.unwrapped.tolerance
     assert np.all(r[~reached] <= -1.0)
+
+
+def test_observed_clearance_keeps_the_model_step_clear():
+    # observe_clearance: model_clearance holds the model's linearised constraints, and
+    # model_step is the plain resolved-rate step projected onto them (safe_step), which changes
+    # it near the obstacles; followed as a policy it collides less than the plain step does
+    from cannula_env.obstacles import safe_step
+    from cannula_env.reach import model_step
+
+    kw = dict(path_clearance=[-0.004, -0.002], count=[2, 2], radius=[0.004, 0.006],
+              observe_model_step=True, max_episode_steps=60)
+    env = make(observe_clearance=True, **kw)
+    check(env)
+    plain_env = make(**kw)
+    assert "model_clearance" not in plain_env.observation_space.spaces
+    changed = 0
+    hits = {True: 0, False: 0}
+    for seed in range(4):
+        for safe, e in ((True, env), (False, plain_env)):
+            obs, _ = e.reset(seed=seed)
+            while True:
+                if safe:
+                    plain = model_step({k: v for k, v in obs.items() if k != "model_clearance"})
+                    np.testing.assert_array_equal(obs["model_step"],
+                                                  safe_step(plain, obs["model_clearance"]))
+                    changed += bool(np.abs(obs["model_step"] - plain).max() > 1e-3)
+                obs, _, terminated, truncated, info = e.step(obs["model_step"])
+                if terminated or truncated:
+                    break
+            hits[safe] += info["episode_collisions"] > 0
+    assert changed > 0 and hits[True] < hits[False]
+    with pytest.raises(ValueError, match="observe_clearance needs observe_model_step"):
+        make(observe_clearance=True)
+    with pytest.raises(ValueError, match="observe_clearance needs observe_model_step"):
+        cannula_env.validate_env_kwargs(ENV, {"observe_clearance": True})
+    with pytest.raises(ValueError, match="observe_clearance must be a bool"):
+        make(observe_clearance=1, observe_model_step=True)

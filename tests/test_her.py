@@ -122,22 +122,28 @@ def test_stored_infos_are_read_only_and_not_copied_when_sampled(filled):
     assert type(back[0, 0]) is StoredInfo and back[0, 0] == ours.infos[0, 0]
 
 
-@pytest.mark.parametrize("key", ["goal_delta", "model_step"])
+@pytest.mark.parametrize("key", ["goal_delta", "model_step", "model_step_constrained"])
 def test_relabelled_goal_terms_follow_the_new_goal(key):
     # observe_goal_delta: the observation's goal error is desired - achieved; observe_model_step:
     # the model's step toward the goal is P (desired - achieved) from the stored Jacobian
-    # inverse P. HER replaces the desired goal of a sample, so the buffer recomputes both from
+    # inverse P (in the constrained env projected onto the stored, goal-independent clearance
+    # constraints). HER replaces the desired goal of a sample, so the buffer recomputes both from
     # the new goal (else the policy would learn from values for a goal the sample no longer has)
     import gymnasium as gym
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from cannula_env.reach import goal_delta, model_step
 
+    env_id = GOAL
     if key == "goal_delta":
         venv = SB3VecEnv.make(GOAL, N, observe_goal_delta=True, **KW)
         recompute, tol = goal_delta, 1e-4
     else:  # single envs (the native vector env does not take the option)
-        venv = DummyVecEnv([lambda: gym.make(GOAL, observe_model_step=True, **KW)] * N)
+        env_id = GOAL if key == "model_step" else "cannula_env/CannulaReachConstrained-v0"
+        key = "model_step"
+        extra = {} if env_id == GOAL else {"observe_clearance": True}
+        venv = DummyVecEnv([lambda: gym.make(env_id, observe_model_step=True, **extra, **KW)]
+                           * N)
         recompute, tol = model_step, 1e-3
     spaces = (venv.observation_space, venv.action_space)
     buf = ConsistentHerReplayBuffer(400, *spaces, env=venv, n_envs=N, n_sampled_goal=4)
@@ -152,6 +158,11 @@ def test_relabelled_goal_terms_follow_the_new_goal(key):
         got = {k: v.numpy() for k, v in obs.items()}
         np.testing.assert_array_equal(got[key], recompute(got))
     assert np.any(np.abs(data.observations[key].numpy() - stale) > tol)
+    if env_id != GOAL:  # some samples have an obstacle near enough to constrain the step
+        from cannula_env.obstacles import SAFE_INFLUENCE
+
+        rows = data.observations["model_clearance"].numpy().reshape(len(bi), 3, -1)
+        assert np.any((rows[..., 0] < SAFE_INFLUENCE) & np.any(rows[..., 1:] != 0, axis=-1))
     # real samples keep the stored value (the same float32 arithmetic the env observed)
     real = buf._get_real_samples(bi, ei)
     np.testing.assert_array_equal(real.observations[key].numpy(), stale)

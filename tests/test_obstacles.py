@@ -159,3 +159,66 @@ def test_obstacles_validation_and_round_trip():
         sph.features(1)
     with pytest.raises(ValueError, match="keys"):
         Obstacles.from_value({"kind": "spheres"})
+
+
+# ---------------------------------------------------------------------- the safe step
+def _rows(c, g):
+    return np.concatenate([np.asarray(c, float)[:, None], np.asarray(g, float)], axis=1).ravel()
+
+
+def test_safe_step_without_near_obstacles_is_the_clipped_step():
+    from cannula_env.obstacles import SAFE_INFLUENCE, safe_step
+
+    x = np.array([0.3, -1.7, 2.0, 0.0])
+    rows = _rows([SAFE_INFLUENCE, 1.0], np.ones((2, 4)))  # at or beyond the influence distance
+    np.testing.assert_array_equal(safe_step(x, rows), np.clip(x, -1, 1).astype(np.float32))
+
+
+def test_safe_step_is_the_projection_onto_the_damped_constraints():
+    # the KKT conditions of min |y - x|^2 s.t. g_j . y >= lo_j, |y_i| <= 1, checked on random
+    # instances whose constraints hold at 0 (c above the margin: lo_j < 0), so the set is not
+    # empty. Dykstra's iteration converges linearly; after SAFE_ITERATIONS sweeps the result is
+    # within float32 resolution (1e-6 of an action unit) of the projection, which scipy's SLSQP
+    # finds independently.
+    from scipy.optimize import minimize
+
+    from cannula_env.obstacles import SAFE_GAIN, SAFE_MARGIN, safe_step
+
+    rng = np.random.default_rng(0)
+    active = 0
+    for _ in range(40):
+        m, k = 6, 3
+        x = rng.uniform(-1.5, 1.5, m)
+        c = rng.uniform(SAFE_MARGIN + 1e-4, 4e-3, k)
+        g = rng.normal(0, 1e-3, (k, m))
+        y = safe_step(x, _rows(c, g)).astype(float)
+        lo = -SAFE_GAIN * (c - SAFE_MARGIN)
+        assert np.all(g @ y >= lo - 1e-9) and np.all(np.abs(y) <= 1.0)
+        ref = minimize(lambda v, x=x: np.sum((v - x) ** 2), np.zeros(m),
+                       jac=lambda v, x=x: 2 * (v - x), bounds=[(-1, 1)] * m, method="SLSQP",
+                       options={"ftol": 1e-14},
+                       constraints=[{"type": "ineq", "fun": lambda v, g=g, lo=lo: g @ v - lo,
+                                     "jac": lambda v, g=g: g}])
+        np.testing.assert_allclose(y, ref.x, atol=2e-5)
+        active += bool(np.any(g @ np.clip(x, -1, 1) < lo))
+    assert active >= 10  # most instances really needed the projection
+
+
+def test_safe_step_pushes_away_below_the_margin_and_batches():
+    from cannula_env.obstacles import SAFE_GAIN, SAFE_MARGIN, safe_step
+
+    g = np.zeros((1, 2))
+    g[0, 0] = 1e-3  # +1 action unit opens the clearance by 1 mm
+    c = SAFE_MARGIN - 2e-4  # too close: the step must open it by SAFE_GAIN * 0.2 mm
+    y = safe_step(np.zeros(2), _rows([c], g))
+    np.testing.assert_allclose(y, [SAFE_GAIN * 0.2, 0.0], atol=1e-6)
+    # leading batch axes: each row its own problem, as one at a time
+    rng = np.random.default_rng(1)
+    xs = rng.uniform(-1, 1, (3, 5, 2))
+    rows = np.stack([[_rows(rng.uniform(0, 3e-3, 2), rng.normal(0, 1e-3, (2, 2)))
+                      for _ in range(5)] for _ in range(3)])
+    batched = safe_step(xs, rows)
+    assert batched.shape == (3, 5, 2) and batched.dtype == np.float32
+    for i in range(3):
+        for j in range(5):
+            np.testing.assert_array_equal(batched[i, j], safe_step(xs[i, j], rows[i, j]))
