@@ -14,8 +14,10 @@ tip) and reads the env's state directly (its actuation, target and action scale;
 
 In ``CannulaReachConstrained-v0`` it also keeps clear of the obstacles (``avoid_obstacles``):
 its step is projected onto the linearised clearance constraints of the whole body
-(:func:`cannula_env.obstacles.safe_step` on the env's ``model_clearance(oracle=True)``), the
-velocity damper of resolved-rate collision avoidance.
+(:func:`cannula_env.safety.safe_step` on the env's ``model_clearance(oracle=True)``), the
+velocity damper of resolved-rate collision avoidance. With ``avoid_snaps`` it keeps the
+equilibrium's stability determinant away from 0, the fold where the robot snaps
+(``model_stability(oracle=True)``).
 
 Use it as a policy (``obs -> action``) bound to its env::
 
@@ -33,8 +35,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .obstacles import safe_step
 from .reach import least_squares_inverse
+from .safety import CLEARANCE, STABILITY, safe_step
 
 __all__ = ["JacobianTracker"]
 
@@ -49,16 +51,25 @@ class JacobianTracker:
     avoid_obstacles : bool
         In an env with obstacles (``model_clearance``), keep the step clear of them to first
         order (recomputed every step; 2n extra solves when an obstacle is within
-        :data:`cannula_env.obstacles.SAFE_INFLUENCE`). False: head straight for the target.
+        :data:`cannula_env.safety.CLEARANCE`'s influence). False: head straight for the target.
+    avoid_snaps : bool or None
+        Keep the step away from folds of the equilibrium (2n extra solves while the stability
+        determinant is below :data:`cannula_env.safety.STABILITY`'s influence). None (default):
+        when the env observes the stability (``observe_stability``), so that the baseline uses
+        what its model step does.
     """
 
-    def __init__(self, refresh: int = 1, avoid_obstacles: bool = True):
+    def __init__(self, refresh: int = 1, avoid_obstacles: bool = True,
+                 avoid_snaps: bool | None = None):
         if isinstance(refresh, bool) or not isinstance(refresh, int | np.integer) or refresh < 1:
             raise ValueError(f"refresh must be an int >= 1, got {refresh!r}")
         if not isinstance(avoid_obstacles, bool):
             raise ValueError(f"avoid_obstacles must be a bool, got {avoid_obstacles!r}")
+        if avoid_snaps is not None and not isinstance(avoid_snaps, bool):
+            raise ValueError(f"avoid_snaps must be a bool or None, got {avoid_snaps!r}")
         self.refresh = int(refresh)
         self.avoid_obstacles = avoid_obstacles
+        self.avoid_snaps = avoid_snaps
         self._env: Any = None
         self._J: NDArray[np.float64] | None = None
         self._count = 0
@@ -92,6 +103,10 @@ class JacobianTracker:
         act = np.clip(least_squares_inverse(self._J) @ dp, -1.0, 1.0)
         # robot="family": the episode's n tubes in the action slots of 4 (absent ones 0)
         act = u._pad_pairs(act)
+        constraints = []
         if self.avoid_obstacles and hasattr(u, "model_clearance"):
-            return safe_step(act, u.model_clearance(oracle=True))
-        return act.astype(np.float32)
+            constraints.append((u.model_clearance(oracle=True), CLEARANCE))
+        snaps = u.config.observe_stability if self.avoid_snaps is None else self.avoid_snaps
+        if snaps:
+            constraints.append((u.model_stability(oracle=True), STABILITY))
+        return safe_step(act, *constraints)

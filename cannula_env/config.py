@@ -209,6 +209,12 @@ class EnvConfig:
             finds no stable equilibrium. With ``robot="family"`` it is the episode's design.
             HER relabelling recomputes the step from P. It costs one solve and one Jacobian
             per step (~1.4 ms for three tubes).
+        observe_stability : with ``observe_model_step``: add the key ``"model_stability"``
+            (the model's stability determinant, 0 at a fold where the robot snaps, and its
+            gradient per action unit, (1 + 2 slots,)) and keep the observed ``model_step``
+            away from the fold to first order (:func:`cannula_env.safety.safe_step`). 2n extra
+            solves per step while the determinant is below
+            :data:`cannula_env.safety.STABILITY`'s influence.
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
@@ -260,6 +266,7 @@ class EnvConfig:
     observe_branch: bool = False
     observe_goal_delta: bool = False
     observe_model_step: bool = False
+    observe_stability: bool = False
     reward_type: str = "dense"
     reward_dist_weight: float = 100.0
     reward_ctrl_weight: float = 0.0
@@ -322,9 +329,12 @@ class EnvConfig:
             raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
         if not isinstance(self.observe_branch, bool):
             raise ValueError(f"observe_branch must be a bool, got {self.observe_branch!r}")
-        for name in ("observe_goal_delta", "observe_model_step"):
+        for name in ("observe_goal_delta", "observe_model_step", "observe_stability"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if self.observe_stability and not self.observe_model_step:
+            raise ValueError("observe_stability needs observe_model_step=True (it constrains "
+                             "the observed model step)")
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")
@@ -683,8 +693,9 @@ class ConstrainedConfig:
         With ``observe_model_step``: add the key ``"model_clearance"`` (per obstacle row the
         model's clearance [m] and its gradient per action unit [m]: the linearised whole-body
         constraints) and keep the observed ``model_step`` clear of the obstacles to first order
-        (:func:`cannula_env.obstacles.safe_step`). 2n extra solves per step while an obstacle is
-        within :data:`cannula_env.obstacles.SAFE_INFLUENCE` of the model's body. Default False.
+        (:func:`cannula_env.safety.safe_step`). 2n extra solves per step while an obstacle is
+        within :data:`cannula_env.safety.CLEARANCE`'s influence of the model's body. Default
+        False.
     """
 
     obstacles: str = "spheres"

@@ -8,7 +8,6 @@ the geometry is :mod:`cannula_env.obstacles`.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -16,12 +15,12 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from solver import ActuationError, RotationUnitsWarning, solve
+from solver import solve
 from solver.designs import STOCK_TUBES
 
 from .config import ConstrainedConfig, EnvConfig, split_config
 from .goals import PlacementError, sample_goal
-from .obstacles import SAFE_INFLUENCE, Obstacles, clearances, resample_polyline
+from .obstacles import Obstacles, clearances, resample_polyline
 from .reach import (
     _GOAL_INDEPENDENT_TERMS,
     MODEL_CLEARANCE,
@@ -30,17 +29,13 @@ from .reach import (
     _info_terms,
     distance,
 )
+from .safety import CLEARANCE
 
 __all__ = ["CannulaReachConstrainedEnv"]
 
 #: The goal-independent reward terms of this env (read from ``info`` by compute_reward).
 _TERMS = _GOAL_INDEPENDENT_TERMS + ("reward_collision",)
 
-#: Forward-difference step of :meth:`CannulaReachConstrainedEnv.model_clearance` [action
-#: units]: 2 mrad or 40 um, where the clearance's curvature along a full action (at most a few
-#: millimetres of motion) leaves a relative error of about the step itself, and the solver's
-#: tolerance (1e-9 rad) stays far below the differences (micrometres).
-CLEARANCE_STEP = 0.02
 #: Bound of a clearance gradient entry in the observation [m per action unit] (a full action
 #: moves no body point by more than a few centimetres).
 GRADIENT_BOUND = 0.05
@@ -108,7 +103,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
     ``model_step``); with ``observe_clearance`` also ``model_clearance``, k rows of 1 + 2 slots:
     the model's clearance from the obstacle [m] and its gradient per action unit [m]
     (:meth:`model_clearance`), and ``model_step`` is then projected onto those linearised
-    constraints (:func:`cannula_env.obstacles.safe_step`), a step toward the goal that keeps
+    constraints (:func:`cannula_env.safety.safe_step`), a step toward the goal that keeps
     clear of the obstacles to first order.
 
     A sphere's start and end are its centre; the channel's rows are its centreline's segments
@@ -232,13 +227,11 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
     def model_clearance(self, oracle: bool = False) -> NDArray[np.float64]:
         """(rows, 1 + 2 slots) per observation row: the model's clearance c [m] from that
         obstacle (the channel: from its wall) and its gradient per action unit [m] in the
-        action layout: the linearised constraints of :func:`cannula_env.obstacles.safe_step`.
-
-        The model is :meth:`model_equilibrium`'s (``oracle`` as there); the gradient comes
-        from forward differences of :data:`CLEARANCE_STEP` per action entry (backward where the
-        step would leave the valid actuations), each a solve warm-started from the model's
-        equilibrium on its grid. Rows past the episode's obstacles, and every row when the
-        model has no equilibrium, read c = the observation bound, g = 0 (no constraint).
+        action layout (:meth:`model_gradient`, clipped to :data:`GRADIENT_BOUND`): the
+        linearised constraints of :func:`cannula_env.safety.safe_step`. The gradients are
+        computed only while an obstacle is within :data:`cannula_env.safety.CLEARANCE`'s
+        influence. Rows past the episode's obstacles, and every row when the model has no
+        equilibrium, read c = the observation bound, g = 0 (no constraint).
         """
         m = self.action_space.shape[0]
         out = np.zeros((self._rows, 1 + m))
@@ -247,35 +240,26 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         if eq is None:
             return out
         radii = np.array([0.5 * tube.outer_diameter for tube in eq.robot.tubes])
-        c0 = clearances(self.obstacles, backbones(eq.result), radii)
-        k, n = c0.size, eq.robot.n
+
+        def margins(result) -> NDArray[np.float64]:
+            return clearances(self.obstacles, backbones(result), radii)
+
+        c0 = margins(eq.result)
+        k = c0.size
         out[:k, 0] = np.clip(c0, -self._ob_bound, self._ob_bound)
-        if not np.any(c0 < SAFE_INFLUENCE):  # nothing near: no constraint, no solves
+        if not np.any(c0 < CLEARANCE.influence):  # nothing near: no constraint, no solves
             return out
-        grad = np.zeros((k, 2 * n))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RotationUnitsWarning)
-            for j in range(2 * n):
-                for sign in (1.0, -1.0):
-                    d = np.zeros(2 * n)
-                    d[j] = sign * CLEARANCE_STEP * self._scale[j]
-                    try:
-                        r = solve(eq.robot, eq.rotations + d[:n], eq.translations + d[n:],
-                                  guess=eq.result.distal_angles, **eq.solve_options)
-                    except ActuationError:  # at a limit: the other side
-                        continue
-                    if r.success and r.stable:
-                        c1 = clearances(self.obstacles, backbones(r), radii)
-                        grad[:, j] = (c1 - c0) / (sign * CLEARANCE_STEP)
-                        break
-        out[:k, 1:] = np.clip(np.stack([self._pad_pairs(g) for g in grad]), -GRADIENT_BOUND,
-                              GRADIENT_BOUND)
+        got = self.model_gradient(oracle, margins)
+        if got is not None:
+            out[:k, 1:] = np.clip(np.stack([self._pad_pairs(g) for g in got[1]]),
+                                  -GRADIENT_BOUND, GRADIENT_BOUND)
         return out
 
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:
-        if not self.task.observe_clearance:
-            return {}
-        return {MODEL_CLEARANCE: self.model_clearance().ravel().astype(np.float32)}
+        keys = super()._model_observation()
+        if self.task.observe_clearance:
+            keys[MODEL_CLEARANCE] = self.model_clearance().ravel().astype(np.float32)
+        return keys
 
     def _check(self) -> None:
         self._clearances = self.body_clearances()

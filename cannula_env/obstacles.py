@@ -8,13 +8,9 @@ capsule whose segment has zero length). A channel is the opposite constraint: th
 segments with clamping, Ericson, *Real-Time Collision Detection*, 2005, sec. 5.1.9), vectorised
 over leading axes; a point is a zero-length segment. :func:`clearances` measures a robot's
 tubes (each a backbone polyline with its outer radius) against an :class:`Obstacles` set:
-surface-to-surface distance, negative when they overlap.
-
-:func:`safe_step` keeps a step of the actions clear of them to first order: the projection of
-the step onto the linearised clearance constraints (the model's clearances and their gradients
-per action unit, :meth:`cannula_env.constrained.CannulaReachConstrainedEnv.model_clearance`),
-the velocity-damper form of collision avoidance in resolved-rate control (Faverjon and
-Tournassoud, ICRA 1987), applied to the whole body.
+surface-to-surface distance, negative when they overlap. A step that keeps clear of the
+obstacles to first order is :func:`cannula_env.safety.safe_step` on the model's clearances
+(``CannulaReachConstrainedEnv.model_clearance``).
 """
 
 from __future__ import annotations
@@ -26,28 +22,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from solver.jit import njit
-
 from .config import OBSTACLE_KINDS
 
 __all__ = ["OBSTACLE_KINDS", "Obstacles", "segment_distance", "point_segment_distance",
-           "clearances", "resample_polyline", "safe_step", "SAFE_INFLUENCE", "SAFE_MARGIN",
-           "SAFE_GAIN"]
-
-#: Clearance [m] beyond which an obstacle does not constrain a step. A full action moves a
-#: body point by at most a few millimetres (0.1 rad about the axis at a few centimetres, or a
-#: 2 mm translation), so only obstacles nearer than this can be reached within one step.
-SAFE_INFLUENCE = 5e-3
-#: Clearance [m] the constrained step keeps: below the scenes' placement margin (1 mm from the
-#: start and goal backbones), so the goal's own configuration satisfies it.
-SAFE_MARGIN = 0.7e-3
-#: Fraction of the clearance above :data:`SAFE_MARGIN` one step may close (the velocity damper):
-#: the constraints are linearised, so a step that closed all of it would overshoot by the
-#: curvature of the clearance along the step.
-SAFE_GAIN = 0.5
-#: Dykstra iterations of :func:`safe_step`. With at most a few active half-spaces and the box it
-#: converges to well below the float32 resolution of an action (tests/test_env_constrained.py).
-SAFE_ITERATIONS = 60
+           "clearances", "resample_polyline"]
 
 
 
@@ -223,77 +201,3 @@ def clearances(obstacles: Obstacles, polylines: Sequence[ArrayLike], tube_radii:
             d = segment_distance(a[:, None, :], b[:, None, :], q0[None], q1[None]).min(axis=0)
             best = np.minimum(best, d - obstacles.radii - r)
     return best
-
-
-@njit
-def _dykstra(x, G, lo, active, iters):
-    """Dykstra's alternating projection (Boyle and Dykstra, 1986) of each row of x (B, m) onto
-    {y : G_j y >= lo_j for the active j} with the box [-1, 1]^m, in place; G (B, k, m)."""
-    B, k, m = G.shape
-    p = np.zeros((k + 1, m))
-    y = np.zeros(m)
-    for b in range(B):
-        anyk = False
-        for j in range(k):
-            if active[b, j]:
-                anyk = True
-        if not anyk:
-            for i in range(m):
-                x[b, i] = min(1.0, max(-1.0, x[b, i]))
-            continue
-        p[:, :] = 0.0
-        for _ in range(iters):
-            for j in range(k + 1):
-                for i in range(m):
-                    y[i] = x[b, i] + p[j, i]
-                if j < k:
-                    gg = 0.0
-                    v = -lo[b, j]
-                    for i in range(m):
-                        gg += G[b, j, i] * G[b, j, i]
-                        v += G[b, j, i] * y[i]
-                    f = v / gg if (active[b, j] and gg > 0.0 and v < 0.0) else 0.0
-                    for i in range(m):
-                        z = y[i] - f * G[b, j, i]
-                        p[j, i] = y[i] - z
-                        x[b, i] = z
-                else:
-                    for i in range(m):
-                        z = min(1.0, max(-1.0, y[i]))
-                        p[j, i] = y[i] - z
-                        x[b, i] = z
-
-
-def safe_step(step: ArrayLike, clearance: ArrayLike) -> NDArray[np.float32]:
-    """A step of the actions kept clear of the obstacles to first order.
-
-    The Euclidean projection of ``step`` onto ``{x in [-1, 1]^m : g_j . x >= -SAFE_GAIN (c_j -
-    SAFE_MARGIN) for every j with c_j < SAFE_INFLUENCE}``: each near obstacle's linearised
-    clearance after the step, ``c_j + g_j . x``, may close at most :data:`SAFE_GAIN` of what is
-    left above :data:`SAFE_MARGIN` (and must open when below it). Where the constraints and the
-    box have no common point the result is a point of the box between them (Dykstra's iteration
-    ends on the box).
-
-    Parameters
-    ----------
-    step : (..., m) array_like
-        Actions (``Box(-1, 1)`` units), e.g. the resolved-rate step toward a goal.
-    clearance : (..., k * (1 + m)) or (..., k, 1 + m) array_like
-        Per obstacle: its clearance c_j [m] and the gradient g_j of it per action unit [m]
-        (the ``model_clearance`` observation; padding rows have c_j >= SAFE_INFLUENCE).
-
-    Returns
-    -------
-    (..., m) float32 ndarray
-    """
-    x = np.asarray(step, dtype=np.float64)
-    m = x.shape[-1]
-    rows = np.asarray(clearance, dtype=np.float64)
-    rows = rows.reshape(x.shape[:-1] + (-1, 1 + m))
-    c, g = rows[..., 0], rows[..., 1:]
-    flat = np.ascontiguousarray(x.reshape(-1, m))
-    k = c.shape[-1]
-    _dykstra(flat, np.ascontiguousarray(g.reshape(-1, k, m)),
-             np.ascontiguousarray((-SAFE_GAIN * (c - SAFE_MARGIN)).reshape(-1, k)),
-             np.ascontiguousarray((c < SAFE_INFLUENCE).reshape(-1, k)), SAFE_ITERATIONS)
-    return flat.reshape(x.shape).astype(np.float32)

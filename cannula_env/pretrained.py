@@ -147,20 +147,26 @@ class PretrainedPolicy:
 #: (a Box(-1, 1) action is a fraction of the largest step per control period) and the options
 #: that change the observation's layout.
 FIXED_KEYS = ("robot", "robot_file", "max_rotation_step", "max_translation_step",
-              "observe_branch", "observe_goal_delta", "observe_model_step")
+              "observe_branch", "observe_goal_delta", "observe_model_step", "observe_stability",
+              "observe_clearance")
 
 
 def fixed_values(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
     """The :data:`FIXED_KEYS` values of ``env_id`` made with ``env_kwargs``: the given ones
     over the id's registered keyword arguments (e.g. the snapping benchmark's robot) over
-    :class:`cannula_env.EnvConfig`'s defaults."""
+    :class:`cannula_env.EnvConfig`'s defaults (the constrained env's ``observe_clearance``:
+    :class:`cannula_env.config.ConstrainedConfig`'s)."""
+    import dataclasses
+
     import gymnasium as gym
 
-    from .config import EnvConfig
+    from .config import ConstrainedConfig, EnvConfig
 
     given = {**dict(gym.spec(env_id).kwargs), **env_kwargs}
-    defaults = EnvConfig()
-    return {k: given.get(k, getattr(defaults, k)) for k in FIXED_KEYS}
+    env_defaults = EnvConfig()
+    defaults = {f.name: f.default for f in dataclasses.fields(ConstrainedConfig)}
+    return {k: given.get(k, getattr(env_defaults, k) if hasattr(env_defaults, k) else defaults[k])
+            for k in FIXED_KEYS}
 
 
 def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None:

@@ -7,7 +7,7 @@ Both share :class:`CannulaReachBase`; they differ only in the observation and in
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,8 +23,8 @@ from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
 from .goals import PlacementError, sample_goal
-from .obstacles import safe_step
 from .robots import load_robot, randomize_robot
+from .safety import CLEARANCE, STABILITY, safe_step
 
 __all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
 
@@ -52,23 +52,35 @@ def goal_delta(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
 #: Observation keys of the model's step toward the goal (``observe_model_step``)
 MODEL_INVERSE = "model_inverse"
 MODEL_STEP = "model_step"
-#: The constrained env's model clearances and their gradients (``observe_model_step`` there):
-#: the model's step is then kept clear of the obstacles (:func:`cannula_env.obstacles.safe_step`)
+#: The constrained env's model clearances and their gradients (``observe_clearance`` there)
 MODEL_CLEARANCE = "model_clearance"
+#: The model's stability determinant and its gradient (``observe_stability``)
+MODEL_STABILITY = "model_stability"
+#: Bound of the ``model_stability`` entries (the determinant; its gradient per action unit,
+#: which grows without bound at a fold)
+STABILITY_BOUND = 1e3
+#: Forward-difference step of the model's margin gradients [action units]: 2 mrad or 40 um,
+#: where the margins' curvature along a full action leaves a relative error of about the step
+#: itself, and the solver's tolerance (1e-9 rad) stays far below the differences.
+GRADIENT_STEP = 0.02
 
 
 def model_step(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
     """clip(P (desired_goal - achieved_goal), -1, 1) of a goal env's observation (or a batch),
     P being its ``model_inverse`` ((..., 2 slots * 3), rows of 3): the resolved-rate action
     toward the goal, in float32; the value the env observes and the one HER relabelling
-    recomputes. With a ``model_clearance`` key (the constrained env) that step is projected
-    onto the model's linearised clearance constraints (:func:`cannula_env.obstacles.safe_step`);
-    they do not depend on the goal, so a relabelled goal's step is recomputed the same way."""
+    recomputes. With ``model_clearance`` (the constrained env's ``observe_clearance``) or
+    ``model_stability`` (``observe_stability``) keys that step is projected onto the model's
+    linearised margins (:func:`cannula_env.safety.safe_step`); they do not depend on the goal,
+    so a relabelled goal's step is recomputed the same way."""
     inv = np.asarray(obs[MODEL_INVERSE], np.float32)
     inv = inv.reshape(inv.shape[:-1] + (-1, 3))
     step = np.clip(np.einsum("...ij,...j->...i", inv, goal_delta(obs)), -1.0, 1.0)
-    if MODEL_CLEARANCE in obs:
-        return safe_step(step, obs[MODEL_CLEARANCE])
+    constraints = [(obs[key], damper) for key, damper in ((MODEL_CLEARANCE, CLEARANCE),
+                                                          (MODEL_STABILITY, STABILITY))
+                   if key in obs]
+    if constraints:
+        return safe_step(step, *constraints)
     return step.astype(np.float32)
 
 
@@ -157,6 +169,8 @@ class CannulaReachBase(gym.Env):
         self._model_guess: dict[bool, NDArray[np.float64] | None] = {False: None, True: None}
         # model_equilibrium's last result per oracle flag, with the state it belongs to
         self._model_cache: dict[bool, tuple[Any, ModelEquilibrium | None]] = {}
+        # model_gradient's neighbouring solves, with the state they belong to
+        self._model_perturbed: dict[bool, tuple[Any, list]] = {}
         self._renderer = None
         fam = cfg.family_config
         #: The robot family of ``robot="family"`` (None for one robot).
@@ -324,9 +338,83 @@ class CannulaReachBase(gym.Env):
             return None
         return np.asarray(jacobian(eq.result).actuation[:3] * self._scale, dtype=float)
 
+    def model_gradient(self, oracle: bool, margins: Callable[[SolveResult], NDArray]
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+        """Margins of the model's equilibrium and their gradients per action unit.
+
+        Parameters
+        ----------
+        oracle : bool
+            The model (:meth:`model_equilibrium`).
+        margins : callable
+            ``margins(result) -> (k,)`` values of a :class:`solver.SolveResult` (clearances [m],
+            the stability determinant).
+
+        Returns
+        -------
+        (h (k,), g (k, 2n)) or None without a stable equilibrium. g comes from forward
+        differences of :data:`GRADIENT_STEP` per action entry (backward where the step would
+        leave the valid actuations), each a solve warm-started from the model's equilibrium on
+        its grid; the solves are shared by every caller at the same state.
+        """
+        eq = self.model_equilibrium(oracle)
+        if eq is None:
+            return None
+        key = self._model_cache[oracle][0]
+        cached = self._model_perturbed.get(oracle)
+        if cached is None or cached[0] != key:
+            n = eq.robot.n
+            moved: list[tuple[float, SolveResult] | None] = []
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RotationUnitsWarning)
+                for j in range(2 * n):
+                    found = None
+                    for sign in (1.0, -1.0):
+                        d = np.zeros(2 * n)
+                        d[j] = sign * GRADIENT_STEP * self._scale[j]
+                        try:
+                            r = solve(eq.robot, eq.rotations + d[:n], eq.translations + d[n:],
+                                      guess=eq.result.distal_angles, **eq.solve_options)
+                        except ActuationError:  # at a limit: the other side
+                            continue
+                        if r.success and r.stable:
+                            found = (sign * GRADIENT_STEP, r)
+                            break
+                    moved.append(found)
+            cached = self._model_perturbed[oracle] = (key, moved)
+        h0 = np.asarray(margins(eq.result), dtype=float)
+        grad = np.zeros((h0.size, len(cached[1])))
+        for j, found in enumerate(cached[1]):
+            if found is not None:  # no stable neighbour either way: no gradient that way
+                grad[:, j] = (np.asarray(margins(found[1]), dtype=float) - h0) / found[0]
+        return h0, grad
+
+    def model_stability(self, oracle: bool = False) -> NDArray[np.float64]:
+        """(1 + 2 slots,) the model's stability determinant (``SolveResult.stability_det``: 1
+        for uncoupled tubes, 0 at a fold) and its gradient per action unit in the action
+        layout, clipped to :data:`STABILITY_BOUND`: the constraint of
+        :func:`cannula_env.safety.safe_step` that keeps a step away from a snap. The gradient
+        is computed only below :data:`cannula_env.safety.STABILITY`'s influence (else zero);
+        without an equilibrium: the bound and zeros (no constraint)."""
+        out = np.zeros(1 + self.action_space.shape[0])
+        out[0] = STABILITY_BOUND
+        eq = self.model_equilibrium(oracle)
+        if eq is None:
+            return out
+        det = float(eq.result.stability_det)
+        out[0] = det
+        if det < STABILITY.influence:
+            got = self.model_gradient(oracle, lambda r: np.array([r.stability_det]))
+            if got is not None:
+                out[1:] = self._pad_pairs(got[1][0])
+        return np.clip(out, -STABILITY_BOUND, STABILITY_BOUND)
+
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:
-        """Task-specific ``model_*`` keys that :func:`model_step` uses (none here)."""
-        return {}
+        """The ``model_*`` keys that :func:`model_step` projects on (``observe_stability``;
+        tasks add their own)."""
+        if not self.config.observe_stability:
+            return {}
+        return {MODEL_STABILITY: self.model_stability().astype(np.float32)}
 
     def _model_inverse(self) -> NDArray[np.float32]:
         """(2 slots * 3,) the least-squares inverse of :meth:`model_jacobian` in the action
@@ -491,6 +579,7 @@ class CannulaReachBase(gym.Env):
         redraws = 0
         self._model_guess = {False: None, True: None}
         self._model_cache = {}
+        self._model_perturbed = {}
         while True:
             if self.family is not None:
                 self._draw_family_robot(options)
@@ -920,6 +1009,10 @@ class CannulaReachGoalEnv(CannulaReachBase, utils.EzPickle):
             bound = np.float32(1.0 / MODEL_MIN_SINGULAR)  # |entries| <= 1 / sigma_min
             keys[MODEL_INVERSE] = spaces.Box(-bound, bound, (3 * k,), dtype=np.float32)
             keys[MODEL_STEP] = spaces.Box(-1.0, 1.0, (k,), dtype=np.float32)
+        if self.config.observe_stability:
+            keys[MODEL_STABILITY] = spaces.Box(-STABILITY_BOUND, STABILITY_BOUND,
+                                               (1 + self.action_space.shape[0],),
+                                               dtype=np.float32)
         return spaces.Dict(keys)
 
     def _observation(self) -> dict[str, NDArray[np.float32]]:

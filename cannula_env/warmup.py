@@ -66,6 +66,12 @@ def _env(dynamics: str) -> Callable[[], None]:
     return run
 
 
+def _safety() -> None:
+    from cannula_env.safety import CLEARANCE, safe_step
+
+    safe_step(np.zeros(2), (np.array([0.0, 1.0, 0.0]), CLEARANCE))
+
+
 #: (name, what it compiles, function) in the order they run.
 STAGES: tuple[tuple[str, str, Callable[[], None]], ...] = (
     ("solver", "solve, equilibria, follow", _solver),
@@ -73,6 +79,7 @@ STAGES: tuple[tuple[str, str, Callable[[], None]], ...] = (
     ("solver batch", "solve_batch (parallel kernels)", _solver_batch),
     ("env solver dynamics", "reset and step of both envs", _env("solver")),
     ("env MuJoCo dynamics", "model build, reset and step of both envs", _env("mujoco")),
+    ("safety", "the projection of a step onto linearised margins", _safety),
 )
 
 

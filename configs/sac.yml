@@ -136,6 +136,9 @@ cannula_env/CannulaReachSnap-v0:
   # the snaps. The model's step in the observation (observe_model_step: single envs, no native
   # vector env) took 1 mm success from 39-42 % to 95 % (solver) / 94 % (MuJoCo), seed 0; snaps
   # stay in ~20 % of the episodes (cannula_env/README.md, "The snapping benchmark").
+  # observe_stability: the model's stability determinant and its gradient observed, and the
+  # observed model step kept off the fold to first order (the Jacobian baseline with it: no
+  # snap in 120 seeded episodes, against 12 without).
   <<: *reach_goal
   vec_env: dummy
   env_kwargs:
@@ -145,4 +148,5 @@ cannula_env/CannulaReachSnap-v0:
     snap_penalty: 1.0
     observe_goal_delta: true
     observe_model_step: true
+    observe_stability: true
     tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}

@@ -442,8 +442,8 @@ def test_observed_clearance_keeps_the_model_step_clear():
     # observe_clearance: model_clearance holds the model's linearised constraints, and
     # model_step is the plain resolved-rate step projected onto them (safe_step), which changes
     # it near the obstacles; followed as a policy it collides less than the plain step does
-    from cannula_env.obstacles import safe_step
     from cannula_env.reach import model_step
+    from cannula_env.safety import CLEARANCE, safe_step
 
     kw = dict(path_clearance=[-0.004, -0.002], count=[2, 2], radius=[0.004, 0.006],
               observe_model_step=True, max_episode_steps=60)
@@ -459,8 +459,8 @@ def test_observed_clearance_keeps_the_model_step_clear():
             while True:
                 if safe:
                     plain = model_step({k: v for k, v in obs.items() if k != "model_clearance"})
-                    np.testing.assert_array_equal(obs["model_step"],
-                                                  safe_step(plain, obs["model_clearance"]))
+                    kept = safe_step(plain, (obs["model_clearance"], CLEARANCE))
+                    np.testing.assert_array_equal(obs["model_step"], kept)
                     changed += bool(np.abs(obs["model_step"] - plain).max() > 1e-3)
                 obs, _, terminated, truncated, info = e.step(obs["model_step"])
                 if terminated or truncated:

@@ -78,3 +78,70 @@ def test_native_vector_env_matches_single_envs():
 def test_observe_branch_is_validated():
     with pytest.raises(ValueError, match="observe_branch"):
         cannula_env.EnvConfig(observe_branch="yes")
+
+
+def _episode(env, seed, ctrl):
+    """Last info of an episode from ``seed`` under the JacobianTracker ``ctrl``."""
+    obs, _ = env.reset(seed=seed)
+    ctrl.bind(env)
+    while True:
+        obs, _, terminated, truncated, info = env.step(ctrl(obs))
+        if terminated or truncated:
+            return info
+
+
+def test_observed_stability_keeps_the_model_step_off_the_fold():
+    # observe_stability: model_stability is the model's stability determinant (0 at the fold)
+    # with its gradient, and model_step is the plain resolved-rate step projected onto the
+    # damped constraint (safe_step). The Jacobian baseline with the same constraint
+    # (avoid_snaps, the default when the env observes stability) does not snap on these seeded
+    # goals, where without it it snaps once in each (seeds of a scan of 0..29 where it snapped)
+    from cannula_env.baselines import JacobianTracker
+    from cannula_env.reach import model_step
+    from cannula_env.safety import STABILITY, safe_step
+
+    env = gym.make(ID, dynamics="solver", observe_model_step=True, observe_stability=True)
+    check_env(env.unwrapped, skip_render_check=True)
+    u = env.unwrapped
+    obs, _ = env.reset(seed=9)
+    rows = obs["model_stability"]
+    assert rows.shape == (1 + 4,)
+    assert rows[0] == pytest.approx(u.model_equilibrium().result.stability_det, rel=1e-6)
+    assert rows[0] < STABILITY.influence and np.any(rows[1:] != 0)  # near the fold: constrained
+    plain = model_step({k: v for k, v in obs.items() if k != "model_stability"})
+    np.testing.assert_array_equal(obs["model_step"], safe_step(plain, (rows, STABILITY)))
+    for seed in (9, 13):
+        assert _episode(env, seed, JacobianTracker(avoid_snaps=False))["episode_snaps"] >= 1
+        assert _episode(env, seed, JacobianTracker())["episode_snaps"] == 0
+    with pytest.raises(ValueError, match="observe_stability needs observe_model_step"):
+        gym.make(ID, observe_stability=True)
+    with pytest.raises(ValueError, match="observe_stability must be a bool"):
+        gym.make(ID, observe_model_step=True, observe_stability="yes")
+    with pytest.raises(ValueError, match="avoid_snaps must be a bool or None"):
+        JacobianTracker(avoid_snaps=1)
+
+
+def test_model_stability_predicts_the_determinant_after_a_small_step():
+    # the gradient is d det / d action: a real env step of 0.05 action units (a random
+    # direction) changes the determinant as predicted to within 3 % (the forward difference of
+    # 0.02 units and the step's second-order term; measured 0.1-0.6 %)
+    from cannula_env.safety import STABILITY
+
+    env = gym.make(ID, dynamics="solver", observe_model_step=True, observe_stability=True)
+    u = env.unwrapped
+    rng = np.random.default_rng(0)
+    checked = 0
+    for seed in range(20):
+        env.reset(seed=seed)
+        rows = u.model_stability(oracle=True)
+        if rows[0] >= STABILITY.influence:  # far from the fold: no gradient computed
+            assert not np.any(rows[1:])
+            continue
+        checked += 1
+        d = rng.normal(size=4)
+        a = (0.05 * d / np.abs(d).max()).astype(np.float32)
+        env.step(a)
+        change = rows[1:] @ a
+        after = u.model_stability(oracle=True)[0]
+        assert abs(after - (rows[0] + change)) <= 0.03 * abs(change) + 1e-4, (seed, after, change)
+    assert checked >= 3

@@ -28,7 +28,7 @@ def _collect(venv, buffers, steps, seed=0):
     obs = venv.reset()
     tols = []
     for _ in range(steps):
-        act = rng.uniform(-1, 1, (N, 6)).astype(np.float32)
+        act = rng.uniform(-1, 1, (N, venv.action_space.shape[0])).astype(np.float32)
         venv.step_async(act)
         new, rew, dones, infos = venv.step_wait()
         tols.append(np.array(venv.get_attr("tolerance")))
@@ -122,7 +122,8 @@ def test_stored_infos_are_read_only_and_not_copied_when_sampled(filled):
     assert type(back[0, 0]) is StoredInfo and back[0, 0] == ours.infos[0, 0]
 
 
-@pytest.mark.parametrize("key", ["goal_delta", "model_step", "model_step_constrained"])
+@pytest.mark.parametrize("key", ["goal_delta", "model_step", "model_step_constrained",
+                                 "model_step_stability"])
 def test_relabelled_goal_terms_follow_the_new_goal(key):
     # observe_goal_delta: the observation's goal error is desired - achieved; observe_model_step:
     # the model's step toward the goal is P (desired - achieved) from the stored Jacobian
@@ -139,9 +140,12 @@ def test_relabelled_goal_terms_follow_the_new_goal(key):
         venv = SB3VecEnv.make(GOAL, N, observe_goal_delta=True, **KW)
         recompute, tol = goal_delta, 1e-4
     else:  # single envs (the native vector env does not take the option)
-        env_id = GOAL if key == "model_step" else "cannula_env/CannulaReachConstrained-v0"
+        env_id, extra = {"model_step": (GOAL, {}),
+                         "model_step_constrained": ("cannula_env/CannulaReachConstrained-v0",
+                                                    {"observe_clearance": True}),
+                         "model_step_stability": ("cannula_env/CannulaReachSnap-v0",
+                                                  {"observe_stability": True})}[key]
         key = "model_step"
-        extra = {} if env_id == GOAL else {"observe_clearance": True}
         venv = DummyVecEnv([lambda: gym.make(env_id, observe_model_step=True, **extra, **KW)]
                            * N)
         recompute, tol = model_step, 1e-3
@@ -158,11 +162,14 @@ def test_relabelled_goal_terms_follow_the_new_goal(key):
         got = {k: v.numpy() for k, v in obs.items()}
         np.testing.assert_array_equal(got[key], recompute(got))
     assert np.any(np.abs(data.observations[key].numpy() - stale) > tol)
-    if env_id != GOAL:  # some samples have an obstacle near enough to constrain the step
-        from cannula_env.obstacles import SAFE_INFLUENCE
+    # some samples have a margin near enough to constrain the step
+    from cannula_env.safety import CLEARANCE, STABILITY
 
-        rows = data.observations["model_clearance"].numpy().reshape(len(bi), 3, -1)
-        assert np.any((rows[..., 0] < SAFE_INFLUENCE) & np.any(rows[..., 1:] != 0, axis=-1))
+    for name, damper in (("model_clearance", CLEARANCE), ("model_stability", STABILITY)):
+        if name in data.observations:
+            rows = data.observations[name].numpy().reshape(len(bi), -1, 5 if damper is STABILITY
+                                                           else 7)
+            assert np.any((rows[..., 0] < damper.influence) & np.any(rows[..., 1:] != 0, -1))
     # real samples keep the stored value (the same float32 arithmetic the env observed)
     real = buf._get_real_samples(bi, ei)
     np.testing.assert_array_equal(real.observations[key].numpy(), stale)

@@ -1,0 +1,94 @@
+"""cannula_env.safety: the projection of a step onto linearised margins (against SLSQP's
+projection), the push-out below the margin, several kinds of margin at once, batching, and the
+Damper's validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from cannula_env.safety import CLEARANCE, ITERATIONS, STABILITY, Damper, safe_step
+
+
+def _rows(h, g):
+    """Constraint rows (margin, gradient...) flattened, as the observations hold them."""
+    return np.concatenate([np.asarray(h, float)[:, None], np.asarray(g, float)], axis=1).ravel()
+
+
+def _projection(x, g, lo):
+    """min |y - x|^2 s.t. g y >= lo, |y_i| <= 1, by scipy's SLSQP (an independent solver)."""
+    m = x.size
+    return minimize(lambda v: np.sum((v - x) ** 2), np.zeros(m), jac=lambda v: 2 * (v - x),
+                    bounds=[(-1, 1)] * m, method="SLSQP", options={"ftol": 1e-14},
+                    constraints=[{"type": "ineq", "fun": lambda v: g @ v - lo,
+                                  "jac": lambda v: g}]).x
+
+
+def test_without_near_margins_the_step_is_only_clipped():
+    x = np.array([0.3, -1.7, 2.0, 0.0])
+    rows = _rows([CLEARANCE.influence, 1.0], np.ones((2, 4)))  # at or beyond the influence
+    clipped = np.clip(x, -1, 1).astype(np.float32)
+    np.testing.assert_array_equal(safe_step(x, (rows, CLEARANCE)), clipped)
+    np.testing.assert_array_equal(safe_step(x), clipped)
+
+
+def test_the_step_is_the_projection_onto_the_damped_constraints():
+    # random instances whose constraints hold at 0 (margins above the kept margin: lo_j < 0),
+    # so the set is not empty. Dykstra's iteration converges linearly; after ITERATIONS sweeps
+    # the result matches SLSQP's projection to 2e-5 of an action unit (SLSQP's own tolerance
+    # dominates) and satisfies every constraint to rounding
+    assert ITERATIONS >= 30
+    rng = np.random.default_rng(0)
+    active = 0
+    for _ in range(40):
+        m, k = 6, 3
+        x = rng.uniform(-1.5, 1.5, m)
+        c = rng.uniform(CLEARANCE.margin + 1e-4, 4e-3, k)
+        g = rng.normal(0, 1e-3, (k, m))
+        y = safe_step(x, (_rows(c, g), CLEARANCE)).astype(float)
+        lo = -CLEARANCE.gain * (c - CLEARANCE.margin)
+        assert np.all(g @ y >= lo - 1e-9) and np.all(np.abs(y) <= 1.0)
+        np.testing.assert_allclose(y, _projection(x, g, lo), atol=2e-5)
+        active += bool(np.any(g @ np.clip(x, -1, 1) < lo))
+    assert active >= 10  # most instances really needed the projection
+
+
+def test_kinds_of_margin_combine_into_one_projection():
+    # a clearance and a stability constraint at once: the projection onto both (not one after
+    # the other), each with its own damper
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        x = rng.uniform(-1, 1, 4)
+        c, gc = rng.uniform(1e-3, 3e-3, 2), rng.normal(0, 1e-3, (2, 4))
+        d, gd = rng.uniform(0.5, 1.2, 1), rng.normal(0, 0.5, (1, 4))
+        y = safe_step(x, (_rows(c, gc), CLEARANCE), (_rows(d, gd), STABILITY)).astype(float)
+        g = np.concatenate([gc, gd])
+        lo = np.concatenate([-CLEARANCE.gain * (c - CLEARANCE.margin),
+                             -STABILITY.gain * (d - STABILITY.margin)])
+        np.testing.assert_allclose(y, _projection(x, g, lo), atol=2e-5)
+
+
+def test_below_the_margin_the_step_opens_it_and_batches_are_row_by_row():
+    g = np.zeros((1, 2))
+    g[0, 0] = 1e-3  # +1 action unit opens the clearance by 1 mm
+    c = CLEARANCE.margin - 2e-4  # too close: the step must open it by gain * 0.2 mm
+    y = safe_step(np.zeros(2), (_rows([c], g), CLEARANCE))
+    np.testing.assert_allclose(y, [CLEARANCE.gain * 0.2, 0.0], atol=1e-6)
+    rng = np.random.default_rng(1)
+    xs = rng.uniform(-1, 1, (3, 5, 2))
+    rows = np.stack([[_rows(rng.uniform(0, 3e-3, 2), rng.normal(0, 1e-3, (2, 2)))
+                      for _ in range(5)] for _ in range(3)])
+    batched = safe_step(xs, (rows, CLEARANCE))
+    assert batched.shape == (3, 5, 2) and batched.dtype == np.float32
+    for i in range(3):
+        for j in range(5):
+            np.testing.assert_array_equal(batched[i, j], safe_step(xs[i, j], (rows[i, j],
+                                                                              CLEARANCE)))
+
+
+def test_damper_validation_names_the_field():
+    with pytest.raises(ValueError, match="margin must be finite and < influence"):
+        Damper(influence=1.0, margin=1.0, gain=0.5)
+    with pytest.raises(ValueError, match=r"gain must be in \(0, 1\]"):
+        Damper(influence=1.0, margin=0.1, gain=0.0)
