@@ -192,7 +192,6 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         box = spaces.Box(-p.astype(np.float32), p.astype(np.float32), dtype=np.float32)
         space = self._goal_space(
             spaces.Box(lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32), box)
-        t.check_with(self.config)
         if t.observe_clearance:
             m = self.action_space.shape[0]
             c_lo = np.tile(np.concatenate([[-ob], np.full(m, -GRADIENT_BOUND)]), self._rows)
@@ -207,6 +206,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
 
     def _make_config(self, kwargs: dict[str, Any]) -> EnvConfig:
         cfg, self.task = split_config(kwargs, ConstrainedConfig, "CannulaReachConstrained-v0")
+        self.task.check_with(cfg)  # before the dynamics are built
         return cfg
 
     @property

@@ -292,7 +292,10 @@ class CannulaReachBase(gym.Env):
         tr = getattr(self.dynamics, "tracker", None) if oracle else None
         if tr is not None:  # solver dynamics, exactly
             (a, b), robot = tr.actuation, tr.robot
-            kw: dict[str, Any] = {"model": self.dynamics.options.model, "max_step": tr.max_step}
+            kw: dict[str, Any] = {"model": self.dynamics.options.model, "max_step": tr.max_step,
+                                  "tol": tr.options.tol}
+            if tr.loads is not None:  # the loaded equilibrium the dynamics follow
+                kw["loads"] = tr.loads
             guess: NDArray[np.float64] | None = tr.distal_angles
         else:
             robot = self.robot if oracle else self.nominal_robot

@@ -39,19 +39,29 @@ class Damper:
         The margin the constrained step keeps, < influence.
     gain : float
         Fraction of the margin above ``margin`` one step may close, in (0, 1].
+    min_gradient : float
+        Gradient norm per action unit below which a row does not constrain, >= 0: a margin the
+        actions cannot move (to the differences' resolution) gives no direction, and below its
+        kept margin it would otherwise push a full step along rounding noise.
     """
 
     influence: float
     margin: float
     gain: float
+    min_gradient: float
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.margin) and np.isfinite(self.influence)
-                and self.margin < self.influence):
-            raise ValueError(f"margin must be finite and < influence, got margin={self.margin!r}, "
+        for name in ("influence", "margin", "gain", "min_gradient"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not np.isfinite(v):
+                raise ValueError(f"{name} must be a finite number, got {v!r}")
+        if not self.margin < self.influence:
+            raise ValueError(f"margin must be < influence, got margin={self.margin!r}, "
                              f"influence={self.influence!r}")
         if not (0.0 < self.gain <= 1.0):
             raise ValueError(f"gain must be in (0, 1], got {self.gain!r}")
+        if self.min_gradient < 0.0:
+            raise ValueError(f"min_gradient must be >= 0, got {self.min_gradient!r}")
 
 
 #: Obstacle clearances [m]. A full action moves a body point by at most a few millimetres (0.1
@@ -59,8 +69,9 @@ class Damper:
 #: than 5 mm can be reached within one step; the margin (0.7 mm) is below the scenes'
 #: placement margin (1 mm from the start and goal backbones), so the goal's own configuration
 #: keeps it; the gain 0.5 leaves half of the clearance for the curvature of the clearance along
-#: a step (the constraints are linearised).
-CLEARANCE = Damper(influence=5e-3, margin=0.7e-3, gain=0.5)
+#: a step (the constraints are linearised). Gradients below 0.1 um per action unit are below
+#: the forward differences' resolution (the solver's tolerance over a 0.02 unit step).
+CLEARANCE = Damper(influence=5e-3, margin=0.7e-3, gain=0.5, min_gradient=1e-7)
 #: The stability determinant (``solver.SolveResult.stability_det``: 1 for uncoupled tubes, 0
 #: at a fold). On the Table 1 pair, coupled past its bifurcation, it falls from 3.4 (aligned)
 #: to 0 at the fold; near the fold it falls faster than its linearisation says (a square root
@@ -68,8 +79,9 @@ CLEARANCE = Damper(influence=5e-3, margin=0.7e-3, gain=0.5)
 #: baseline (``CannulaReachSnap-v0``, solver dynamics, 120 seeded episodes): snaps in 12 of
 #: them without the damper and in none with it, at 82 % success against 87 %. It is not a
 #: universal distance to a fold: the snap-free three_tube preset has determinants down to 0.56,
-#: which is why stability is an option (``observe_stability``).
-STABILITY = Damper(influence=2.0, margin=0.5, gain=0.5)
+#: which is why stability is an option (``observe_stability``). Gradients below 1e-6 per action
+#: unit are at the differences' resolution.
+STABILITY = Damper(influence=2.0, margin=0.5, gain=0.5, min_gradient=1e-6)
 #: Dykstra sweeps: with a few active half-spaces and the box the iteration converges to well
 #: below the float32 resolution of an action (tests/test_safety.py).
 ITERATIONS = 60
@@ -138,12 +150,22 @@ def safe_step(step: ArrayLike, *constraints: tuple[ArrayLike, Damper]) -> NDArra
     x = np.asarray(step, dtype=np.float64)
     m = x.shape[-1]
     gs, los, acts = [], [], []
-    for rows, damper in constraints:
-        r = np.asarray(rows, dtype=np.float64).reshape(x.shape[:-1] + (-1, 1 + m))
+    for j, (rows, damper) in enumerate(constraints):
+        r = np.asarray(rows, dtype=np.float64)
+        lead = x.shape[:-1]
+        flat_ok = r.ndim == len(lead) + 1 and r.shape[-1] % (1 + m) == 0
+        rows_ok = r.ndim == len(lead) + 2 and r.shape[-1] == 1 + m
+        if r.shape[:len(lead)] != lead or not (flat_ok or rows_ok):
+            raise ValueError(f"constraint {j}: rows of shape {r.shape} do not fit a step of "
+                             f"shape {x.shape}: expected {lead} + (k * {1 + m},) or {lead} + "
+                             f"(k, {1 + m})")
+        r = r.reshape(lead + (-1, 1 + m))
         h = r[..., 0].reshape(-1, r.shape[-2])
-        gs.append(r[..., 1:].reshape(-1, r.shape[-2], m))
+        g = r[..., 1:].reshape(-1, r.shape[-2], m)
+        gs.append(g)
         los.append(-damper.gain * (h - damper.margin))
-        acts.append(h < damper.influence)
+        acts.append((h < damper.influence)
+                    & (np.linalg.norm(g, axis=-1) > damper.min_gradient))
     flat = np.ascontiguousarray(x.reshape(-1, m))
     if gs:
         _dykstra(flat, np.ascontiguousarray(np.concatenate(gs, axis=1)),

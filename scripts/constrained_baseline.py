@@ -6,7 +6,7 @@ Each step solves the least-squares tip step toward the goal on the solver's tip 
 the action box. The greedy controller heads straight for the goal and knows nothing of the
 obstacles, so its collisions measure how often the scene's obstacles stand in the way of the
 straight approach. The avoiding one projects that step onto the linearised clearance
-constraints of the whole body (:func:`cannula_env.obstacles.safe_step`, the velocity damper).
+constraints of the whole body (:func:`cannula_env.safety.safe_step`, the velocity damper).
 
 ``python scripts/constrained_baseline.py --episodes 50 --out DIR`` runs seeds 0..N-1 for each
 obstacle kind and controller (solver dynamics, the env's defaults) and prints (and writes

@@ -42,6 +42,10 @@ def main(argv: list[str] | None = None) -> dict:
                     "least squares, every --refresh steps)")
     ap.add_argument("--refresh", type=int, default=1,
                     help="with --baseline: env steps between Jacobian updates (>= 1)")
+    ap.add_argument("--greedy", action="store_true",
+                    help="with --baseline: head straight for the target (no obstacle or snap "
+                    "avoidance; by default the baseline keeps clear of obstacles, and of folds "
+                    "where the env observes the stability)")
     ap.add_argument("--out", help="with --pretrained or --baseline: folder for the result files")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
@@ -64,7 +68,7 @@ def main(argv: list[str] | None = None) -> dict:
                 ap.error("--model and --tag are for run folders")
             res = evaluate_baseline(args.baseline, args.episodes, args.seed, extra, args.refresh,
                                     args.max_episode_steps, Path(args.out) if args.out else None,
-                                    video)
+                                    video, avoid=not args.greedy)
         except ValueError as exc:
             raise SystemExit(str(exc)) from exc
     elif args.pretrained:

@@ -135,16 +135,25 @@ def test_model_step_observed_is_the_jacobian_baselines_step(env_id, robot):
     ctrl = JacobianTracker(avoid_obstacles=bool(clearance)).bind(env)
     u = env.unwrapped
     moved = False
-    for _ in range(4):
+    bound = 0  # steps where the clearance constraints changed the step
+    for _ in range(40 if clearance else 4):
         k = u.action_space.shape[0]
         assert obs["model_inverse"].shape == (3 * k,) and obs["model_step"].shape == (k,)
         np.testing.assert_array_equal(obs["model_step"], model_step(obs))
         np.testing.assert_allclose(obs["model_step"], ctrl(obs), rtol=0, atol=1e-5)
         absent = np.concatenate([np.arange(u.n, u.slots), u.slots + np.arange(u.n, u.slots)])
         assert not obs["model_inverse"].reshape(k, 3)[absent].any()
+        if clearance:
+            rows = obs["model_clearance"].reshape(-1, 1 + k)
+            assert not rows[:, 1 + absent].any()  # absent tubes move nothing
+            plain = model_step({key: v for key, v in obs.items() if key != "model_clearance"})
+            bound += bool(np.abs(obs["model_step"] - plain).max() > 1e-3)
         moved |= bool(np.abs(obs["model_step"]).max() > 0.1)
-        obs = env.step(obs["model_step"])[0]
+        obs, _, terminated, truncated, _ = env.step(obs["model_step"])
+        if terminated or truncated:
+            break
     assert moved  # the goal is far enough for a step that the test can tell from zero
+    assert bound or not clearance  # the avoiding steps were compared where they avoid
 
 
 def test_model_step_option_is_refused_where_the_goal_is_not_a_tip_position():
@@ -699,3 +708,22 @@ def test_reset_options():
 
 def test_mujoco_dynamics_is_the_default():
     assert cannula_env.EnvConfig().dynamics == "mujoco"
+
+
+def test_model_equilibrium_follows_the_state_between_resets():
+    # model_equilibrium keeps one solve per state: with actuation noise a zero action still
+    # moves the robot, and the observer's model must follow the measured actuation (a stale
+    # cache would keep the first step's equilibrium); the oracle follows the true one
+    env = make(GOAL, observe_model_step=True, actuation_noise_rotation=0.01,
+               observation_noise_rotation=0.002)
+    u = env.unwrapped
+    env.reset(seed=0)
+    seen = []
+    for _ in range(3):
+        eq, true = u.model_equilibrium(), u.model_equilibrium(oracle=True)
+        assert eq is u.model_equilibrium()  # the same state: the cached result
+        np.testing.assert_array_equal(eq.rotations, u._meas_a)
+        np.testing.assert_array_equal(true.rotations, u._a)
+        seen.append(eq.result.tip_position.copy())
+        env.step(np.zeros(u.action_space.shape, np.float32))
+    assert len({tuple(p) for p in seen}) == 3

@@ -88,7 +88,41 @@ def test_below_the_margin_the_step_opens_it_and_batches_are_row_by_row():
 
 
 def test_damper_validation_names_the_field():
-    with pytest.raises(ValueError, match="margin must be finite and < influence"):
-        Damper(influence=1.0, margin=1.0, gain=0.5)
+    with pytest.raises(ValueError, match="margin must be < influence"):
+        Damper(influence=1.0, margin=1.0, gain=0.5, min_gradient=0.0)
     with pytest.raises(ValueError, match=r"gain must be in \(0, 1\]"):
-        Damper(influence=1.0, margin=0.1, gain=0.0)
+        Damper(influence=1.0, margin=0.1, gain=0.0, min_gradient=0.0)
+    with pytest.raises(ValueError, match="influence must be a finite number"):
+        Damper(influence="a", margin=0.1, gain=0.5, min_gradient=0.0)
+    with pytest.raises(ValueError, match="min_gradient must be >= 0"):
+        Damper(influence=1.0, margin=0.1, gain=0.5, min_gradient=-1.0)
+
+
+def test_unmovable_margins_and_rows_at_the_influence_do_not_constrain():
+    # a margin below its kept value whose gradient is at the differences' resolution gives no
+    # direction: it must not push a full step along rounding noise; rows at the influence
+    # distance mixed with active ones in a batch constrain only where active
+    x = np.array([0.5, -0.5])
+    noise = _rows([CLEARANCE.margin - 1e-4], [[1e-9, -1e-9]])
+    np.testing.assert_array_equal(safe_step(x, (noise, CLEARANCE)), x.astype(np.float32))
+    g = np.array([[1e-3, 0.0]])
+    rows = np.stack([_rows([CLEARANCE.influence], g), _rows([CLEARANCE.margin + 1e-4], g)])
+    y = safe_step(np.tile([-1.0, 0.0], (2, 1)), (rows, CLEARANCE))
+    np.testing.assert_array_equal(y[0], [-1.0, 0.0])  # at the influence: free
+    lo = -CLEARANCE.gain * 1e-4
+    np.testing.assert_allclose(y[1], [lo / 1e-3, 0.0], atol=1e-6)  # active: stops at the damper
+
+
+def test_infeasible_margins_end_in_the_box():
+    # two opposite constraints, each below its margin, cannot both open: the result is still a
+    # point of the action box (Dykstra ends on it), finite, not a blow-up
+    g = np.array([[1e-3, 0.0], [-1e-3, 0.0]])
+    y = safe_step(np.zeros(2), (_rows([0.0, 0.0], g), CLEARANCE))
+    assert np.all(np.isfinite(y)) and np.all(np.abs(y) <= 1.0)
+
+
+def test_rows_that_do_not_fit_the_step_are_refused():
+    with pytest.raises(ValueError, match="constraint 0: rows of shape"):
+        safe_step(np.zeros(4), (np.zeros(36), CLEARANCE))  # not whole rows of 1 + 4
+    with pytest.raises(ValueError, match="constraint 1: rows of shape"):
+        safe_step(np.zeros((2, 2)), (np.zeros((2, 3)), CLEARANCE), (np.zeros((3, 3)), STABILITY))

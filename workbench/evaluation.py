@@ -185,11 +185,14 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
 def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                       env_kwargs: dict | None = None, refresh: int = 1,
                       max_episode_steps: int | None = None, out: Path | None = None,
-                      video: Path | None = None, progress: bool = True) -> dict:
+                      video: Path | None = None, progress: bool = True,
+                      avoid: bool = True) -> dict:
     """Evaluate the model-based baseline (:class:`cannula_env.baselines.JacobianTracker`) with
     the same protocol on the id's training environment (its ``configs/sac.yml`` entry without
     the curriculum) updated with ``env_kwargs``; with ``out`` the results go to
-    ``out/eval_<dynamics>.json`` and ``.md``."""
+    ``out/eval_<dynamics>.json`` and ``.md``. ``avoid``: the tracker's defaults (it keeps clear
+    of obstacles, and of folds where the env observes the stability); False: greedy, straight
+    for the target."""
     from cannula_env.baselines import JacobianTracker
 
     from .training import load_config
@@ -199,8 +202,15 @@ def evaluate_baseline(env_id: str, episodes: int = 100, seed: int = 1_000_000,
     kw.pop("tolerance_curriculum", None)
     kw.update(env_kwargs or {})
     steps = max_episode_steps or cfg.get("max_episode_steps")
-    res = {"baseline": f"jacobian (refresh {refresh})",
-           **rollouts(JacobianTracker(refresh), env_id, kw, episodes, seed, steps, video,
+    tracker = (JacobianTracker(refresh) if avoid else
+               JacobianTracker(refresh, avoid_obstacles=False, avoid_snaps=False))
+    avoids = [name for name, on in (("obstacles", avoid and env_id.endswith("Constrained-v0")),
+                                    ("snaps", avoid and bool(kw.get("observe_stability"))))
+              if on]
+    label = f"jacobian (refresh {refresh}" + (f", avoiding {' and '.join(avoids)})" if avoids
+                                               else ")")
+    res = {"baseline": label,
+           **rollouts(tracker, env_id, kw, episodes, seed, steps, video,
                       desc="evaluating the Jacobian baseline", progress=progress)}
     if out is not None:
         save(res, out, kw.get("dynamics", "mujoco"))
