@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from solver.jit import njit
+
 from .config import OBSTACLE_KINDS
 
 __all__ = ["OBSTACLE_KINDS", "Obstacles", "segment_distance", "point_segment_distance",
@@ -29,8 +31,61 @@ __all__ = ["OBSTACLE_KINDS", "Obstacles", "segment_distance", "point_segment_dis
 
 
 
-def _dot(x: NDArray, y: NDArray) -> NDArray:
-    return np.sum(x * y, axis=-1)
+@njit
+def _pair_distance(p0, p1, q0, q1):
+    """:func:`segment_distance` of one pair of segments, ends (3,) each."""
+    tiny = 1e-300
+    a = e = f = b = c = 0.0
+    for j in range(3):
+        d1 = p1[j] - p0[j]
+        d2 = q1[j] - q0[j]
+        r = p0[j] - q0[j]
+        a += d1 * d1
+        e += d2 * d2
+        f += d2 * r
+        b += d1 * d2
+        c += d1 * r
+    a_ok, e_ok = a > tiny, e > tiny
+    denom = a * e - b * b
+    s = 0.0
+    if a_ok and e_ok and denom > 1e-14 * a * e:  # lines not parallel (sine squared)
+        s = min(1.0, max(0.0, (b * f - c * e) / denom))
+    elif a_ok and not e_ok:  # q is a point
+        s = min(1.0, max(0.0, -c / a))
+    t = (b * s + f) / e if e_ok else 0.0
+    # t outside [0, 1]: clamp it and re-project that end of q onto p
+    if t < 0.0:
+        t = 0.0
+        if a_ok:
+            s = min(1.0, max(0.0, -c / a))
+    elif t > 1.0:
+        t = 1.0
+        if a_ok:
+            s = min(1.0, max(0.0, (b - c) / a))
+    g2 = 0.0
+    for j in range(3):
+        gap = (p0[j] + s * (p1[j] - p0[j])) - (q0[j] + t * (q1[j] - q0[j]))
+        g2 += gap * gap
+    return np.sqrt(g2)
+
+
+@njit
+def _segment_distances(p0, p1, q0, q1, out):
+    """:func:`segment_distance` of rows (N, 3) into out (N,)."""
+    for k in range(out.size):
+        out[k] = _pair_distance(p0[k], p1[k], q0[k], q1[k])
+
+
+@njit
+def _polyline_capsule_gaps(points, q0, q1, radii, out):
+    """min over the polyline's segments (points (m, 3); a single point is one) of the distance
+    to each capsule core (k, 3) minus its radius, into out (k,) (minimum with what it holds)."""
+    m = points.shape[0]
+    for o in range(q0.shape[0]):
+        for i in range(max(m - 1, 1)):
+            d = _pair_distance(points[i], points[min(i + 1, m - 1)], q0[o], q1[o]) - radii[o]
+            if d < out[o]:
+                out[o] = d
 
 
 def segment_distance(p0: ArrayLike, p1: ArrayLike, q0: ArrayLike, q1: ArrayLike
@@ -41,28 +96,18 @@ def segment_distance(p0: ArrayLike, p1: ArrayLike, q0: ArrayLike, q1: ArrayLike
     t (q1 - q0): the unconstrained minimum of the two lines, then clamped to the segments (a
     clamped t fixes s to the projection of that end, clamped again). Degenerate segments (points)
     and parallel segments are exact too: a parallel pair's distance is attained at an end of one
-    of them, which the clamping finds from s = 0.
+    of them, which the clamping finds from s = 0. One compiled loop over the broadcast pairs (the
+    collision check of every constrained env step and the model's clearance differences call it
+    with a few hundred pairs, where numpy's per-call overhead dominated).
     """
-    p0, p1, q0, q1 = (np.asarray(x, dtype=np.float64) for x in (p0, p1, q0, q1))
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a, e, f = _dot(d1, d1), _dot(d2, d2), _dot(d2, r)
-    b, c = _dot(d1, d2), _dot(d1, r)
-    tiny = 1e-300
-    a_ok, e_ok = a > tiny, e > tiny
-    sa, se = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
-    denom = a * e - b * b
-    # lines not parallel (relative test: the sine of the angle squared above 1e-14)
-    skew = a_ok & e_ok & (denom > 1e-14 * a * e)
-    s = np.where(skew, np.clip((b * f - c * e) / np.where(skew, denom, 1.0), 0.0, 1.0), 0.0)
-    s = np.where(a_ok & ~e_ok, np.clip(-c / sa, 0.0, 1.0), s)  # q is a point
-    t = np.where(e_ok, (b * s + f) / se, 0.0)
-    # t outside [0, 1]: clamp it and re-project that end of q onto p
-    lo, hi = t < 0.0, t > 1.0
-    s = np.where(a_ok & lo, np.clip(-c / sa, 0.0, 1.0), s)
-    s = np.where(a_ok & hi, np.clip((b - c) / sa, 0.0, 1.0), s)
-    t = np.clip(t, 0.0, 1.0)
-    gap = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
-    return np.sqrt(_dot(gap, gap))
+    arrays = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in (p0, p1, q0, q1)))
+    shape = arrays[0].shape
+    if shape[-1:] != (3,):
+        raise ValueError(f"segment ends must have 3 coordinates in the last axis, got {shape}")
+    rows = [np.ascontiguousarray(x.reshape(-1, 3)) for x in arrays]
+    out = np.empty(rows[0].shape[0])
+    _segment_distances(*rows, out)
+    return out.reshape(shape[:-1])
 
 
 def point_segment_distance(x: ArrayLike, q0: ArrayLike, q1: ArrayLike) -> NDArray[np.float64]:
@@ -192,12 +237,13 @@ def clearances(obstacles: Obstacles, polylines: Sequence[ArrayLike], tube_radii:
     best = np.full(1 if obstacles.kind == "channel" else len(obstacles), np.inf)
     q0, q1 = obstacles.starts, obstacles.ends
     for pts, r in zip(polylines, radii, strict=True):
-        p = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
+        p = np.ascontiguousarray(np.asarray(pts, dtype=np.float64).reshape(-1, 3))
         if obstacles.kind == "channel":
             d = point_segment_distance(p[:, None, :], q0[None], q1[None]).min(axis=1)
             best[0] = min(best[0], float(np.min(obstacles.radii[0] - d - r)))
         else:
-            a, b = (p[:-1], p[1:]) if len(p) > 1 else (p, p)
-            d = segment_distance(a[:, None, :], b[:, None, :], q0[None], q1[None]).min(axis=0)
-            best = np.minimum(best, d - obstacles.radii - r)
+            gaps = np.full(len(obstacles), np.inf)
+            _polyline_capsule_gaps(p, np.ascontiguousarray(q0), np.ascontiguousarray(q1),
+                                   np.ascontiguousarray(obstacles.radii, dtype=np.float64), gaps)
+            best = np.minimum(best, gaps - r)
     return best
