@@ -306,6 +306,24 @@ class ActuationLimits:
             return rot[0], out[0]
         return rot, out
 
+    def steps_between(self, rotations: ArrayLike, translations: ArrayLike,
+                      to_rotations: ArrayLike, to_translations: ArrayLike,
+                      rotation_step: float, translation_step: float) -> float:
+        """Fewest env steps from one valid actuation to another when each step moves every
+        rotation by at most ``rotation_step`` [rad] and every translation by at most
+        ``translation_step`` [m]: max over the joints of |change| / step, along the straight
+        line between them. That line stays valid (the limits are linear inequalities, so the
+        valid set is convex); an unlimited rotation takes the shorter way round, the mechanics
+        being 2 pi-periodic in each base angle. A lower bound for any controller.
+        """
+        da = np.abs(np.asarray(to_rotations, float) - np.asarray(rotations, float))
+        free = np.isinf(self.rot_low) & np.isinf(self.rot_high)
+        turn = np.mod(da, 2.0 * np.pi)
+        da = np.where(free, np.minimum(turn, 2.0 * np.pi - turn), da)
+        db = np.abs(np.asarray(to_translations, float) - np.asarray(translations, float))
+        return float(max(np.max(da, initial=0.0) / rotation_step,
+                         np.max(db, initial=0.0) / translation_step))
+
     def translation_box(self) -> tuple[NDArray, NDArray]:
         """(low, high) per-tube translation box [m]."""
         return self.trans_low.copy(), self.trans_high.copy()

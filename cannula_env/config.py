@@ -188,6 +188,15 @@ class EnvConfig:
             (default: the preset's default set).
         goal_sampling : ``"workspace"`` (tip of a random valid actuation) or ``"fixed"``.
         goal : (3,) goal [m] for ``goal_sampling="fixed"``.
+        goal_max_steps : a sampled goal's actuation is at most this many env steps from the
+            start actuation at the largest action (every joint moving at its max step along
+            the straight line between them, an unlimited rotation the shorter way round:
+            ``ActuationLimits.steps_between``, a lower bound for any controller); farther draws
+            are drawn again. The default, 80 of the registered 100-step episodes, keeps every
+            goal reachable in time: without it ~2 % of the goals of ``robot="table2"`` and
+            ``"family"`` (translation ranges of 0.3 m and more, 2 mm per step) need more than
+            100 steps, and none of ``"three_tube"``'s or ``"table1"``'s need more than 85.
+            None: any valid actuation.
         goal_tolerance : success distance [m] (default 1 mm).
         tolerance_curriculum : None or a dict of :class:`Curriculum` fields.
         terminate_on_success : end the episode (terminated) when the tip is within tolerance.
@@ -260,6 +269,7 @@ class EnvConfig:
     initial_translations: Any = "default"
     goal_sampling: str = "workspace"
     goal: Any = None
+    goal_max_steps: int | None = 80
     goal_tolerance: float = 1e-3
     tolerance_curriculum: Any = None
     terminate_on_success: bool = False
@@ -338,6 +348,10 @@ class EnvConfig:
         if not isinstance(self.terminate_on_success, bool):
             raise ValueError(f"terminate_on_success must be a bool, got "
                              f"{self.terminate_on_success!r}")
+        if self.goal_max_steps is not None:
+            from solver.validation import check_integer
+
+            check_integer("goal_max_steps", self.goal_max_steps, 1, 1_000_000)
         if self.goal_sampling == "fixed":
             self._vector("goal", self.goal, 3, " [m]")
         elif self.goal is not None:

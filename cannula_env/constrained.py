@@ -370,7 +370,8 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
                 else:
                     goal, ga, gb = sample_goal(self.robot, self.limits, self.np_random,
                                                max_step=cfg.solver_max_step,
-                                               tol=cfg.solver_tolerance)
+                                               tol=cfg.solver_tolerance,
+                                               within=self.goal_reach())
                     goal_bb = self._goal_backbone(ga, gb)
                     if goal_bb is None:
                         continue

@@ -20,7 +20,7 @@ from solver import Loads, Robot, jacobian, solve, solve_batch
 from .actuation import ActuationLimits
 
 __all__ = ["PlacementError", "TraceResult", "limited_step", "reachable_poses", "reachable_tips",
-           "sample_goal", "sample_pose", "trace_points"]
+           "sample_goal", "sample_pose", "trace_points", "WithinSteps", "MAX_DRAWS"]
 
 
 class PlacementError(RuntimeError):
@@ -64,30 +64,74 @@ def reachable_poses(robot: Robot, rotations: ArrayLike, translations: ArrayLike,
     return tips, tangents, ok
 
 
+@dataclass(frozen=True, kw_only=True)
+class WithinSteps:
+    """Goals a controller can reach from the episode's start within a number of env steps.
+
+    Attributes
+    ----------
+    rotations, translations : (n,) ndarray
+        The start actuation [rad], [m].
+    rotation_step, translation_step : float
+        The largest change of one rotation [rad] and one translation [m] per env step.
+    steps : int
+        Goal actuations more than this many steps from the start
+        (:meth:`ActuationLimits.steps_between`, a lower bound for any controller) are redrawn.
+    """
+
+    rotations: NDArray[np.float64]
+    translations: NDArray[np.float64]
+    rotation_step: float
+    translation_step: float
+    steps: int
+
+    def holds(self, limits: ActuationLimits, rotations: NDArray, translations: NDArray) -> bool:
+        return limits.steps_between(self.rotations, self.translations, rotations, translations,
+                                    self.rotation_step, self.translation_step) <= self.steps
+
+
+#: Actuation draws :func:`sample_pose` makes at most for a goal within reach of the start
+#: (``within``) before it gives up.
+MAX_DRAWS = 1000
+
+
 def sample_goal(robot: Robot, limits: ActuationLimits, rng: np.random.Generator, *,
-                max_step: float | None = None, tol: float = 1e-9, tries: int = 20
+                max_step: float | None = None, tol: float = 1e-9, tries: int = 20,
+                within: WithinSteps | None = None
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """A goal [m] from the reachable workspace and the actuation that reaches it.
 
-    Draws valid actuations uniformly (``limits.sample`` with ``rng``) until one has a stable
-    equilibrium. Returns (goal (3,), rotations (n,), translations (n,)).
+    Draws valid actuations uniformly (``limits.sample`` with ``rng``), those out of reach of
+    the start (``within``, if given) drawn again, until one has a stable equilibrium (at most
+    ``tries`` solves). Returns (goal (3,), rotations (n,), translations (n,)).
     """
-    goal, _, a, b = sample_pose(robot, limits, rng, max_step=max_step, tol=tol, tries=tries)
+    goal, _, a, b = sample_pose(robot, limits, rng, max_step=max_step, tol=tol, tries=tries,
+                                within=within)
     return goal, a, b
 
 
 def sample_pose(robot: Robot, limits: ActuationLimits, rng: np.random.Generator, *,
-                max_step: float | None = None, tol: float = 1e-9, tries: int = 20
+                max_step: float | None = None, tol: float = 1e-9, tries: int = 20,
+                within: WithinSteps | None = None
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                            NDArray[np.float64]]:
     """A reachable tip pose and the actuation that reaches it, drawn as :func:`sample_goal`
     draws goals. Returns (tip (3,) [m], unit tip tangent (3,), rotations (n,) [rad],
     translations (n,) [m])."""
-    for _ in range(tries):
+    solves = 0
+    for _ in range(MAX_DRAWS if within is not None else tries):
         a, b = limits.sample(rng)
+        if within is not None and not within.holds(limits, a, b):
+            continue
         tips, tangents, ok = reachable_poses(robot, a, b, max_step=max_step, tol=tol)
         if ok[0]:
             return tips[0], tangents[0], a, b
+        solves += 1
+        if solves >= tries:
+            break
+    if solves < tries and within is not None:
+        raise PlacementError(f"no goal actuation within {within.steps} env steps of the start "
+                             f"in {MAX_DRAWS} random actuations")
     raise PlacementError(f"no stable equilibrium found in {tries} random actuations")
 
 

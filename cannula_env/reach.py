@@ -22,7 +22,7 @@ from .actuation import ActuationLimits
 from .config import EnvConfig
 from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
-from .goals import PlacementError, sample_goal
+from .goals import PlacementError, WithinSteps, sample_goal
 from .robots import load_robot, randomize_robot
 from .safety import CLEARANCE, STABILITY, safe_step
 
@@ -715,10 +715,21 @@ class CannulaReachBase(gym.Env):
             goal = np.asarray(cfg.goal, float)
         else:
             goal, ga, gb = sample_goal(self.robot, self.limits, rng,
-                                       max_step=cfg.solver_max_step, tol=cfg.solver_tolerance)
+                                       max_step=cfg.solver_max_step, tol=cfg.solver_tolerance,
+                                       within=self.goal_reach())
             info["goal_rotations"], info["goal_translations"] = ga, gb
         self._goal = np.asarray(goal, float)
         return info
+
+    def goal_reach(self) -> WithinSteps | None:
+        """The bound on a sampled goal's actuation (``goal_max_steps`` env steps from this
+        episode's start actuation), or None without one."""
+        cfg = self.config
+        if cfg.goal_max_steps is None:
+            return None
+        return WithinSteps(rotations=self._a.copy(), translations=self._b.copy(),
+                           rotation_step=cfg.max_rotation_step,
+                           translation_step=cfg.max_translation_step, steps=cfg.goal_max_steps)
 
     def _advance_task(self) -> None:
         """Move the task on by one control period (after the dynamics step, before the reward);

@@ -352,7 +352,8 @@ class CannulaReachPoseEnv(CannulaReachGoalEnv):
         cfg = self.config
         goal, direction, ga, gb = sample_pose(self.robot, self.limits, self.np_random,
                                               max_step=cfg.solver_max_step,
-                                              tol=cfg.solver_tolerance)
+                                              tol=cfg.solver_tolerance,
+                                              within=self.goal_reach())
         self._goal, self._goal_dir = np.asarray(goal, float), np.asarray(direction, float)
         return {"goal_rotations": ga, "goal_translations": gb}
 

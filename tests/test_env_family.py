@@ -295,6 +295,49 @@ def test_goals_are_tips_of_sampled_valid_actuations():
         np.testing.assert_allclose(r.tip_position, info["goal"], atol=1e-9)
 
 
+def test_goals_within_reach_of_the_start_in_the_episode():
+    """Every sampled goal is reachable within goal_max_steps steps of the largest action: a
+    straight-line walk in actuation space from the start, each increment inside the step
+    bounds and never stopped by a limit, arrives in ceil(steps_between) steps. Without the
+    bound some family goals need more than the episode's 100 steps (the translation ranges of
+    long designs exceed 100 x 2 mm)."""
+    bounded, free = make(family={"size": 40}), make(family={"size": 40}, goal_max_steps=None)
+    far = 0
+    for seed in range(40):
+        _, info = bounded.reset(seed=seed)
+        u = bounded.unwrapped
+        n, cfg = u.n, u.config
+        a0, b0 = u._a.copy(), u._b.copy()
+        a1, b1 = info["goal_rotations"][:n], info["goal_translations"][:n]
+        k = u.limits.steps_between(a0, b0, a1, b1, cfg.max_rotation_step,
+                                   cfg.max_translation_step)
+        assert k <= cfg.goal_max_steps == 80
+        # the shorter way round for the unlimited rotations
+        da = np.mod(a1 - a0 + np.pi, 2 * np.pi) - np.pi
+        steps = int(np.ceil(k - 1e-9))
+        a, b = a0, b0
+        for _ in range(steps):
+            d_a, d_b = da / max(steps, 1), (b1 - b0) / max(steps, 1)
+            assert np.all(np.abs(d_a) <= cfg.max_rotation_step * (1 + 1e-9))
+            assert np.all(np.abs(d_b) <= cfg.max_translation_step * (1 + 1e-9))
+            a, b, rep = u.limits.apply(a, b, d_a, d_b)
+            assert not rep.hit.any(), rep.messages
+        np.testing.assert_allclose(b, b1, atol=1e-12)
+        np.testing.assert_allclose(np.mod(a - a1 + np.pi, 2 * np.pi) - np.pi, 0.0, atol=1e-9)
+        _, info = free.reset(seed=seed)
+        v = free.unwrapped
+        far += v.limits.steps_between(v._a, v._b, info["goal_rotations"][:v.n],
+                                      info["goal_translations"][:v.n], cfg.max_rotation_step,
+                                      cfg.max_translation_step) > 80
+    assert far > 0  # the bound does something on these designs
+
+
+@pytest.mark.parametrize("value", [0, 2.5, "80", True])
+def test_goal_max_steps_checked(value):
+    with pytest.raises(ValueError, match="goal_max_steps"):
+        make(goal_max_steps=value)
+
+
 def test_family_designs_snap_free():
     """The pairwise estimate with margin 0.9 holds at 40 fresh random translations per design,
     and anti-aligned rotations (tubes alternately at 0 and pi, where extra equilibria appear
