@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces, utils
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from solver import ActuationError, Loads, Robot, RotationUnitsWarning, SolveResult, jacobian, solve
 
@@ -24,7 +24,7 @@ from .dynamics import Dynamics, DynamicsError, dynamics_options, make_dynamics
 from .family import MAX_TUBES, RobotFamily, max_design_length, tube_features
 from .goals import PlacementError, WithinSteps, sample_goal
 from .robots import load_robot, randomize_robot
-from .safety import CLEARANCE, STABILITY, safe_step
+from .safety import CLEARANCE, STABILITY, Damper, safe_step
 
 __all__ = ["CannulaReachBase", "CannulaReachEnv", "CannulaReachGoalEnv"]
 
@@ -76,12 +76,41 @@ def model_step(obs: Mapping[str, NDArray]) -> NDArray[np.float32]:
     inv = np.asarray(obs[MODEL_INVERSE], np.float32)
     inv = inv.reshape(inv.shape[:-1] + (-1, 3))
     step = np.clip(np.einsum("...ij,...j->...i", inv, goal_delta(obs)), -1.0, 1.0)
-    constraints = [(obs[key], damper) for key, damper in ((MODEL_CLEARANCE, CLEARANCE),
-                                                          (MODEL_STABILITY, STABILITY))
-                   if key in obs]
+    constraints = margin_constraints(obs)
     if constraints:
         return safe_step(step, *constraints)
     return step.astype(np.float32)
+
+
+def margin_constraints(obs: Mapping[str, NDArray]) -> list[tuple[NDArray, Damper]]:
+    """The model's linearised margins a goal env observes (``model_clearance``,
+    ``model_stability``) as :func:`cannula_env.safety.safe_step`'s (rows, damper) pairs; empty
+    without those keys."""
+    return [(np.asarray(obs[key]), damper) for key, damper in ((MODEL_CLEARANCE, CLEARANCE),
+                                                               (MODEL_STABILITY, STABILITY))
+            if key in obs]
+
+
+def safe_action(obs: Mapping[str, NDArray], action: ArrayLike) -> NDArray[np.float32]:
+    """A policy's ``action`` (or a batch) made to keep the margins ``obs`` holds, to first
+    order: its projection onto them (:func:`cannula_env.safety.safe_step`, the constraints the
+    observed ``model_step`` keeps). A safety layer on the policy's output (Dalal et al., "Safe
+    exploration in continuous action spaces", 2018, with the model's linearised margins in
+    place of learnt ones): an action that already keeps them is returned unchanged (in the
+    box), one that would close a margin within its damper's influence too fast is moved the
+    least that keeps it.
+
+    Raises
+    ------
+    ValueError
+        ``obs`` holds neither margin (``observe_clearance`` or ``observe_stability`` off).
+    """
+    constraints = margin_constraints(obs)
+    if not constraints:
+        raise ValueError(f"safe_action needs an observation with {MODEL_CLEARANCE!r} "
+                         f"(observe_clearance) or {MODEL_STABILITY!r} (observe_stability); "
+                         f"got keys {sorted(obs)}")
+    return safe_step(action, *constraints)
 
 
 #: Tip motion [m per action unit] below which a direction of the tip Jacobian counts as lost

@@ -126,3 +126,59 @@ def test_rows_that_do_not_fit_the_step_are_refused():
         safe_step(np.zeros(4), (np.zeros(36), CLEARANCE))  # not whole rows of 1 + 4
     with pytest.raises(ValueError, match="constraint 1: rows of shape"):
         safe_step(np.zeros((2, 2)), (np.zeros((2, 3)), CLEARANCE), (np.zeros((3, 3)), STABILITY))
+
+
+def test_safe_action_is_the_projection_onto_the_observed_margins():
+    """The safety layer on a policy's action reads the same rows the observed model step
+    keeps: an action that keeps them comes back unchanged, one that closes a near clearance
+    too fast is projected onto the damped constraint, and the model step of an observation
+    is the safe action of its unconstrained step."""
+    from cannula_env.reach import (
+        GOAL_DELTA,
+        MODEL_CLEARANCE,
+        MODEL_INVERSE,
+        MODEL_STABILITY,
+        model_step,
+        safe_action,
+    )
+
+    m = 6
+    g = np.zeros((2, m))
+    g[0, 0] = 1e-3  # clearance 2 mm, growing with action 0 (1 mm per unit)
+    rows = _rows([2e-3, 1.0], g).astype(np.float32)  # the second obstacle is far
+    stab = np.concatenate([[1e3], np.zeros(m)]).astype(np.float32)  # no fold near
+    rng = np.random.default_rng(5)
+    inv = rng.normal(0, 20, (m, 3)).astype(np.float32)
+    obs = {"achieved_goal": np.zeros(3, np.float32),
+           "desired_goal": np.array([0.01, -0.02, 0.005], np.float32),
+           MODEL_INVERSE: inv.ravel(), MODEL_CLEARANCE: rows, MODEL_STABILITY: stab}
+    obs[GOAL_DELTA] = obs["desired_goal"] - obs["achieved_goal"]
+    keeps = np.array([0.2, -0.5, 0.1, 0.0, 0.3, -0.9], np.float32)
+    np.testing.assert_array_equal(safe_action(obs, keeps), keeps)
+    closes = keeps.copy()
+    closes[0] = -1.0  # 1 mm closer: more than half of the 1.3 mm above the kept margin
+    got = safe_action(obs, closes)
+    lo = -CLEARANCE.gain * (2e-3 - CLEARANCE.margin)
+    assert g[0] @ got >= lo - 1e-9
+    np.testing.assert_allclose(got[0], lo / 1e-3, atol=1e-6)  # the least change: action 0 only
+    np.testing.assert_array_equal(got[1:], closes[1:])
+    raw = np.clip(inv @ obs[GOAL_DELTA], -1, 1)
+    np.testing.assert_array_equal(model_step(obs), safe_action(obs, raw))
+
+
+def test_safe_action_needs_an_observed_margin():
+    from cannula_env.reach import safe_action
+
+    with pytest.raises(ValueError, match="observe_clearance"):
+        safe_action({"observation": np.zeros(3)}, np.zeros(6))
+
+
+def test_a_shield_needs_a_policy_that_observes_a_margin():
+    pytest.importorskip("stable_baselines3")
+    from cannula_env import pretrained
+
+    reach = "cannula_env/CannulaReachGoal-v0"  # trained without observe_stability
+    with pytest.raises(ValueError, match="observes no margin"):
+        pretrained.load_policy(reach, shield=True)
+    with pytest.raises(ValueError, match="shield must be a bool"):
+        pretrained.load_policy(reach, shield="yes")

@@ -136,8 +136,12 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
 def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
              env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
              max_episode_steps: int | None = None, model_path: Path | None = None,
-             tag: str | None = None, progress: bool = True) -> dict:
-    """Evaluate the policy of a run folder (see the module docstring); returns the results."""
+             tag: str | None = None, progress: bool = True, shield: bool = False) -> dict:
+    """Evaluate the policy of a run folder (see the module docstring); returns the results.
+    ``shield``: each action projected onto the margins the policy observes
+    (:func:`cannula_env.reach.safe_action`); the files' default tag then ends in ``_shield``."""
+    from cannula_env.reach import safe_action
+
     from .training import load_normalizer, load_run_model
 
     with open(run / "config.yml") as f:
@@ -153,12 +157,13 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
 
     def act(obs):
         o = vn.normalize_obs(obs) if vn is not None else obs
-        return model.predict(o, deterministic=True)[0]
+        action = model.predict(o, deterministic=True)[0]
+        return safe_action(obs, action) if shield else action
 
-    res = {"run": str(run), "model": str(used),
+    res = {"run": str(run), "model": str(used), "shield": shield,
            **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
-                      f"evaluating {run.name}", progress)}
-    save(res, run, tag or kw.get("dynamics", "mujoco"))
+                      f"evaluating {run.name}" + (" (shielded)" if shield else ""), progress)}
+    save(res, run, tag or kw.get("dynamics", "mujoco") + ("_shield" if shield else ""))
     return res
 
 
@@ -166,19 +171,19 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                         env_kwargs: dict | None = None, video: Path | None = None,
                         video_episodes: int = 1, max_episode_steps: int | None = None,
                         out: Path | None = None, progress: bool = True,
-                        folder: Path | None = None) -> dict:
+                        folder: Path | None = None, shield: bool = False) -> dict:
     """Evaluate the shipped policy of ``env_id`` (:func:`cannula_env.pretrained.load_policy`;
-    ``folder``: another policy folder); with ``out`` the results go to
-    ``out/eval_<dynamics>.json`` and ``.md``."""
+    ``folder``: another policy folder; ``shield``: its safety layer); with ``out`` the results
+    go to ``out/eval_<dynamics>.json`` and ``.md`` (``eval_<dynamics>_shield`` shielded)."""
     from cannula_env.pretrained import load_policy
 
-    policy = load_policy(env_id, folder=folder, **(env_kwargs or {}))
-    res = {"pretrained": env_id,
+    policy = load_policy(env_id, folder=folder, shield=shield, **(env_kwargs or {}))
+    res = {"pretrained": env_id, "shield": shield,
            **rollouts(policy, env_id, policy.env_kwargs, episodes, seed,
                       max_episode_steps or policy.card.get("max_episode_steps"), video,
                       video_episodes, f"evaluating the shipped {env_id}", progress)}
     if out is not None:
-        save(res, out, policy.env_kwargs.get("dynamics", "mujoco"))
+        save(res, out, policy.env_kwargs.get("dynamics", "mujoco") + ("_shield" if shield else ""))
     return res
 
 
