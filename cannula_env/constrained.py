@@ -8,14 +8,14 @@ the geometry is :mod:`cannula_env.obstacles`.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from solver import solve
+from solver import SolveResult, solve
 from solver.designs import STOCK_TUBES
 
 from .config import ConstrainedConfig, EnvConfig, split_config
@@ -26,6 +26,7 @@ from .reach import (
     MODEL_CLEARANCE,
     CannulaReachBase,
     CannulaReachGoalEnv,
+    Margin,
     _info_terms,
     distance,
 )
@@ -239,11 +240,7 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         eq = self.model_equilibrium(oracle)
         if eq is None:
             return out
-        radii = np.array([0.5 * tube.outer_diameter for tube in eq.robot.tubes])
-
-        def margins(result) -> NDArray[np.float64]:
-            return clearances(self.obstacles, backbones(result), radii)
-
+        margins = self._clearance_margins(eq.robot)
         c0 = margins(eq.result)
         k = c0.size
         out[:k, 0] = np.clip(c0, -self._ob_bound, self._ob_bound)
@@ -253,6 +250,30 @@ class CannulaReachConstrainedEnv(CannulaReachGoalEnv):
         if got is not None:
             out[:k, 1:] = np.clip(np.stack([self._pad_pairs(g) for g in got[1]]),
                                   -GRADIENT_BOUND, GRADIENT_BOUND)
+        return out
+
+    def _clearance_margins(self, robot) -> Callable[[SolveResult], NDArray[np.float64]]:
+        """The clearances [m] of a model equilibrium of ``robot`` from the episode's obstacles,
+        (k,) per obstacle (the channel: (1,))."""
+        radii = np.array([0.5 * tube.outer_diameter for tube in robot.tubes])
+        return lambda result: clearances(self.obstacles, backbones(result), radii)
+
+    def _safety_margins(self, clearance: bool, stability: bool, oracle: bool
+                        ) -> list[Margin]:
+        out = super()._safety_margins(clearance, stability, oracle)
+        eq = self.model_equilibrium(oracle)
+        if clearance and eq is not None:
+            values = self._clearance_margins(eq.robot)
+            bound, rows = self._ob_bound, self._rows
+
+            def padded(result: SolveResult) -> NDArray[np.float64]:
+                c = np.full(rows, bound)
+                got = values(result)
+                c[:got.size] = got
+                return c
+
+            out.append(Margin(rows=self.model_clearance(oracle), damper=CLEARANCE,
+                              values=padded))
         return out
 
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:

@@ -107,10 +107,6 @@ class PretrainedPolicy:
         updated with those given to :func:`load_policy`.
     card : dict
         The policy card (see the module docstring).
-    shield : bool
-        Each action is projected onto the model's linearised margins the observation holds
-        (:func:`cannula_env.reach.safe_action`: obstacle clearances, the distance from a fold),
-        a safety layer on the policy's output.
     """
 
     env_id: str
@@ -120,7 +116,6 @@ class PretrainedPolicy:
     _stats: dict[str, tuple[np.ndarray, np.ndarray]] = field(repr=False)
     _epsilon: float = field(repr=False, default=1e-8)
     _clip: float = field(repr=False, default=10.0)
-    shield: bool = False
 
     def normalize(self, obs: Any) -> Any:
         """The observation as the network saw it in training (VecNormalize's transform)."""
@@ -137,10 +132,6 @@ class PretrainedPolicy:
 
     def __call__(self, obs: Any) -> np.ndarray:
         action, _ = self._policy.predict(self.normalize(obs), deterministic=True)
-        if self.shield:
-            from .reach import safe_action
-
-            return safe_action(obs, action)
         return np.asarray(action, dtype=np.float32)
 
     def make_env(self, **overrides: Any) -> Any:
@@ -178,14 +169,10 @@ def fixed_values(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, Any]:
             for k in FIXED_KEYS}
 
 
-def _card_fixed(card: Mapping[str, Any]) -> dict[str, Any]:
-    # cards written before a key was fixed: the value of its training's env_kwargs
-    return {**fixed_values(card["env_id"], card.get("env_kwargs") or {}),
-            **(card.get("fixed") or {})}
-
-
 def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None:
-    fixed = _card_fixed(card)
+    # cards written before a key was fixed: the value of its training's env_kwargs
+    fixed = {**fixed_values(card["env_id"], card.get("env_kwargs") or {}),
+             **(card.get("fixed") or {})}
     for key, value in fixed.items():
         if key in env_kwargs and env_kwargs[key] != value:
             raise ValueError(f"{key}={env_kwargs[key]!r}: the shipped policy for "
@@ -193,7 +180,7 @@ def _check_fixed(card: Mapping[str, Any], env_kwargs: Mapping[str, Any]) -> None
                              f"with it (allowed: {value!r})")
 
 
-def load_policy(env_id: str, *, folder: str | Path | None = None, shield: bool = False,
+def load_policy(env_id: str, *, folder: str | Path | None = None,
                 **env_kwargs: Any) -> PretrainedPolicy:
     """The shipped policy for ``env_id`` as a callable ``obs -> action``.
 
@@ -204,9 +191,6 @@ def load_policy(env_id: str, *, folder: str | Path | None = None, shield: bool =
     folder : path, optional
         A policy folder written by :func:`save_policy` (default: the shipped one for the
         ``robot`` in ``env_kwargs``, :func:`policy_folder`).
-    shield : bool
-        Project each action onto the margins the policy observes (``PretrainedPolicy.shield``);
-        the policy must have been trained with ``observe_clearance`` or ``observe_stability``.
     **env_kwargs
         Environment keyword arguments to evaluate under (e.g. ``dynamics="mujoco"``,
         ``tolerance=5e-4``); those the card lists as ``fixed`` (the robot, the observation
@@ -216,12 +200,9 @@ def load_policy(env_id: str, *, folder: str | Path | None = None, shield: bool =
     Raises
     ------
     ValueError
-        No shipped policy for ``env_id`` (the message lists those there are), an
-        ``env_kwargs`` entry the policy cannot work with, or ``shield`` for a policy that
-        observes no margin.
+        No shipped policy for ``env_id`` (the message lists those there are), or an
+        ``env_kwargs`` entry the policy cannot work with.
     """
-    if not isinstance(shield, bool):
-        raise ValueError(f"shield must be a bool, got {shield!r}")
     d = Path(folder) if folder is not None else policy_folder(env_id, env_kwargs.get("robot"))
     if folder is None and not (d / "card.json").is_file():  # no variant: the card says why
         d = policy_folder(env_id)
@@ -234,10 +215,6 @@ def load_policy(env_id: str, *, folder: str | Path | None = None, shield: bool =
     if card["env_id"] != env_id:
         raise ValueError(f"env_id={env_id!r}: the policy in {d} is for {card['env_id']!r}")
     _check_fixed(card, env_kwargs)
-    fixed = _card_fixed(card)
-    if shield and not (fixed["observe_clearance"] or fixed["observe_stability"]):
-        raise ValueError(f"shield=True: the policy in {d} observes no margin to keep (trained "
-                         "without observe_clearance and observe_stability)")
     import importlib
 
     module, _, cls = card["policy_class"].rpartition(".")
@@ -257,7 +234,7 @@ def load_policy(env_id: str, *, folder: str | Path | None = None, shield: bool =
           if k != "tolerance_curriculum"}
     kw.update(env_kwargs)
     return PretrainedPolicy(env_id=env_id, env_kwargs=kw, card=card, _policy=policy,
-                            _stats=stats, _epsilon=epsilon, _clip=clip, shield=shield)
+                            _stats=stats, _epsilon=epsilon, _clip=clip)
 
 
 def save_policy(folder: str | Path, *, policy: Any, normalizer: Any | None,

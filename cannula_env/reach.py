@@ -9,7 +9,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -17,6 +17,7 @@ from gymnasium import spaces, utils
 from numpy.typing import ArrayLike, NDArray
 
 from solver import ActuationError, Loads, Robot, RotationUnitsWarning, SolveResult, jacobian, solve
+from solver.designs import coupling
 
 from .actuation import ActuationLimits
 from .config import EnvConfig
@@ -91,28 +92,6 @@ def margin_constraints(obs: Mapping[str, NDArray]) -> list[tuple[NDArray, Damper
             if key in obs]
 
 
-def safe_action(obs: Mapping[str, NDArray], action: ArrayLike) -> NDArray[np.float32]:
-    """A policy's ``action`` (or a batch) made to keep the margins ``obs`` holds, to first
-    order: its projection onto them (:func:`cannula_env.safety.safe_step`, the constraints the
-    observed ``model_step`` keeps). A safety layer on the policy's output (Dalal et al., "Safe
-    exploration in continuous action spaces", 2018, with the model's linearised margins in
-    place of learnt ones): an action that already keeps them is returned unchanged (in the
-    box), one that would close a margin within its damper's influence too fast is moved the
-    least that keeps it.
-
-    Raises
-    ------
-    ValueError
-        ``obs`` holds neither margin (``observe_clearance`` or ``observe_stability`` off).
-    """
-    constraints = margin_constraints(obs)
-    if not constraints:
-        raise ValueError(f"safe_action needs an observation with {MODEL_CLEARANCE!r} "
-                         f"(observe_clearance) or {MODEL_STABILITY!r} (observe_stability); "
-                         f"got keys {sorted(obs)}")
-    return safe_step(action, *constraints)
-
-
 #: Tip motion [m per action unit] below which a direction of the tip Jacobian counts as lost
 #: (a full action moves the tip less than a micrometre that way): the least-squares inverse
 #: leaves it out, which also bounds every entry of the inverse by 1 / MODEL_MIN_SINGULAR.
@@ -167,6 +146,31 @@ class ModelEquilibrium:
     rotations: NDArray[np.float64]
     translations: NDArray[np.float64]
     solve_options: dict[str, Any]
+
+
+class Margin(NamedTuple):
+    """One kind of the model's margins that :meth:`CannulaReachBase.safe_action` keeps.
+
+    Attributes
+    ----------
+    rows : (k, 1 + 2 slots) ndarray
+        Per margin its value at the current state and its gradient per action unit (rows
+        beyond the damper's influence do not constrain).
+    damper : Damper
+        The kind's velocity damper (:mod:`cannula_env.safety`).
+    values : callable
+        ``values(result) -> (k,)``: the margins of another equilibrium of the model (a
+        :class:`solver.SolveResult`), to check a step exactly.
+    """
+
+    rows: NDArray[np.float64]
+    damper: Damper
+    values: Callable[[SolveResult], NDArray[np.float64]]
+
+
+#: Halvings of a filtered action that :meth:`CannulaReachBase.safe_action` tries before it
+#: holds still.
+SAFE_HALVINGS = 4
 
 
 class CannulaReachBase(gym.Env):
@@ -440,6 +444,94 @@ class CannulaReachBase(gym.Env):
             if got is not None:
                 out[1:] = self._pad_pairs(got[1][0])
         return np.clip(out, -STABILITY_BOUND, STABILITY_BOUND)
+
+    def _safety_margins(self, clearance: bool, stability: bool, oracle: bool
+                        ) -> list[Margin]:
+        """The model margins :meth:`safe_action` keeps (tasks add theirs: obstacles)."""
+        if not stability:
+            return []
+        return [Margin(rows=self.model_stability(oracle)[None, :], damper=STABILITY,
+                       values=lambda r: np.array([r.stability_det]))]
+
+    def safe_action(self, action: ArrayLike, *, clearance: bool = True,
+                    stability: bool | None = None, oracle: bool = False
+                    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """An action made to keep the model's margins: a safety filter on an agent's output.
+
+        The action (clipped to the box) is projected onto the model's linearised margins
+        within their dampers' influence (:func:`cannula_env.safety.safe_step`: the step may
+        close at most the fraction ``gain`` of a margin above the kept one). The linearisation
+        is then checked on the model itself: the model's equilibrium at the actuation the step
+        leads to (the env's limits applied, Newton from the current one) must be stable and
+        keep every margin above what the damper allows (h - gain (h - margin), or h where h is
+        already below the margin; the rows beyond the influence above the kept margin). If it
+        does not, the step is halved, up to :data:`SAFE_HALVINGS` times, and else the robot
+        holds still. On solver dynamics without noise the model is the dynamics, so the
+        filtered step keeps the margins exactly; elsewhere to the model's accuracy.
+
+        Parameters
+        ----------
+        action : (2 slots,) array_like
+            The agent's action (``Box(-1, 1)`` units).
+        clearance : bool
+            Keep the obstacle clearances (envs with obstacles; :data:`CLEARANCE`).
+        stability : bool or None
+            Keep off the folds of the equilibrium (:data:`STABILITY`). None: where the model's
+            robot is coupled past its bifurcation at the current translations (chi >= 1,
+            :func:`solver.designs.coupling`), the only robots whose equilibrium can snap.
+        oracle : bool
+            The model (:meth:`model_equilibrium`; False: what a controller knows).
+
+        Returns
+        -------
+        (action (2 slots,) float32, report) where report holds ``active`` (a margin was
+        within its influence), ``scale`` (the factor of the projected step taken: 1, a
+        halving, or 0 when holding still) and ``change`` (the largest change of an action
+        entry).
+        """
+        act = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        if act.shape != self.action_space.shape:
+            raise ValueError(f"action must have {self.action_space.shape[0]} entries, got "
+                             f"shape {np.shape(action)}")
+        report: dict[str, Any] = {"active": False, "scale": 1.0, "change": 0.0}
+        eq = self.model_equilibrium(oracle)
+        if eq is None:  # no model to keep margins with
+            return act.astype(np.float32), report
+        if stability is None:
+            stability = bool(eq.robot.n > 1
+                             and coupling(eq.robot, eq.translations).max_ratio >= 1.0)
+        near = [mg for mg in self._safety_margins(clearance, stability, oracle)
+                if np.any(mg.rows[:, 0] < mg.damper.influence)]
+        if not near:
+            return act.astype(np.float32), report
+        x = safe_step(act, *[(mg.rows, mg.damper) for mg in near]).astype(np.float64)
+        floors = []
+        for mg in near:
+            h, d = mg.rows[:, 0], mg.damper
+            floors.append(np.where(h >= d.influence, d.margin,
+                                   np.where(h > d.margin, h - d.gain * (h - d.margin), h)))
+        n, m = eq.robot.n, self.slots
+        unpadded = np.concatenate([x[:n], x[m:m + n]])
+        taken = np.zeros_like(x)
+        scale = 0.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RotationUnitsWarning)
+            for k in range(SAFE_HALVINGS + 1):
+                c = 0.5 ** k
+                d = c * unpadded * self._scale
+                try:
+                    a2, b2, _ = self.limits.apply(eq.rotations, eq.translations, d[:n], d[n:])
+                    r = solve(eq.robot, a2, b2, guess=eq.result.distal_angles,
+                              **eq.solve_options)
+                except (ActuationError, ValueError):
+                    continue
+                if r.success and r.stable and all(
+                        np.all(np.asarray(mg.values(r), float) >= f)
+                        for mg, f in zip(near, floors, strict=True)):
+                    taken, scale = c * x, c
+                    break
+        report.update(active=True, scale=scale, change=float(np.max(np.abs(taken - act))))
+        return taken.astype(np.float32), report
 
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:
         """The ``model_*`` keys that :func:`model_step` projects on (``observe_stability``;

@@ -46,10 +46,10 @@ def main(argv: list[str] | None = None) -> dict:
                     help="with --baseline: head straight for the target (no obstacle or snap "
                     "avoidance; by default the baseline keeps clear of obstacles, and of folds "
                     "where the env observes the stability)")
-    ap.add_argument("--shield", action="store_true",
-                    help="with a run folder or --pretrained: project each action onto the "
-                    "margins the policy observes (cannula_env.reach.safe_action: obstacle "
-                    "clearances, the distance from a fold), a safety layer on its output")
+    ap.add_argument("--safety-filter", action="store_true",
+                    help="with a run folder or --pretrained: the policy acts through "
+                    "cannula_env.safety.SafetyFilter (each action kept within the model's "
+                    "obstacle clearances and off folds, checked on the model)")
     ap.add_argument("--out", help="with --pretrained or --baseline: folder for the result files")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")
@@ -70,8 +70,9 @@ def main(argv: list[str] | None = None) -> dict:
         try:
             if args.model or args.tag:
                 ap.error("--model and --tag are for run folders")
-            if args.shield:
-                ap.error("--shield is for policies (the baseline keeps its margins itself)")
+            if args.safety_filter:
+                ap.error("--safety-filter is for policies (the baseline keeps its margins "
+                         "itself)")
             res = evaluate_baseline(args.baseline, args.episodes, args.seed, extra, args.refresh,
                                     args.max_episode_steps, Path(args.out) if args.out else None,
                                     video, avoid=not args.greedy)
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> dict:
             res = evaluate_pretrained(args.pretrained, args.episodes, args.seed, extra, video,
                                       args.video_episodes, args.max_episode_steps,
                                       Path(args.out) if args.out else None,
-                                      shield=args.shield)
+                                      safety_filter=args.safety_filter)
         except ValueError as exc:
             raise SystemExit(str(exc)) from exc
     else:
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> dict:
             res = evaluate(Path(args.run), args.episodes, args.seed, extra, video,
                            args.video_episodes, args.max_episode_steps,
                            Path(args.model) if args.model else None, args.tag,
-                           shield=args.shield)
+                           safety_filter=args.safety_filter)
         except ValueError as exc:
             raise SystemExit(str(exc)) from exc
     print(table(res))

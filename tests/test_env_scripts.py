@@ -65,9 +65,11 @@ def test_sac_her_train_resume_evaluate(tmp_path):
     assert noisy["episodes"] == 1
     saved = json.loads((run / "eval_solver.json").read_text())
     assert saved["success"] == res["success"]
-    # the safety layer needs margins in the observation: this run's has none
-    with pytest.raises(SystemExit, match="observe_clearance"):
-        evaluate.main([str(run), "--episodes", "1", "--shield", "--max-episode-steps", "2"])
+    # through the safety filter: no obstacle, a snap-free robot, so no action is changed
+    filt = evaluate.main([str(run), "--episodes", "1", "--safety-filter",
+                          "--max-episode-steps", "2"])
+    assert filt["safety_filter"] and filt["filtered_steps_per_episode"] == [0]
+    assert (run / "eval_solver_filtered.json").exists()
     assert "success @ 1.0 mm" in (run / "eval_solver.md").read_text()
 
     # exported as a shipped policy: the same actions as the run's model on normalised
@@ -280,4 +282,4 @@ def test_baseline_evaluation_runs_the_jacobian_controller(tmp_path):
         evaluate.main(["--baseline", "cannula_env/CannulaPathFollow-v0", "--pretrained",
                        "cannula_env/CannulaReachGoal-v0"])
     with pytest.raises(SystemExit):  # the baseline keeps its margins itself
-        evaluate.main(["--baseline", "cannula_env/CannulaPathFollow-v0", "--shield"])
+        evaluate.main(["--baseline", "cannula_env/CannulaPathFollow-v0", "--safety-filter"])

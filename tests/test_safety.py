@@ -128,57 +128,79 @@ def test_rows_that_do_not_fit_the_step_are_refused():
         safe_step(np.zeros((2, 2)), (np.zeros((2, 3)), CLEARANCE), (np.zeros((3, 3)), STABILITY))
 
 
-def test_safe_action_is_the_projection_onto_the_observed_margins():
-    """The safety layer on a policy's action reads the same rows the observed model step
-    keeps: an action that keeps them comes back unchanged, one that closes a near clearance
-    too fast is projected onto the damped constraint, and the model step of an observation
-    is the safe action of its unconstrained step."""
-    from cannula_env.reach import (
-        GOAL_DELTA,
-        MODEL_CLEARANCE,
-        MODEL_INVERSE,
-        MODEL_STABILITY,
-        model_step,
-        safe_action,
-    )
+def _greedy_episodes(env_id, seeds, filtered, **kw):
+    """Collision episodes, snaps and successes of the greedy Jacobian baseline (straight for
+    the goal, no margin of its own) on solver dynamics, with or without the safety filter."""
+    import gymnasium as gym
 
-    m = 6
-    g = np.zeros((2, m))
-    g[0, 0] = 1e-3  # clearance 2 mm, growing with action 0 (1 mm per unit)
-    rows = _rows([2e-3, 1.0], g).astype(np.float32)  # the second obstacle is far
-    stab = np.concatenate([[1e3], np.zeros(m)]).astype(np.float32)  # no fold near
-    rng = np.random.default_rng(5)
-    inv = rng.normal(0, 20, (m, 3)).astype(np.float32)
-    obs = {"achieved_goal": np.zeros(3, np.float32),
-           "desired_goal": np.array([0.01, -0.02, 0.005], np.float32),
-           MODEL_INVERSE: inv.ravel(), MODEL_CLEARANCE: rows, MODEL_STABILITY: stab}
-    obs[GOAL_DELTA] = obs["desired_goal"] - obs["achieved_goal"]
-    keeps = np.array([0.2, -0.5, 0.1, 0.0, 0.3, -0.9], np.float32)
-    np.testing.assert_array_equal(safe_action(obs, keeps), keeps)
-    closes = keeps.copy()
-    closes[0] = -1.0  # 1 mm closer: more than half of the 1.3 mm above the kept margin
-    got = safe_action(obs, closes)
-    lo = -CLEARANCE.gain * (2e-3 - CLEARANCE.margin)
-    assert g[0] @ got >= lo - 1e-9
-    np.testing.assert_allclose(got[0], lo / 1e-3, atol=1e-6)  # the least change: action 0 only
-    np.testing.assert_array_equal(got[1:], closes[1:])
-    raw = np.clip(inv @ obs[GOAL_DELTA], -1, 1)
-    np.testing.assert_array_equal(model_step(obs), safe_action(obs, raw))
+    import cannula_env  # noqa: F401
+    from cannula_env.baselines import JacobianTracker
+    from cannula_env.safety import SafetyFilter
+
+    env = gym.make(env_id, dynamics="solver", **kw)
+    if filtered:
+        env = SafetyFilter(env)
+    ctl = JacobianTracker(avoid_obstacles=False, avoid_snaps=False)
+    collide = snaps = success = 0
+    reports = []
+    for seed in seeds:
+        obs, info = env.reset(seed=seed)
+        ctl.bind(env)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(ctl(obs))
+            snaps += int(info.get("snaps", 0))
+            if filtered:
+                reports.append(info["safety_filter"])
+            done = term or trunc
+        collide += int(info.get("episode_collisions", 0) > 0)
+        success += int(info["is_success"])
+    env.close()
+    return collide, snaps, success, reports
 
 
-def test_safe_action_needs_an_observed_margin():
-    from cannula_env.reach import safe_action
+def test_the_safety_filter_keeps_a_greedy_controller_off_the_obstacles():
+    """On solver dynamics without noise the filter's model is the dynamics, and its check of
+    every step on the model leaves at least half of each clearance above the kept 0.7 mm, so
+    no step may end in a collision. The greedy baseline collides in 7 of these 20 scenes on its
+    own; filtered, in none, and it reaches more goals (a collision ends the success)."""
+    seeds = range(20)
+    alone = _greedy_episodes("cannula_env/CannulaReachConstrained-v0", seeds, False)
+    kept = _greedy_episodes("cannula_env/CannulaReachConstrained-v0", seeds, True)
+    assert alone[0] >= 4  # the scenes do make the greedy controller collide
+    assert kept[0] == 0
+    assert kept[2] > alone[2]
+    rep = kept[3]
+    assert set(rep[0]) == {"active", "scale", "change"}
+    assert any(r["active"] and r["change"] > 0 for r in rep)
+    # far from the obstacles the action passes unchanged
+    assert all(r["change"] == 0.0 and r["scale"] == 1.0 for r in rep if not r["active"])
 
-    with pytest.raises(ValueError, match="observe_clearance"):
-        safe_action({"observation": np.zeros(3)}, np.zeros(6))
+
+def test_the_safety_filter_keeps_a_greedy_controller_off_the_fold():
+    """The snapping benchmark's robot is coupled past its bifurcation, so the filter keeps the
+    stability determinant by default (stability=None); checked on the model, a step cannot
+    cross the fold, where the equilibrium snaps. The greedy baseline snaps twice in these 20
+    episodes; filtered, never."""
+    seeds = range(20)
+    alone = _greedy_episodes("cannula_env/CannulaReachSnap-v0", seeds, False)
+    kept = _greedy_episodes("cannula_env/CannulaReachSnap-v0", seeds, True)
+    assert alone[1] >= 1
+    assert kept[1] == 0
 
 
-def test_a_shield_needs_a_policy_that_observes_a_margin():
-    pytest.importorskip("stable_baselines3")
-    from cannula_env import pretrained
+def test_the_safety_filter_checks_its_arguments():
+    import gymnasium as gym
 
-    reach = "cannula_env/CannulaReachGoal-v0"  # trained without observe_stability
-    with pytest.raises(ValueError, match="observes no margin"):
-        pretrained.load_policy(reach, shield=True)
-    with pytest.raises(ValueError, match="shield must be a bool"):
-        pretrained.load_policy(reach, shield="yes")
+    from cannula_env.safety import SafetyFilter
+
+    with pytest.raises(ValueError, match="cannula_env reach env"):
+        SafetyFilter(gym.make("CartPole-v1"))
+    env = gym.make("cannula_env/CannulaReachConstrained-v0", dynamics="solver")
+    with pytest.raises(ValueError, match="clearance must be a bool"):
+        SafetyFilter(env, clearance=None)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="stability must be a bool or None"):
+        SafetyFilter(env, stability="yes")  # type: ignore[arg-type]
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must have 6 entries"):
+        env.unwrapped.safe_action(np.zeros(4))

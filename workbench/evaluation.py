@@ -32,6 +32,7 @@ import yaml
 from tqdm.auto import tqdm
 
 import cannula_env
+from cannula_env.safety import SafetyFilter
 
 from .stats import hierarchical_bootstrap_ci, iqm, wilson_interval
 
@@ -49,14 +50,21 @@ THRESHOLDS_MM = (0.5, 1.0, 2.0)
 
 def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int = 1_000_000,
              max_episode_steps: int | None = None, video: Path | None = None,
-             video_episodes: int = 1, desc: str = "evaluating", progress: bool = True) -> dict:
+             video_episodes: int = 1, desc: str = "evaluating", progress: bool = True,
+             safety_filter: bool = False) -> dict:
     """Run ``episodes`` seeded episodes of ``act`` (obs -> action) and collect the statistics
-    (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``."""
+    (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``.
+    ``safety_filter``: ``act`` acts through :class:`cannula_env.safety.SafetyFilter` (its
+    defaults), and the results count the steps it changed and those it held still."""
     # None: the registration's time limit (none for path following: one traversal)
     steps = max_episode_steps if max_episode_steps is not None else \
         gym.spec(env_id).max_episode_steps
     env = gym.make(env_id, max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **env_kwargs)
+    if safety_filter:
+        env = SafetyFilter(env)
+    filtered: list[int] = []
+    held: list[int] = []
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
     succ, angles, track_mean, track_max, limited, collisions = [], [], [], [], [], []
     t0 = time.perf_counter()
@@ -71,9 +79,13 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         if record:
             frames.append(env.render())
         done, n, closest, nsnap, track, nlim = False, 0, info["tip_error"], 0, [], 0
+        nfilt = nheld = 0
         while not done:
             obs, _, term, trunc, info = env.step(act(obs))
             n += 1
+            if safety_filter:
+                nfilt += int(info["safety_filter"]["change"] > 0.0)
+                nheld += int(info["safety_filter"]["scale"] == 0.0)
             nlim += int(bool(info.get("actuation_limited", False)))
             nsnap += int(info.get("snaps", 0))
             closest = min(closest, info["tip_error"])
@@ -82,6 +94,8 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
             done = term or trunc
             if record:
                 frames.append(env.render())
+        filtered.append(nfilt)
+        held.append(nheld)
         errors.append(info["tip_error"])
         succ.append(bool(info.get("is_success", False)))
         limited.append(nlim)
@@ -115,8 +129,11 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
         "dynamics_failures": int(sum(bool(t) and "dynamics" in t for t in truncs)),
         "wall_time_s": wall, "env_steps_per_s": nsteps / max(wall, 1e-9),
         "is_success": float(np.mean(succ)), "successes": succ,
-        "limited_steps_per_episode": limited,
+        "limited_steps_per_episode": limited, "safety_filter": safety_filter,
     }
+    if safety_filter:
+        res["filtered_steps_per_episode"] = filtered
+        res["held_steps_per_episode"] = held
     if collisions:
         res["collision_steps_per_episode"] = collisions
         res["collision_episodes"] = float(np.mean(np.array(collisions) > 0))
@@ -136,12 +153,11 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
 def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
              env_kwargs: dict | None = None, video: Path | None = None, video_episodes: int = 1,
              max_episode_steps: int | None = None, model_path: Path | None = None,
-             tag: str | None = None, progress: bool = True, shield: bool = False) -> dict:
+             tag: str | None = None, progress: bool = True, safety_filter: bool = False
+             ) -> dict:
     """Evaluate the policy of a run folder (see the module docstring); returns the results.
-    ``shield``: each action projected onto the margins the policy observes
-    (:func:`cannula_env.reach.safe_action`); the files' default tag then ends in ``_shield``."""
-    from cannula_env.reach import safe_action
-
+    ``safety_filter``: the policy acts through :class:`cannula_env.safety.SafetyFilter`; the
+    files' default tag then ends in ``_filtered``."""
     from .training import load_normalizer, load_run_model
 
     with open(run / "config.yml") as f:
@@ -157,13 +173,12 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
 
     def act(obs):
         o = vn.normalize_obs(obs) if vn is not None else obs
-        action = model.predict(o, deterministic=True)[0]
-        return safe_action(obs, action) if shield else action
+        return model.predict(o, deterministic=True)[0]
 
-    res = {"run": str(run), "model": str(used), "shield": shield,
+    res = {"run": str(run), "model": str(used),
            **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
-                      f"evaluating {run.name}" + (" (shielded)" if shield else ""), progress)}
-    save(res, run, tag or kw.get("dynamics", "mujoco") + ("_shield" if shield else ""))
+                      f"evaluating {run.name}", progress, safety_filter)}
+    save(res, run, tag or kw.get("dynamics", "mujoco") + ("_filtered" if safety_filter else ""))
     return res
 
 
@@ -171,19 +186,22 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                         env_kwargs: dict | None = None, video: Path | None = None,
                         video_episodes: int = 1, max_episode_steps: int | None = None,
                         out: Path | None = None, progress: bool = True,
-                        folder: Path | None = None, shield: bool = False) -> dict:
+                        folder: Path | None = None, safety_filter: bool = False) -> dict:
     """Evaluate the shipped policy of ``env_id`` (:func:`cannula_env.pretrained.load_policy`;
-    ``folder``: another policy folder; ``shield``: its safety layer); with ``out`` the results
-    go to ``out/eval_<dynamics>.json`` and ``.md`` (``eval_<dynamics>_shield`` shielded)."""
+    ``folder``: another policy folder; ``safety_filter``: through
+    :class:`cannula_env.safety.SafetyFilter`); with ``out`` the results go to
+    ``out/eval_<dynamics>.json`` and ``.md`` (``eval_<dynamics>_filtered`` filtered)."""
     from cannula_env.pretrained import load_policy
 
-    policy = load_policy(env_id, folder=folder, shield=shield, **(env_kwargs or {}))
-    res = {"pretrained": env_id, "shield": shield,
+    policy = load_policy(env_id, folder=folder, **(env_kwargs or {}))
+    res = {"pretrained": env_id,
            **rollouts(policy, env_id, policy.env_kwargs, episodes, seed,
                       max_episode_steps or policy.card.get("max_episode_steps"), video,
-                      video_episodes, f"evaluating the shipped {env_id}", progress)}
+                      video_episodes, f"evaluating the shipped {env_id}", progress,
+                      safety_filter)}
     if out is not None:
-        save(res, out, policy.env_kwargs.get("dynamics", "mujoco") + ("_shield" if shield else ""))
+        save(res, out, policy.env_kwargs.get("dynamics", "mujoco")
+             + ("_filtered" if safety_filter else ""))
     return res
 
 
