@@ -224,6 +224,13 @@ class EnvConfig:
             away from the fold to first order (:func:`cannula_env.safety.safe_step`). 2n extra
             solves per step while the determinant is below
             :data:`cannula_env.safety.STABILITY`'s influence.
+        safety_filter : apply each action through the model's safety filter
+            (``CannulaReachBase.safe_action``): projected onto the model's linearised obstacle
+            clearances (where there are obstacles) and stability determinant (where the robot
+            is coupled past its bifurcation), and checked on the model's equilibrium after the
+            step (tightened, halved, else held still where the check fails); each step's
+            report is ``info["safety_filter"]``. The policy need not observe the margins.
+            Single envs only (the native vector env refuses it).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.
         reward_dist_weight : dense reward per metre of tip error [1/m] (reward = -w d).
@@ -277,6 +284,7 @@ class EnvConfig:
     observe_goal_delta: bool = False
     observe_model_step: bool = False
     observe_stability: bool = False
+    safety_filter: bool = False
     reward_type: str = "dense"
     reward_dist_weight: float = 100.0
     reward_ctrl_weight: float = 0.0
@@ -339,7 +347,8 @@ class EnvConfig:
             raise ValueError(f"mujoco_settle must be a bool, got {self.mujoco_settle!r}")
         if not isinstance(self.observe_branch, bool):
             raise ValueError(f"observe_branch must be a bool, got {self.observe_branch!r}")
-        for name in ("observe_goal_delta", "observe_model_step", "observe_stability"):
+        for name in ("observe_goal_delta", "observe_model_step", "observe_stability",
+                     "safety_filter"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.observe_stability and not self.observe_model_step:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -168,9 +168,10 @@ class Margin(NamedTuple):
     values: Callable[[SolveResult], NDArray[np.float64]]
 
 
-#: Halvings of a filtered action that :meth:`CannulaReachBase.safe_action` tries before it
-#: holds still.
-SAFE_HALVINGS = 4
+#: :meth:`CannulaReachBase.safe_action`: projections with the dampers' gains halved, then
+#: halvings of the last step, that it checks before it holds still.
+SAFE_TIGHTENINGS = 2
+SAFE_HALVINGS = 2
 
 
 class CannulaReachBase(gym.Env):
@@ -465,8 +466,10 @@ class CannulaReachBase(gym.Env):
         leads to (the env's limits applied, Newton from the current one) must be stable and
         keep every margin above what the damper allows (h - gain (h - margin), or h where h is
         already below the margin; the rows beyond the influence above the kept margin). If it
-        does not, the step is halved, up to :data:`SAFE_HALVINGS` times, and else the robot
-        holds still. On solver dynamics without noise the model is the dynamics, so the
+        does not, the projection is made again with the dampers' gains halved (up to
+        :data:`SAFE_TIGHTENINGS` times: less approach, the motion along the margins kept), then
+        the last step is halved (up to :data:`SAFE_HALVINGS` times), and else the robot holds
+        still. On solver dynamics without noise the model is the dynamics, so the
         filtered step keeps the margins exactly; elsewhere to the model's accuracy.
 
         Parameters
@@ -485,15 +488,15 @@ class CannulaReachBase(gym.Env):
         Returns
         -------
         (action (2 slots,) float32, report) where report holds ``active`` (a margin was
-        within its influence), ``scale`` (the factor of the projected step taken: 1, a
-        halving, or 0 when holding still) and ``change`` (the largest change of an action
-        entry).
+        within its influence), ``held`` (no candidate passed: the robot holds still), ``tries``
+        (the candidate steps checked on the model, one solve each) and ``change`` (the largest
+        change of an action entry).
         """
         act = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
         if act.shape != self.action_space.shape:
             raise ValueError(f"action must have {self.action_space.shape[0]} entries, got "
                              f"shape {np.shape(action)}")
-        report: dict[str, Any] = {"active": False, "scale": 1.0, "change": 0.0}
+        report: dict[str, Any] = {"active": False, "held": False, "tries": 0, "change": 0.0}
         eq = self.model_equilibrium(oracle)
         if eq is None:  # no model to keep margins with
             return act.astype(np.float32), report
@@ -504,21 +507,37 @@ class CannulaReachBase(gym.Env):
                 if np.any(mg.rows[:, 0] < mg.damper.influence)]
         if not near:
             return act.astype(np.float32), report
-        x = safe_step(act, *[(mg.rows, mg.damper) for mg in near]).astype(np.float64)
         floors = []
         for mg in near:
             h, d = mg.rows[:, 0], mg.damper
             floors.append(np.where(h >= d.influence, d.margin,
                                    np.where(h > d.margin, h - d.gain * (h - d.margin), h)))
+
+        def projected(k: int) -> NDArray[np.float64]:
+            # the dampers' gains divided by 2^k: the approach along the margins' gradients
+            # shrinks, the motion along them stays
+            return safe_step(act, *[(mg.rows, replace(mg.damper, gain=mg.damper.gain / 2 ** k))
+                                    for mg in near]).astype(np.float64)
+
+        def candidates():
+            last = projected(0)
+            yield last
+            for k in range(1, SAFE_TIGHTENINGS + 1):
+                last = projected(k)
+                yield last
+            for _ in range(SAFE_HALVINGS):
+                last = 0.5 * last
+                yield last
+
         n, m = eq.robot.n, self.slots
-        unpadded = np.concatenate([x[:n], x[m:m + n]])
-        taken = np.zeros_like(x)
-        scale = 0.0
+        taken = np.zeros_like(act)
+        tries = 0
+        held = True
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RotationUnitsWarning)
-            for k in range(SAFE_HALVINGS + 1):
-                c = 0.5 ** k
-                d = c * unpadded * self._scale
+            for cand in candidates():
+                tries += 1
+                d = np.concatenate([cand[:n], cand[m:m + n]]) * self._scale
                 try:
                     a2, b2, _ = self.limits.apply(eq.rotations, eq.translations, d[:n], d[n:])
                     r = solve(eq.robot, a2, b2, guess=eq.result.distal_angles,
@@ -528,9 +547,10 @@ class CannulaReachBase(gym.Env):
                 if r.success and r.stable and all(
                         np.all(np.asarray(mg.values(r), float) >= f)
                         for mg, f in zip(near, floors, strict=True)):
-                    taken, scale = c * x, c
+                    taken, held = cand, False
                     break
-        report.update(active=True, scale=scale, change=float(np.max(np.abs(taken - act))))
+        report.update(active=True, held=held, tries=tries,
+                      change=float(np.max(np.abs(taken - act))))
         return taken.astype(np.float32), report
 
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:
@@ -870,17 +890,25 @@ class CannulaReachBase(gym.Env):
                              f"innermost first), got shape {np.shape(action)}")
         if not np.all(np.isfinite(act)):
             raise ValueError(f"action must be finite, got {act.tolist()}")
+        filtered = None
+        if self.config.safety_filter:
+            safe, filtered = self.safe_action(act)
+            # out of the box is reported as for the agent's own action; the filter's change is
+            # in its report
+            outside = bool(np.any(np.abs(act) > 1.0))
+            act = safe.astype(np.float64)
         if m != n:  # the absent tubes' slots are ignored
             act = np.concatenate([act[:n], act[m:m + n]])
         cmd = np.clip(act, -1.0, 1.0)
-        outside = bool(np.any(cmd != act))
+        if filtered is None:
+            outside = bool(np.any(cmd != act))
         delta = cmd * self._scale
         if np.any(self._act_noise > 0):
             delta = delta + self.np_random.normal(0.0, 1.0, 2 * n) * self._act_noise
         a_new, b_new, report = self.limits.apply(self._a, self._b, delta[:n], delta[n:])
         result = self.dynamics.step(a_new, b_new)
         truncated = False
-        info_extra: dict[str, Any] = {}
+        info_extra: dict[str, Any] = {} if filtered is None else {"safety_filter": filtered}
         applied = np.concatenate([a_new - self._a, b_new - self._b]) / self._scale
         if result.ok:
             self._a, self._b = a_new, b_new

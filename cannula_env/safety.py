@@ -18,15 +18,13 @@ the observations it is computed from; HER relabelling recomputes it from them
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from solver.jit import njit
 
-__all__ = ["Damper", "CLEARANCE", "STABILITY", "safe_step", "SafetyFilter"]
+__all__ = ["Damper", "CLEARANCE", "STABILITY", "safe_step"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -177,42 +175,3 @@ def safe_step(step: ArrayLike, *constraints: tuple[ArrayLike, Damper]) -> NDArra
         np.clip(flat, -1.0, 1.0, out=flat)
     return flat.reshape(x.shape).astype(np.float32)
 
-
-class SafetyFilter(gym.Wrapper):
-    """A safety filter between an agent and a reach env: each action is made to keep the
-    model's margins before the env applies it (``CannulaReachBase.safe_action``: the
-    projection onto the linearised margins, checked on the model's equilibrium after the
-    step, halved or held where that check fails).
-
-    A safety layer on a policy's output in the sense of Dalal et al. ("Safe exploration in
-    continuous action spaces", 2018), with the model's margins and a check on the model in
-    place of learnt linear models; the policy need not observe the margins.
-    ``info["safety_filter"]`` reports each step (``active``, ``scale``, ``change``).
-
-    Parameters
-    ----------
-    env : gymnasium.Env
-        A ``cannula_env`` reach env (any wrappers).
-    clearance : bool
-        Keep the obstacle clearances (:data:`CLEARANCE`; envs with obstacles).
-    stability : bool or None
-        Keep off the folds of the equilibrium (:data:`STABILITY`); None: where the robot can
-        snap (coupled past its bifurcation).
-    """
-
-    def __init__(self, env: gym.Env, *, clearance: bool = True, stability: bool | None = None):
-        super().__init__(env)
-        for name, v in (("clearance", clearance), ("stability", stability)):
-            if not (isinstance(v, bool) or (v is None and name == "stability")):
-                raise ValueError(f"{name} must be a bool{' or None' if name == 'stability' else ''}"
-                                 f", got {v!r}")
-        if not hasattr(env.unwrapped, "safe_action"):
-            raise ValueError(f"SafetyFilter needs a cannula_env reach env, got {env.unwrapped!r}")
-        self.clearance, self.stability = clearance, stability
-
-    def step(self, action: Any):
-        safe, report = self.env.unwrapped.safe_action(action, clearance=self.clearance,
-                                                      stability=self.stability)
-        obs, reward, terminated, truncated, info = self.env.step(safe)
-        info["safety_filter"] = report
-        return obs, reward, terminated, truncated, info

@@ -150,6 +150,11 @@ class CannulaReachVectorEnv(VectorEnv):
                 "observe_model_step is not supported by the native vector env (it solves for "
                 "each env's Jacobian in Python, one env at a time): use gym.make_vec(id, "
                 "num_envs, vectorization_mode='sync') or scripts/train.py --vec-env dummy")
+        if kwargs.get("safety_filter"):
+            raise ValueError(
+                "safety_filter is not supported by the native vector env (it checks each env's "
+                "step on the model in Python, one env at a time): use gym.make_vec(id, "
+                "num_envs, vectorization_mode='sync') or scripts/train.py --vec-env dummy")
         cls = CannulaReachGoalEnv if goal_conditioned else CannulaReachEnv
         self.goal_conditioned = bool(goal_conditioned)
         self.envs: list[CannulaReachBase] = [cls(render_mode=render_mode, **kwargs)

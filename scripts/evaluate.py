@@ -47,9 +47,9 @@ def main(argv: list[str] | None = None) -> dict:
                     "avoidance; by default the baseline keeps clear of obstacles, and of folds "
                     "where the env observes the stability)")
     ap.add_argument("--safety-filter", action="store_true",
-                    help="with a run folder or --pretrained: the policy acts through "
-                    "cannula_env.safety.SafetyFilter (each action kept within the model's "
-                    "obstacle clearances and off folds, checked on the model)")
+                    help="with a run folder or --pretrained: the policy acts through the env's "
+                    "safety filter (env option safety_filter: each action kept within the "
+                    "model's obstacle clearances and off folds, checked on the model)")
     ap.add_argument("--out", help="with --pretrained or --baseline: folder for the result files")
     ap.add_argument("--model", help="model zip (default RUN/model.zip)")
     ap.add_argument("--episodes", type=int, default=100, help="evaluation episodes")

@@ -135,11 +135,8 @@ def _greedy_episodes(env_id, seeds, filtered, **kw):
 
     import cannula_env  # noqa: F401
     from cannula_env.baselines import JacobianTracker
-    from cannula_env.safety import SafetyFilter
 
-    env = gym.make(env_id, dynamics="solver", **kw)
-    if filtered:
-        env = SafetyFilter(env)
+    env = gym.make(env_id, dynamics="solver", safety_filter=filtered, **kw)
     ctl = JacobianTracker(avoid_obstacles=False, avoid_snaps=False)
     collide = snaps = success = 0
     reports = []
@@ -171,10 +168,11 @@ def test_the_safety_filter_keeps_a_greedy_controller_off_the_obstacles():
     assert kept[0] == 0
     assert kept[2] > alone[2]
     rep = kept[3]
-    assert set(rep[0]) == {"active", "scale", "change"}
+    assert set(rep[0]) == {"active", "held", "tries", "change"}
     assert any(r["active"] and r["change"] > 0 for r in rep)
     # far from the obstacles the action passes unchanged
-    assert all(r["change"] == 0.0 and r["scale"] == 1.0 for r in rep if not r["active"])
+    assert all(r["change"] == 0.0 and r["tries"] == 0 for r in rep if not r["active"])
+    assert all(1 <= r["tries"] <= 5 for r in rep if r["active"])
 
 
 def test_the_safety_filter_keeps_a_greedy_controller_off_the_fold():
@@ -192,15 +190,13 @@ def test_the_safety_filter_keeps_a_greedy_controller_off_the_fold():
 def test_the_safety_filter_checks_its_arguments():
     import gymnasium as gym
 
-    from cannula_env.safety import SafetyFilter
-
-    with pytest.raises(ValueError, match="cannula_env reach env"):
-        SafetyFilter(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="safety_filter must be a bool"):
+        gym.make("cannula_env/CannulaReachConstrained-v0", dynamics="solver",
+                 safety_filter="yes")
+    with pytest.raises(ValueError, match="safety_filter is not supported by the native"):
+        gym.make_vec("cannula_env/CannulaReachGoal-v0", num_envs=2, dynamics="solver",
+                     safety_filter=True)
     env = gym.make("cannula_env/CannulaReachConstrained-v0", dynamics="solver")
-    with pytest.raises(ValueError, match="clearance must be a bool"):
-        SafetyFilter(env, clearance=None)  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="stability must be a bool or None"):
-        SafetyFilter(env, stability="yes")  # type: ignore[arg-type]
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must have 6 entries"):
         env.unwrapped.safe_action(np.zeros(4))

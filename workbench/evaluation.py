@@ -32,7 +32,6 @@ import yaml
 from tqdm.auto import tqdm
 
 import cannula_env
-from cannula_env.safety import SafetyFilter
 
 from .stats import hierarchical_bootstrap_ci, iqm, wilson_interval
 
@@ -54,15 +53,16 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
              safety_filter: bool = False) -> dict:
     """Run ``episodes`` seeded episodes of ``act`` (obs -> action) and collect the statistics
     (see the module docstring); frames of the first ``video_episodes`` under ``"frames"``.
-    ``safety_filter``: ``act`` acts through :class:`cannula_env.safety.SafetyFilter` (its
-    defaults), and the results count the steps it changed and those it held still."""
+    ``safety_filter``: ``act`` acts through the env's safety filter (the env option
+    ``safety_filter``), and the results count the steps it changed and those it held still."""
     # None: the registration's time limit (none for path following: one traversal)
     steps = max_episode_steps if max_episode_steps is not None else \
         gym.spec(env_id).max_episode_steps
+    if safety_filter:
+        env_kwargs = {**env_kwargs, "safety_filter": True}
+    safety_filter = bool(env_kwargs.get("safety_filter", False))
     env = gym.make(env_id, max_episode_steps=steps,
                    render_mode="rgb_array" if video else None, **env_kwargs)
-    if safety_filter:
-        env = SafetyFilter(env)
     filtered: list[int] = []
     held: list[int] = []
     errors, best, lengths, snaps, truncs, frames = [], [], [], [], [], []
@@ -85,7 +85,7 @@ def rollouts(act, env_id: str, env_kwargs: dict, episodes: int = 100, seed: int 
             n += 1
             if safety_filter:
                 nfilt += int(info["safety_filter"]["change"] > 0.0)
-                nheld += int(info["safety_filter"]["scale"] == 0.0)
+                nheld += int(info["safety_filter"]["held"])
             nlim += int(bool(info.get("actuation_limited", False)))
             nsnap += int(info.get("snaps", 0))
             closest = min(closest, info["tip_error"])
@@ -156,8 +156,8 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
              tag: str | None = None, progress: bool = True, safety_filter: bool = False
              ) -> dict:
     """Evaluate the policy of a run folder (see the module docstring); returns the results.
-    ``safety_filter``: the policy acts through :class:`cannula_env.safety.SafetyFilter`; the
-    files' default tag then ends in ``_filtered``."""
+    ``safety_filter``: the policy acts through the env's safety filter (the env option
+    ``safety_filter``); the files' default tag then ends in ``_filtered``."""
     from .training import load_normalizer, load_run_model
 
     with open(run / "config.yml") as f:
@@ -188,8 +188,8 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                         out: Path | None = None, progress: bool = True,
                         folder: Path | None = None, safety_filter: bool = False) -> dict:
     """Evaluate the shipped policy of ``env_id`` (:func:`cannula_env.pretrained.load_policy`;
-    ``folder``: another policy folder; ``safety_filter``: through
-    :class:`cannula_env.safety.SafetyFilter`); with ``out`` the results go to
+    ``folder``: another policy folder; ``safety_filter``: through the env's safety filter);
+    with ``out`` the results go to
     ``out/eval_<dynamics>.json`` and ``.md`` (``eval_<dynamics>_filtered`` filtered)."""
     from cannula_env.pretrained import load_policy
 
