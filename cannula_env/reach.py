@@ -171,7 +171,7 @@ class Margin(NamedTuple):
 #: :meth:`CannulaReachBase.safe_action`: projections with the dampers' gains halved, then
 #: halvings of the last step, that it checks before it holds still.
 SAFE_TIGHTENINGS = 2
-SAFE_HALVINGS = 2
+SAFE_HALVINGS = 4
 
 
 class CannulaReachBase(gym.Env):

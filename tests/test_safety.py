@@ -172,7 +172,7 @@ def test_the_safety_filter_keeps_a_greedy_controller_off_the_obstacles():
     assert any(r["active"] and r["change"] > 0 for r in rep)
     # far from the obstacles the action passes unchanged
     assert all(r["change"] == 0.0 and r["tries"] == 0 for r in rep if not r["active"])
-    assert all(1 <= r["tries"] <= 5 for r in rep if r["active"])
+    assert all(1 <= r["tries"] <= 7 for r in rep if r["active"])
 
 
 def test_the_safety_filter_keeps_a_greedy_controller_off_the_fold():
