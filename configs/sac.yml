@@ -116,7 +116,9 @@ cannula_env/CannulaReachConstrained-v0:
   # / 45 % without them and the greedy Jacobian baseline's 47 % / 46 % (cannula_env/README.md).
   # observe_clearance: the model's whole-body clearances and their gradients observed, and the
   # observed model step kept clear of the obstacles to first order (followed as it is: 80 %
-  # success, no collision on 40 seeded scenes).
+  # success, no collision on 40 seeded scenes). Seed 0 of this entry: 85 % / 83 % success with
+  # 14-15 % of the episodes colliding (solver / MuJoCo); evaluated through the env's safety
+  # filter (evaluate.py --safety-filter) 92 % / 93 % with no collision (cannula_env/README.md).
   <<: *reach_goal
   vec_env: dummy
   env_kwargs:
