@@ -313,8 +313,10 @@ class ActuationLimits:
         rotation by at most ``rotation_step`` [rad] and every translation by at most
         ``translation_step`` [m]: max over the joints of |change| / step, along the straight
         line between them. That line stays valid (the limits are linear inequalities, so the
-        valid set is convex); an unlimited rotation takes the shorter way round, the mechanics
-        being 2 pi-periodic in each base angle. A lower bound for any controller.
+        valid set is convex), so the count is reached by moving along it; an unlimited rotation
+        takes the shorter way round, the mechanics being 2 pi-periodic in each base angle. No
+        path to that actuation (mod 2 pi) is shorter; another actuation may put the tip at the
+        same point sooner.
         """
         da = np.abs(np.asarray(to_rotations, float) - np.asarray(rotations, float))
         free = np.isinf(self.rot_low) & np.isinf(self.rot_high)

@@ -190,13 +190,14 @@ class EnvConfig:
         goal : (3,) goal [m] for ``goal_sampling="fixed"``.
         goal_max_steps : a sampled goal's actuation is at most this many env steps from the
             start actuation at the largest action (every joint moving at its max step along
-            the straight line between them, an unlimited rotation the shorter way round:
-            ``ActuationLimits.steps_between``, a lower bound for any controller); farther draws
-            are drawn again. The default, 80 of the registered 100-step episodes, keeps every
-            goal reachable in time: without it ~2 % of the goals of ``robot="table2"`` and
-            ``"family"`` (translation ranges of 0.3 m and more, 2 mm per step) need more than
-            100 steps, and none of ``"three_tube"``'s or ``"table1"``'s need more than 85.
-            None: any valid actuation.
+            the straight line between them, which stays valid; an unlimited rotation the
+            shorter way round: ``ActuationLimits.steps_between``); farther draws are drawn
+            again, so every goal can be reached in time along that line (noise and snaps
+            aside). The default, 80 of the registered 100-step episodes: without it 1.6 % of
+            ``robot="table2"``'s and 3 % of the family's goals need more than 100 steps
+            (translation ranges of 0.3 m and more at 2 mm per step); of 1,000 seeded
+            ``"three_tube"`` and ``"table1"`` goals one each needs more than 80. None: any
+            valid actuation.
         goal_tolerance : success distance [m] (default 1 mm).
         tolerance_curriculum : None or a dict of :class:`Curriculum` fields.
         terminate_on_success : end the episode (terminated) when the tip is within tolerance.
@@ -225,11 +226,12 @@ class EnvConfig:
             solves per step while the determinant is below
             :data:`cannula_env.safety.STABILITY`'s influence.
         safety_filter : apply each action through the model's safety filter
-            (``CannulaReachBase.safe_action``): projected onto the model's linearised obstacle
-            clearances (where there are obstacles) and stability determinant (where the robot
-            is coupled past its bifurcation), and checked on the model's equilibrium after the
-            step (tightened, halved, else held still where the check fails); each step's
-            report is ``info["safety_filter"]``. The policy need not observe the margins.
+            (``CannulaReachBase.safe_action``): where a margin is within its damper's
+            influence, projected onto the model's linearised obstacle clearances (where there
+            are obstacles) and stability determinant (where the robot is coupled past its
+            bifurcation), and checked on the model's equilibrium after the step (tightened,
+            halved, else held still where the check fails); each step's report is
+            ``info["safety_filter"]``. The policy need not observe the margins.
             Single envs only (the native vector env refuses it).
     Reward
         reward_type : ``"dense"`` or ``"sparse"``.

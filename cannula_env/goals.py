@@ -76,7 +76,7 @@ class WithinSteps:
         The largest change of one rotation [rad] and one translation [m] per env step.
     steps : int
         Goal actuations more than this many steps from the start
-        (:meth:`ActuationLimits.steps_between`, a lower bound for any controller) are redrawn.
+        (:meth:`ActuationLimits.steps_between`) are redrawn.
     """
 
     rotations: NDArray[np.float64]
@@ -130,8 +130,9 @@ def sample_pose(robot: Robot, limits: ActuationLimits, rng: np.random.Generator,
         if solves >= tries:
             break
     if solves < tries and within is not None:
-        raise PlacementError(f"no goal actuation within {within.steps} env steps of the start "
-                             f"in {MAX_DRAWS} random actuations")
+        raise PlacementError(f"no goal actuation within goal_max_steps={within.steps} env steps "
+                             f"of the start in {MAX_DRAWS} random actuations (raise "
+                             "goal_max_steps, or set it to None)")
     raise PlacementError(f"no stable equilibrium found in {tries} random actuations")
 
 

@@ -16,7 +16,16 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import ArrayLike, NDArray
 
-from solver import ActuationError, Loads, Robot, RotationUnitsWarning, SolveResult, jacobian, solve
+from solver import (
+    ActuationError,
+    Loads,
+    Robot,
+    RotationUnitsWarning,
+    SolveResult,
+    TrackerOptions,
+    jacobian,
+    solve,
+)
 from solver.designs import coupling
 
 from .actuation import ActuationLimits
@@ -172,6 +181,11 @@ class Margin(NamedTuple):
 #: halvings of the last step, that it checks before it holds still.
 SAFE_TIGHTENINGS = 2
 SAFE_HALVINGS = 4
+#: Largest change of a distal angle [rad] over one checked step that still counts as the same
+#: equilibrium branch (the solver dynamics' ``solver.TrackerOptions.max_jump``).
+SAME_BRANCH_JUMP = TrackerOptions().max_jump
+#: Relative round-off a margin below the kept one may lose over a checked step.
+FLOOR_SLACK = 1e-9
 
 
 class CannulaReachBase(gym.Env):
@@ -463,14 +477,18 @@ class CannulaReachBase(gym.Env):
         within their dampers' influence (:func:`cannula_env.safety.safe_step`: the step may
         close at most the fraction ``gain`` of a margin above the kept one). The linearisation
         is then checked on the model itself: the model's equilibrium at the actuation the step
-        leads to (the env's limits applied, Newton from the current one) must be stable and
-        keep every margin above what the damper allows (h - gain (h - margin), or h where h is
+        leads to (the env's limits applied, Newton from the current one) must be stable, on
+        the same branch (no distal angle moved more than :data:`SAME_BRANCH_JUMP`), and keep
+        every margin above what the damper allows (h - gain (h - margin), or h where h is
         already below the margin; the rows beyond the influence above the kept margin). If it
         does not, the projection is made again with the dampers' gains halved (up to
         :data:`SAFE_TIGHTENINGS` times: less approach, the motion along the margins kept), then
         the last step is halved (up to :data:`SAFE_HALVINGS` times), and else the robot holds
-        still. On solver dynamics without noise the model is the dynamics, so the
-        filtered step keeps the margins exactly; elsewhere to the model's accuracy.
+        still. Where no margin is within its influence the action passes unchanged, unchecked.
+        On solver dynamics without noise, domain randomisation or loads, the model is the
+        dynamics (to the solvers' tolerance), so a filtered step keeps the margins; elsewhere
+        to the model's accuracy. Without a model equilibrium (a measured actuation outside the
+        valid set, say) the action passes, reported as ``model`` False.
 
         Parameters
         ----------
@@ -487,18 +505,23 @@ class CannulaReachBase(gym.Env):
 
         Returns
         -------
-        (action (2 slots,) float32, report) where report holds ``active`` (a margin was
-        within its influence), ``held`` (no candidate passed: the robot holds still), ``tries``
-        (the candidate steps checked on the model, one solve each) and ``change`` (the largest
-        change of an action entry).
+        (action (2 slots,) float32, report) where report holds ``model`` (the model had an
+        equilibrium to check with), ``active`` (a margin was within its influence), ``held``
+        (no candidate passed: the robot holds still), ``tries`` (the candidate steps checked
+        on the model, one solve each) and ``change`` (the largest change of the robot's action
+        entries, in float32).
         """
         act = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
         if act.shape != self.action_space.shape:
             raise ValueError(f"action must have {self.action_space.shape[0]} entries, got "
                              f"shape {np.shape(action)}")
-        report: dict[str, Any] = {"active": False, "held": False, "tries": 0, "change": 0.0}
+        if not np.all(np.isfinite(act)):
+            raise ValueError(f"action must be finite, got {act.tolist()}")
+        report: dict[str, Any] = {"model": True, "active": False, "held": False, "tries": 0,
+                                  "change": 0.0}
         eq = self.model_equilibrium(oracle)
-        if eq is None:  # no model to keep margins with
+        if eq is None:  # no model to keep margins with (reported): the action passes
+            report["model"] = False
             return act.astype(np.float32), report
         if stability is None:
             stability = bool(eq.robot.n > 1
@@ -510,8 +533,11 @@ class CannulaReachBase(gym.Env):
         floors = []
         for mg in near:
             h, d = mg.rows[:, 0], mg.damper
+            # a margin below the kept one may not shrink, up to the solver's round-off (else a
+            # margin no step can move would hold the robot for good)
             floors.append(np.where(h >= d.influence, d.margin,
-                                   np.where(h > d.margin, h - d.gain * (h - d.margin), h)))
+                                   np.where(h > d.margin, h - d.gain * (h - d.margin),
+                                            h - FLOOR_SLACK * np.maximum(1.0, np.abs(h)))))
 
         def projected(k: int) -> NDArray[np.float64]:
             # the dampers' gains divided by 2^k: the approach along the margins' gradients
@@ -523,7 +549,10 @@ class CannulaReachBase(gym.Env):
             last = projected(0)
             yield last
             for k in range(1, SAFE_TIGHTENINGS + 1):
-                last = projected(k)
+                tighter = projected(k)
+                if np.array_equal(tighter, last):  # the projection did not bind: no new step
+                    continue
+                last = tighter
                 yield last
             for _ in range(SAFE_HALVINGS):
                 last = 0.5 * last
@@ -544,13 +573,18 @@ class CannulaReachBase(gym.Env):
                               **eq.solve_options)
                 except (ActuationError, ValueError):
                     continue
-                if r.success and r.stable and all(
+                # the same branch (as the solver dynamics' tracker requires: Newton may also
+                # converge across a fold to another stable branch), stable, every margin kept
+                same = float(np.max(np.abs(r.distal_angles - eq.result.distal_angles))
+                             ) <= SAME_BRANCH_JUMP
+                if r.success and r.stable and same and all(
                         np.all(np.asarray(mg.values(r), float) >= f)
                         for mg, f in zip(near, floors, strict=True)):
                     taken, held = cand, False
                     break
-        report.update(active=True, held=held, tries=tries,
-                      change=float(np.max(np.abs(taken - act))))
+        joints = np.r_[0:n, m:m + n]  # the absent tubes' slots are ignored
+        report.update(active=True, held=held, tries=tries, change=float(np.max(np.abs(
+            taken[joints].astype(np.float32) - act[joints].astype(np.float32)))))
         return taken.astype(np.float32), report
 
     def _model_observation(self) -> dict[str, NDArray[np.float32]]:
@@ -893,9 +927,9 @@ class CannulaReachBase(gym.Env):
         filtered = None
         if self.config.safety_filter:
             safe, filtered = self.safe_action(act)
-            # out of the box is reported as for the agent's own action; the filter's change is
-            # in its report
-            outside = bool(np.any(np.abs(act) > 1.0))
+            # out of the box is reported for the agent's own action on the robot's joints (the
+            # absent tubes' slots are ignored); the filter's change is in its report
+            outside = bool(np.any(np.abs(np.concatenate([act[:n], act[m:m + n]])) > 1.0))
             act = safe.astype(np.float64)
         if m != n:  # the absent tubes' slots are ignored
             act = np.concatenate([act[:n], act[m:m + n]])

@@ -174,4 +174,3 @@ def safe_step(step: ArrayLike, *constraints: tuple[ArrayLike, Damper]) -> NDArra
     else:
         np.clip(flat, -1.0, 1.0, out=flat)
     return flat.reshape(x.shape).astype(np.float32)
-

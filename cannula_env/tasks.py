@@ -25,8 +25,8 @@ from .reach import CannulaReachBase, CannulaReachGoalEnv, distance
 __all__ = ["CannulaPathFollowEnv", "CannulaReachPoseEnv", "angle_between"]
 
 #: EnvConfig fields without a meaning for path following (an error if given).
-_PATH_UNUSED = ("goal_sampling", "goal", "terminate_on_success", "reward_type",
-                "reward_dist_weight")
+_PATH_UNUSED = ("goal_sampling", "goal", "goal_max_steps", "terminate_on_success",
+                "reward_type", "reward_dist_weight")
 
 
 def angle_between(u: NDArray, v: NDArray) -> NDArray:

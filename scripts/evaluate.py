@@ -87,13 +87,10 @@ def main(argv: list[str] | None = None) -> dict:
         except ValueError as exc:
             raise SystemExit(str(exc)) from exc
     else:
-        try:
-            res = evaluate(Path(args.run), args.episodes, args.seed, extra, video,
-                           args.video_episodes, args.max_episode_steps,
-                           Path(args.model) if args.model else None, args.tag,
-                           safety_filter=args.safety_filter)
-        except ValueError as exc:
-            raise SystemExit(str(exc)) from exc
+        res = evaluate(Path(args.run), args.episodes, args.seed, extra, video,
+                       args.video_episodes, args.max_episode_steps,
+                       Path(args.model) if args.model else None, args.tag,
+                       safety_filter=args.safety_filter)
     print(table(res))
     print(json.dumps({k: v for k, v in res.items() if k not in ("env_kwargs",)}, indent=2))
     return res

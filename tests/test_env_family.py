@@ -338,6 +338,40 @@ def test_goal_max_steps_checked(value):
         make(goal_max_steps=value)
 
 
+def test_goal_bound_only_redraws():
+    """The bound acts by drawing again and by nothing else: a bound no draw exceeds gives the
+    same goals as none (the same stream of draws), on a robot where the default redraws."""
+    free = gym.make("cannula_env/CannulaReachGoal-v0", robot="table2", dynamics="solver",
+                    goal_max_steps=None)
+    loose = gym.make("cannula_env/CannulaReachGoal-v0", robot="table2", dynamics="solver",
+                     goal_max_steps=1_000_000)
+    for seed in range(10):
+        np.testing.assert_array_equal(free.reset(seed=seed)[1]["goal"],
+                                      loose.reset(seed=seed)[1]["goal"])
+
+
+@pytest.mark.parametrize("env_id", ["cannula_env/CannulaReachConstrained-v0",
+                                    "cannula_env/CannulaReachPose-v0"])
+def test_goal_bound_in_the_task_envs(env_id):
+    env = gym.make(env_id, dynamics="solver", goal_max_steps=30)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        u = env.unwrapped
+        k = u.limits.steps_between(u._a, u._b, info["goal_rotations"], info["goal_translations"],
+                                   u.config.max_rotation_step, u.config.max_translation_step)
+        assert k <= 30
+
+
+def test_goal_bound_that_no_draw_meets_names_the_option():
+    from cannula_env.goals import PlacementError
+
+    env = gym.make("cannula_env/CannulaReachGoal-v0", dynamics="solver", goal_max_steps=1)
+    with pytest.raises(PlacementError, match="goal_max_steps=1"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="goal_max_steps"):  # path following draws no goal
+        gym.make("cannula_env/CannulaPathFollow-v0", dynamics="solver", goal_max_steps=50)
+
+
 def test_family_designs_snap_free():
     """The pairwise estimate with margin 0.9 holds at 40 fresh random translations per design,
     and anti-aligned rotations (tubes alternately at 0 and pi, where extra equilibria appear

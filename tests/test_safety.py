@@ -139,21 +139,24 @@ def _greedy_episodes(env_id, seeds, filtered, **kw):
     env = gym.make(env_id, dynamics="solver", safety_filter=filtered, **kw)
     ctl = JacobianTracker(avoid_obstacles=False, avoid_snaps=False)
     collide = snaps = success = 0
-    reports = []
+    steps = []  # (min clearance before, after, the filter's report, applied action)
     for seed in seeds:
         obs, info = env.reset(seed=seed)
         ctl.bind(env)
+        before = info.get("min_clearance", np.inf)
         done = False
         while not done:
             obs, _, term, trunc, info = env.step(ctl(obs))
             snaps += int(info.get("snaps", 0))
+            after = info.get("min_clearance", np.inf)
             if filtered:
-                reports.append(info["safety_filter"])
+                steps.append((before, after, info["safety_filter"], info["applied_action"]))
+            before = after
             done = term or trunc
         collide += int(info.get("episode_collisions", 0) > 0)
         success += int(info["is_success"])
     env.close()
-    return collide, snaps, success, reports
+    return collide, snaps, success, steps
 
 
 def test_the_safety_filter_keeps_a_greedy_controller_off_the_obstacles():
@@ -167,12 +170,17 @@ def test_the_safety_filter_keeps_a_greedy_controller_off_the_obstacles():
     assert alone[0] >= 4  # the scenes do make the greedy controller collide
     assert kept[0] == 0
     assert kept[2] > alone[2]
-    rep = kept[3]
-    assert set(rep[0]) == {"active", "held", "tries", "change"}
-    assert any(r["active"] and r["change"] > 0 for r in rep)
-    # far from the obstacles the action passes unchanged
-    assert all(r["change"] == 0.0 and r["tries"] == 0 for r in rep if not r["active"])
-    assert all(1 <= r["tries"] <= 7 for r in rep if r["active"])
+    # every step the filter checked keeps what the damper allows on the true body (the model
+    # is the dynamics here, up to the solvers' tolerances: 1e-6 m covers their tips' spread):
+    # at least the kept margin, or, below it, no less than before
+    checked = [(c0, c1) for c0, c1, rep, _ in kept[3] if rep["active"] and not rep["held"]]
+    assert len(checked) > 50
+    for c0, c1 in checked:
+        assert c1 >= min(CLEARANCE.margin, c0) - 1e-6, (c0, c1)
+    # a held step does not move the robot, and the filter changed some actions
+    held = [a for _, _, rep, a in kept[3] if rep["held"]]
+    assert held and all(np.all(a == 0.0) for a in held)
+    assert any(rep["change"] > 0 for _, _, rep, _ in kept[3])
 
 
 def test_the_safety_filter_keeps_a_greedy_controller_off_the_fold():

@@ -178,7 +178,8 @@ def evaluate(run: Path, episodes: int = 100, seed: int = 1_000_000,
     res = {"run": str(run), "model": str(used),
            **rollouts(act, cfg["env_id"], kw, episodes, seed, steps, video, video_episodes,
                       f"evaluating {run.name}", progress, safety_filter)}
-    save(res, run, tag or kw.get("dynamics", "mujoco") + ("_filtered" if safety_filter else ""))
+    save(res, run, tag or kw.get("dynamics", "mujoco") + ("_filtered" if res["safety_filter"]
+                                                          else ""))
     return res
 
 
@@ -201,7 +202,7 @@ def evaluate_pretrained(env_id: str, episodes: int = 100, seed: int = 1_000_000,
                       safety_filter)}
     if out is not None:
         save(res, out, policy.env_kwargs.get("dynamics", "mujoco")
-             + ("_filtered" if safety_filter else ""))
+             + ("_filtered" if res["safety_filter"] else ""))
     return res
 
 
