@@ -140,7 +140,10 @@ cannula_env/CannulaReachSnap-v0:
   # stay in ~20 % of the episodes (cannula_env/README.md, "The snapping benchmark").
   # observe_stability: the model's stability determinant and its gradient observed, and the
   # observed model step kept off the fold to first order (the Jacobian baseline with it: no
-  # snap in 120 seeded episodes, against 12 without).
+  # snap in 120 seeded episodes, against 12 without); alone it did not stop the policy from
+  # snapping (20 % of episodes). safety_filter: trained through the env's safety filter, the
+  # policy learns to go round the fold: 97-98 % within 1 mm with no snap (seeds 0 and 1, both
+  # dynamics), and 1-2 snaps in 100 episodes with the filter off (cannula_env/README.md).
   <<: *reach_goal
   vec_env: dummy
   env_kwargs:
@@ -151,4 +154,5 @@ cannula_env/CannulaReachSnap-v0:
     observe_goal_delta: true
     observe_model_step: true
     observe_stability: true
+    safety_filter: true
     tolerance_curriculum: {start: 0.02, end: 0.001, steps: 2000, schedule: exponential}
