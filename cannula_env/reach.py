@@ -26,7 +26,7 @@ from solver import (
     jacobian,
     solve,
 )
-from solver.designs import coupling
+from solver.designs import max_coupling_ratio
 
 from .actuation import ActuationLimits
 from .config import EnvConfig
@@ -155,6 +155,19 @@ class ModelEquilibrium:
     rotations: NDArray[np.float64]
     translations: NDArray[np.float64]
     solve_options: dict[str, Any]
+
+    def neighbour(self, rotations: NDArray[np.float64], translations: NDArray[np.float64]
+                  ) -> SolveResult | None:
+        """The model's equilibrium at a nearby actuation [rad], [m]: Newton from this one's
+        distal angles on the same grid and model; None where the actuation is not valid."""
+        with warnings.catch_warnings():
+            # the env's rotations may pass 4 pi: they are radians, not degrees
+            warnings.simplefilter("ignore", RotationUnitsWarning)
+            try:
+                return solve(self.robot, rotations, translations,
+                             guess=self.result.distal_angles, **self.solve_options)
+            except ActuationError:
+                return None
 
 
 class Margin(NamedTuple):
@@ -416,22 +429,16 @@ class CannulaReachBase(gym.Env):
         if cached is None or cached[0] != key:
             n = eq.robot.n
             moved: list[tuple[float, SolveResult] | None] = []
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RotationUnitsWarning)
-                for j in range(2 * n):
-                    found = None
-                    for sign in (1.0, -1.0):
-                        d = np.zeros(2 * n)
-                        d[j] = sign * GRADIENT_STEP * self._scale[j]
-                        try:
-                            r = solve(eq.robot, eq.rotations + d[:n], eq.translations + d[n:],
-                                      guess=eq.result.distal_angles, **eq.solve_options)
-                        except ActuationError:  # at a limit: the other side
-                            continue
-                        if r.success and r.stable:
-                            found = (sign * GRADIENT_STEP, r)
-                            break
-                    moved.append(found)
+            for j in range(2 * n):
+                found = None
+                for sign in (1.0, -1.0):
+                    d = np.zeros(2 * n)
+                    d[j] = sign * GRADIENT_STEP * self._scale[j]
+                    r = eq.neighbour(eq.rotations + d[:n], eq.translations + d[n:])
+                    if r is not None and r.success and r.stable:  # else at a limit: the other side
+                        found = (sign * GRADIENT_STEP, r)
+                        break
+                moved.append(found)
             cached = self._model_perturbed[oracle] = (key, moved)
         h0 = np.asarray(margins(eq.result), dtype=float)
         grad = np.zeros((h0.size, len(cached[1])))
@@ -523,9 +530,9 @@ class CannulaReachBase(gym.Env):
         if eq is None:  # no model to keep margins with (reported): the action passes
             report["model"] = False
             return act.astype(np.float32), report
-        if stability is None:
+        if stability is None:  # chi of the model's own discretised problem (no rebuild)
             stability = bool(eq.robot.n > 1
-                             and coupling(eq.robot, eq.translations).max_ratio >= 1.0)
+                             and max_coupling_ratio(eq.result.problem) >= 1.0)
         near = [mg for mg in self._safety_margins(clearance, stability, oracle)
                 if np.any(mg.rows[:, 0] < mg.damper.influence)]
         if not near:
@@ -562,26 +569,25 @@ class CannulaReachBase(gym.Env):
         taken = np.zeros_like(act)
         tries = 0
         held = True
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RotationUnitsWarning)
-            for cand in candidates():
-                tries += 1
-                d = np.concatenate([cand[:n], cand[m:m + n]]) * self._scale
-                try:
-                    a2, b2, _ = self.limits.apply(eq.rotations, eq.translations, d[:n], d[n:])
-                    r = solve(eq.robot, a2, b2, guess=eq.result.distal_angles,
-                              **eq.solve_options)
-                except (ActuationError, ValueError):
-                    continue
-                # the same branch (as the solver dynamics' tracker requires: Newton may also
-                # converge across a fold to another stable branch), stable, every margin kept
-                same = float(np.max(np.abs(r.distal_angles - eq.result.distal_angles))
-                             ) <= SAME_BRANCH_JUMP
-                if r.success and r.stable and same and all(
-                        np.all(np.asarray(mg.values(r), float) >= f)
-                        for mg, f in zip(near, floors, strict=True)):
-                    taken, held = cand, False
-                    break
+        for cand in candidates():
+            tries += 1
+            d = np.concatenate([cand[:n], cand[m:m + n]]) * self._scale
+            try:
+                a2, b2, _ = self.limits.apply(eq.rotations, eq.translations, d[:n], d[n:])
+            except ValueError:  # a measured actuation outside the valid set
+                continue
+            r = eq.neighbour(a2, b2)
+            if r is None:
+                continue
+            # the same branch (as the solver dynamics' tracker requires: Newton may also
+            # converge across a fold to another stable branch), stable, every margin kept
+            same = float(np.max(np.abs(r.distal_angles - eq.result.distal_angles))
+                         ) <= SAME_BRANCH_JUMP
+            if r.success and r.stable and same and all(
+                    np.all(np.asarray(mg.values(r), float) >= f)
+                    for mg, f in zip(near, floors, strict=True)):
+                taken, held = cand, False
+                break
         joints = np.r_[0:n, m:m + n]  # the absent tubes' slots are ignored
         report.update(active=True, held=held, tries=tries, change=float(np.max(np.abs(
             taken[joints].astype(np.float32) - act[joints].astype(np.float32)))))
