@@ -13,8 +13,9 @@ random rotations, and reports percentiles as ratios to the preset's median of th
 records the strategy that succeeded, success and stability, and checks the returned solution
 against :func:`solver.equilibria`: the documented choice is the stable equilibrium reached from
 the aligned configuration (all base angles equal to the innermost tube's, then the straight path
-to the actuation; computed independently with :func:`solver.follow`), else, when that path
-snaps, the lowest-energy stable equilibrium. Exceptions are caught and counted.
+to the actuation; computed independently with :func:`solver.follow`, which snaps at folds
+onto the nearest stable equilibrium and follows it on), else the lowest-energy stable
+equilibrium. Exceptions are caught and counted.
 
 With ``--load F`` the same cases run again under a tip force across the exit axis whose size
 gives a tip deflection of F (e.g. 0.03 = 3 %) of the exposed length by F L^3 / (3 EI) with the
@@ -130,15 +131,19 @@ def strategy_of(res, robot, alpha, beta) -> str:
 
 
 def expected_equilibrium(robot, alpha, beta, eqs):
-    """The documented choice: the stable state reached from the aligned configuration by
-    following the straight path, else (the path snaps) the lowest-energy stable one."""
+    """The documented choice, computed independently of ``solve``: the stable state reached
+    from the aligned configuration by following the straight path (``follow``, fixed substeps);
+    where the path crosses a fold, the state ``follow`` snaps onto and follows to the target
+    (``solve`` follows the curve of equilibria through the fold instead: on a two-tube S curve,
+    and wherever the target's stable equilibrium is unique, the same state); else the
+    lowest-energy stable one."""
     aligned = np.full(robot.n, alpha[0])
     try:
         fr = follow(robot, (np.array([aligned, alpha]), np.array([beta, beta])))
     except Exception:  # noqa: BLE001 - the reference failing is recorded, not fatal
         fr = None
-    if fr is not None and fr.success and not fr.snaps and fr.states[-1].success:
-        return fr.states[-1], "aligned path"
+    if fr is not None and fr.success and fr.states[-1].success and fr.states[-1].stable:
+        return fr.states[-1], "aligned path, snapping" if fr.snaps else "aligned path"
     stable = [e for e in eqs if e.stable]
     return (stable[0] if stable else None), "lowest energy"
 
@@ -412,8 +417,8 @@ def report(res, base) -> str:
         "Columns: ratio percentiles; wall ms; success rate; stable rate; fraction of cases with "
         "a single stable equilibrium (by `equilibria`); fraction of successful solves found "
         "among `equilibria`; fraction equal to the documented choice (stable state reached "
-        "from the aligned configuration, else the lowest-energy stable one); uncaught "
-        "exceptions; strategy counts; `equilibria` wall time per case.", "",
+        "from the aligned configuration, snapping at folds, else the lowest-energy stable "
+        "one); uncaught exceptions; strategy counts; `equilibria` wall time per case.", "",
     ]
     lines += table(res["summary"], "Unloaded", base["summary"] if base else None)
     if "summary_loaded" in res:

@@ -916,6 +916,181 @@ def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, to
     return phi, STATUS_SUCCESS, res, total
 
 
+#: Corrector iterations of one pseudo-arclength step: quadratic convergence from a predictor
+#: within the step control's tolerance takes 2-4; a corrector still short after 6 is not
+#: converging, and the step is halved instead.
+ARC_CORRECTOR_ITERATIONS = 6
+
+
+@njit_sig((f8_2, f8_1, f8_1, f8_1))
+def _bordered_tangent(Jg, c, prev, t):
+    """Unit tangent t (m + 1,) of the curve g(d) + (1 - ell / span) da = 0: the null vector of
+    [Jg, -c] with prev . t = 1, normalised (so it points the way ``prev`` does). Returns False
+    where the bordered matrix is singular."""
+    m = c.size
+    B = np.empty((m + 1, m + 1))
+    rhs = np.zeros(m + 1)
+    for j in range(m):
+        for q in range(m):
+            B[j, q] = Jg[j, q]
+        B[j, m] = -c[j]
+    for q in range(m + 1):
+        B[m, q] = prev[q]
+    rhs[m] = 1.0
+    if abs(lu_solve(B, rhs, t)) < 1e-300:
+        return False
+    nt = 0.0
+    for q in range(m + 1):
+        nt += t[q] * t[q]
+    nt = math.sqrt(nt)
+    if not (np.isfinite(nt) and nt > 0.0):
+        return False
+    for q in range(m + 1):
+        t[q] /= nt
+    return True
+
+
+@njit_sig((f8_1, f8_2, *_PROB, f8_1, f8, f8, f8, i8, f8, f8, f8, f8))
+def arclength(phi, J, s, present, comp, ustar, EI, GJ, beta, offset, trans, da, lam, tol,
+              arc_tol, max_steps, max_length, h0, h_max, h_min):
+    """Pseudo-arclength continuation of the straight path's equilibria to lam = 1.
+
+    ``offset`` is the target's (lam = 1), ``da`` = alpha - alpha_1, (phi, J) the state and its
+    reduced Jacobian at ``lam``. In x = (d, ell), d the relative distal angles and
+    ell = lam span (span = max |da|, so both are radians), the path's equilibria are the curve
+    G(x) = g(d) + (1 - ell / span) da[1:] = 0: the reduced residual at lam is the target's plus
+    (1 - lam) da[1:]. Each step predicts along the unit tangent (null vector of
+    [dg/dd, -da[1:] / span]) and corrects by Newton on G = 0 with t . (x - x_pred) = 0; the
+    bordered matrix stays regular at simple folds, which natural continuation cannot pass
+    (Keller 1977; Allgower and Georg 2003, Sec. 2.2). At every crossing of lam = 1, Newton at
+    lam = 1 from the chord between the two steps; the first stable-signed root (det > 0) near
+    it is returned. Returns (distal angles, found, shots, folds passed: sign changes of
+    det dg/dd).
+    """
+    n = phi.size
+    m = n - 1
+    span = 0.0
+    for i in range(n):
+        span = max(span, abs(da[i]))
+    c = np.empty(m)
+    for j in range(m):
+        c[j] = da[j + 1] / span
+    x = np.empty(m + 1)
+    for j in range(m):
+        x[j] = phi[j + 1] - phi[0]
+    x[m] = lam * span
+    prev = np.zeros(m + 1)
+    prev[m] = 1.0
+    t = np.empty(m + 1)
+    t_new = np.empty(m + 1)
+    out = phi.copy()
+    if not _bordered_tangent(J, c, prev, t):
+        return out, False, 0, 0
+    xp = np.empty(m + 1)
+    y = np.empty(m + 1)
+    dy = np.empty(m + 1)
+    rhs = np.empty(m + 1)
+    g = np.empty(m)
+    Jg = np.empty((m, m))
+    B = np.empty((m + 1, m + 1))
+    trial = np.zeros(n)
+    d = np.empty(m)
+    dummy2 = np.zeros((1, 1))
+    dummy1 = np.zeros(1)
+    ctol = max(tol, arc_tol)
+    h = h0
+    shots = 0
+    folds = 0
+    sign = det_small(J, m) > 0.0
+    length = 0.0
+    for _step in range(max_steps):
+        if length > max_length or h < h_min:
+            break
+        for q in range(m + 1):
+            xp[q] = x[q] + h * t[q]
+            y[q] = xp[q]
+        ok = False
+        its = 0
+        for it in range(1, ARC_CORRECTOR_ITERATIONS + 1):
+            its = it
+            for j in range(m):
+                trial[j + 1] = y[j]
+            r, Jr, _, _ = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                                False, dummy2, dummy2, dummy1)
+            shots += 1
+            norm = 0.0
+            finite = np.isfinite(r[0])
+            w1 = 1.0 - y[m] / span
+            for j in range(m):
+                g[j] = r[j + 1] - r[0] + w1 * da[j + 1]
+                if not np.isfinite(g[j]):
+                    finite = False
+                norm = max(norm, abs(g[j]))
+                for q in range(m):
+                    Jg[j, q] = Jr[j + 1, q + 1] - Jr[0, q + 1]
+            if not finite:
+                break
+            if norm < ctol:
+                ok = True
+                break
+            acc = 0.0
+            for q in range(m + 1):
+                acc += t[q] * (y[q] - xp[q])
+            for j in range(m):
+                for q in range(m):
+                    B[j, q] = Jg[j, q]
+                B[j, m] = -c[j]
+                rhs[j] = -g[j]
+            for q in range(m + 1):
+                B[m, q] = t[q]
+            rhs[m] = -acc
+            if abs(lu_solve(B, rhs, dy)) < 1e-300:
+                break
+            big = 0.0
+            for q in range(m + 1):
+                big = max(big, abs(dy[q]))
+            f = 1.0 if big <= 0.5 else 0.5 / big  # the residual is trigonometric in d
+            for q in range(m + 1):
+                y[q] += f * dy[q]
+        dev = 0.0
+        for q in range(m + 1):
+            dev = max(dev, abs(y[q] - xp[q]))
+        # a corrector that ends far from its predictor jumped to another part of the curve
+        if not ok or dev > max(0.5 * h, 0.05):
+            h *= 0.5
+            continue
+        if not _bordered_tangent(Jg, c, t, t_new):
+            break
+        if (det_small(Jg, m) > 0.0) != sign:
+            folds += 1
+            sign = not sign
+        if (x[m] - span) * (y[m] - span) <= 0.0 and y[m] != x[m]:
+            w = (span - x[m]) / (y[m] - x[m])
+            trial[0] = 0.0
+            for j in range(m):
+                d[j] = x[j] + w * (y[j] - x[j])
+                trial[j + 1] = d[j]
+            p1, st, _, it1, J1 = newton_jac(trial, s, present, comp, ustar, EI, GJ, beta, offset,
+                                            trans, tol, 10)
+            shots += it1 + 1
+            near = 0.0
+            for j in range(m):
+                near = max(near, abs(p1[j + 1] - p1[0] - d[j]))
+            if st == STATUS_SUCCESS and det_small(J1, m) > 0.0 and near < 0.5:
+                return p1, True, shots, folds
+        step = 0.0
+        for q in range(m + 1):
+            step += (y[q] - x[q]) ** 2
+            x[q] = y[q]
+            t[q] = t_new[q]
+        length += math.sqrt(step)
+        if its <= 3:
+            h = min(h_max, 1.5 * h)
+        elif its >= 5:
+            h *= 0.7
+    return out, False, shots, folds
+
+
 @njit_sig((*_PROB, f8, i8))
 def multistart(s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter):
     """Lowest-energy stable solution from Newton started at a lattice of relative distal angles.

@@ -89,8 +89,8 @@ class SolveResult:
         (:func:`solver.jacobian` reuses it).
     strategy : str
         How the equilibrium was found: "guess" (Newton from the given guess), or the default
-        rule's "torsion-free", "continuation", "lowest-energy" (:func:`solve`); "" where not
-        recorded (loaded results say "loaded").
+        rule's "torsion-free", "continuation", "through folds", "lowest-energy"
+        (:func:`solve`); "" where not recorded (loaded results say "loaded").
     """
 
     s: NDArray[np.float64]
@@ -191,9 +191,11 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
     -(alpha_k - alpha_1), so the tangent d d / d lam = J^-1 (alpha_k - alpha_1) comes from
     Newton's last Jacobian (no extra shooting). Each step is Newton from the tangent predictor,
     accepted if it converged near the predictor on a stable state (det J > 0, the sign the
-    conjugate-point test gives stable states), else the step shrinks and Newton restarts from
-    the last accepted state (never from scratch); steps grow while Newton converges quickly.
-    Returns (distal angles at lam = 1 or None, Newton iterations, reason).
+    conjugate-point test gives stable states); steps grow while Newton converges quickly. At
+    the first step that fails (a fold ends the branch, or the step was too long) the
+    pseudo-arclength continuation of :func:`_through_folds` takes over from the last accepted
+    state (never from scratch). Returns (distal angles at lam = 1 or None, Newton iterations
+    and shots, reason: "reached" or the folds passed).
     """
     args = _args(prob)
     alpha = prob.rotations
@@ -205,7 +207,6 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
     if st != K.STATUS_SUCCESS or not _det(J) > 0:
         return None, total, "no stable aligned state"
     lam = 0.0
-    fails = 0
     dl = 1.0 if span == 0.0 else min(1.0, 1.5 / span)
     while lam < 1.0:
         nxt = min(1.0, lam + dl)
@@ -222,19 +223,55 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
               and float(np.max(np.abs(p2[1:] - p2[0] - d))) < 0.5)
         if ok:
             phi, J, lam = p2, J2, nxt
-            fails = 0
             if its <= 3:
                 dl = min(1.0, 2.0 * dl)
             elif its > 5:
                 dl *= 0.6
         else:
-            # a fold ends the branch: Newton fails from ever closer predictors (the branch's
-            # tangent turns back); four failures in a row shrink the step 40x
-            fails += 1
-            dl *= 0.4
-            if fails >= 4 or dl < 1e-3:
-                return None, total, f"fold at lam ~ {lam:.3f}"
+            # a fold ends the branch (Newton fails from ever closer predictors: the branch's
+            # tangent turns back), or the step was too long for Newton: arc-length
+            # continuation from the last accepted state handles both
+            out, its, folds = _through_folds(prob, phi, J, lam, tol)
+            total += its
+            if out is None:
+                return None, total, f"no stable state at lam = 1 past lam ~ {lam:.3f}"
+            return out, total, "reached" if folds == 0 else f"through {folds} fold(s)"
     return phi, total, "reached"
+
+
+#: Pseudo-arclength continuation past folds (Keller 1977; Allgower and Georg 2003, Sec. 2.2):
+#: at most this many accepted steps and this arc length [rad] (relative distal angles and
+#: lam scaled by the largest base rotation) before :func:`_through_folds` gives up.
+ARC_MAX_STEPS = 300
+ARC_MAX_LENGTH = 60.0
+#: Step control [rad]: first step, largest step, smallest step before giving up.
+ARC_STEP = (0.3, 1.0, 1e-4)
+#: Corrector tolerance [rad] along the curve: its points only start the next step and the
+#: final Newton at lam = 1, which converges to the caller's tolerance.
+ARC_TOL = 1e-7
+
+
+def _through_folds(prob: Problem, phi: NDArray[np.float64], J: NDArray[np.float64], lam: float,
+                   tol: float) -> tuple[NDArray[np.float64] | None, int, int]:
+    """Follow the equilibrium curve of the straight path through its folds to lam = 1
+    (:func:`solver._kernels.arclength`: pseudo-arclength continuation).
+
+    Natural continuation in lam ends at a fold, where the followed stable branch meets an
+    unstable one; the curve of the path's equilibria goes on through it, back along the
+    unstable branch to the next fold and on. Its first stable state at lam = 1 is returned:
+    on the two-tube S curve the branch the robot snaps onto at the fold, and where the
+    target's stable equilibrium is unique, that equilibrium. Returns (distal angles or None,
+    shots, folds passed).
+    """
+    da = prob.rotations - prob.rotations[0]
+    if not np.any(da):
+        return None, 0, 0  # nothing to follow: the aligned state is the target's
+    h0, h_max, h_min = ARC_STEP
+    p1, found, shots, folds = K.arclength(
+        np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(J, dtype=float),
+        *_args(prob), prob.offset, prob.trans, da, float(lam), float(tol), ARC_TOL,
+        ARC_MAX_STEPS, ARC_MAX_LENGTH, h0, h_max, h_min)
+    return (p1 if found else None), int(shots), int(folds)
 
 
 def _lowest_energy(prob: Problem, coarse: Problem, tol: float, maxiter: int,
@@ -286,10 +323,13 @@ def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
        base angles alpha_1) along the straight path, by adaptive continuation on a coarse grid
        (:data:`COARSE_KAPPA`) with tangent predictors, then Newton on the fine grid from its
        end; kept if stable.
-    3. "lowest-energy": if that path crosses a fold, the lowest-energy stable equilibrium
-       among Newton solutions from coarse lattice seeds (:func:`solver.equilibria.lattice_seeds`)
-       and the
-       states found so far.
+    3. "through folds": if that path crosses a fold, the curve of the path's equilibria is
+       followed on through it by pseudo-arclength continuation (:func:`_through_folds`) to its
+       first stable state at the target: on the two-tube S curve the branch the robot snaps
+       onto, and where the target's stable equilibrium is unique, that one.
+    4. "lowest-energy": if the curve yields none, the lowest-energy stable equilibrium among
+       Newton solutions from coarse lattice seeds (:func:`solver.equilibria.lattice_seeds`)
+       and the states found so far.
     With no stable equilibrium found, a converged unstable one (stable False) or the failure.
     """
     n = prob.robot.n
@@ -308,7 +348,7 @@ def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
             if stab:
                 return phi, st, total, "torsion-free"
     coarse = _coarse(prob)
-    pc, its_c, _why = _continue(coarse, max(tol, 1e-9))
+    pc, its_c, why = _continue(coarse, max(tol, 1e-9))
     total += its_c
     extra = []
     if pc is not None:
@@ -317,7 +357,7 @@ def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
         if st2 == K.STATUS_SUCCESS:
             stab, _ = K.stability(p2, *args, prob.offset, prob.trans)
             if stab:
-                return p2, st2, total, "continuation"
+                return p2, st2, total, "continuation" if why == "reached" else "through folds"
             extra.append(p2)
     if st == K.STATUS_SUCCESS:
         extra.append(phi)
@@ -399,11 +439,14 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         Distal twist angles to start Newton from (e.g. the previous solution on a path). Default
         (:func:`default_strategy`; ``strategy`` on the result says which step answered): the
         stable equilibrium reached from the aligned configuration (all base angles equal to
-        alpha_1) along the straight path to ``rotations``, else, if that path crosses a fold,
-        the lowest-energy stable one. Where no tube pair is coupled past the bifurcation
-        (:func:`solver.designs.coupling` < 1) the stable equilibrium is unique and Newton from
-        the torsion-free angles finds it directly; otherwise an adaptive continuation on a
-        coarse grid and a lattice of starts do. :func:`solver.equilibria` gives all equilibria
+        alpha_1) along the straight path to ``rotations``; if that path crosses a fold, the
+        first stable state at ``rotations`` on the curve of the path's equilibria followed on
+        through the fold (the branch a two-tube robot snaps onto; the stable equilibrium
+        itself where it is unique), else the lowest-energy stable one. Where no tube pair is
+        coupled past the bifurcation (:func:`solver.designs.coupling` < 1) the stable
+        equilibrium is unique and Newton from the torsion-free angles finds it directly;
+        otherwise an adaptive continuation on a coarse grid (pseudo-arclength past folds) and,
+        as a last resort, a lattice of starts do. :func:`solver.equilibria` gives all equilibria
         and :func:`solver.follow` the one reached along an actuation history.
     max_step : float, optional
         Largest integration step [m]; default min(4 mm, 0.1 / max precurvature), which keeps

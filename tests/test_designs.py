@@ -115,13 +115,35 @@ def test_default_returns_the_documented_choice_on_a_strongly_coupled_pair():
     assert np.max(np.abs(fr.states[-1].distal_angles - r.distal_angles)) < 1e-7
 
 
+@pytest.mark.parametrize("theta", [3.5, 4.0, 5.0, 2 * np.pi - 0.3])
+def test_default_follows_the_path_through_its_fold(theta):
+    """Table 1's pair (chi ~ 1.2): the aligned path to these rotations crosses the fold past
+    theta = pi, where the robot snaps, and the target's stable equilibrium is unique. The
+    default rule passes the fold by arc-length continuation (no lattice search) and returns
+    the state an independent path following with snapping ends in (``follow``: fixed
+    substeps, the landing chosen among ``equilibria``), which is the unique stable
+    equilibrium, to Newton's tolerance."""
+    robot = presets.get("table1").robot
+    beta = np.zeros(2)
+    alpha = np.array([0.0, theta])
+    r = solve(robot, alpha, beta)
+    assert r.success and r.stable and r.strategy == "through folds", r.strategy
+    fr = follow(robot, (np.array([np.zeros(2), alpha]), np.array([beta, beta])))
+    assert fr.success and len(fr.snaps) == 1
+    assert np.max(np.abs(fr.states[-1].distal_angles - r.distal_angles)) < 1e-7
+    stable = [e for e in equilibria(robot, alpha, beta) if e.stable]
+    assert len(stable) == 1
+    assert np.max(np.abs(stable[0].distal_angles - r.distal_angles)) < 1e-7
+
+
 def test_default_never_raises_on_random_designs():
     rng = np.random.default_rng(11)
     for k in range(24):
         d = random_configuration(rng, 2 + k % 3)
         r = solve(d.robot, d.rotations, d.translations)
         assert isinstance(r.message, str) and r.message
-        assert r.strategy in ("torsion-free", "continuation", "lowest-energy", "none")
+        assert r.strategy in ("torsion-free", "continuation", "through folds", "lowest-energy",
+                              "none")
         if r.success:
             assert r.residual < 1e-9
         else:
