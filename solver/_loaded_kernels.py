@@ -659,7 +659,7 @@ def newton_core(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, n
             nt = _weighted_norm(rt, wr)
             accepted = nt < tol and nt <= (1.0 - 1e-4) * norm
         if not accepted:
-            for _ls in range(30):
+            for _ls in range(K.LINE_SEARCH_HALVINGS):
                 for a in range(nx):
                     trial[a] = x[a] + t * step[a] / ws[a]
                 rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset,
