@@ -749,21 +749,41 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
 
 @njit
 def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                      tip_index, tol, maxiter, Y):
+                      tip_index, tol, maxiter, Y, stable_only):
     """The unloaded solution x0 continued to full load: :func:`loaded_newton` from x0 with the
     loads' moment on its shape as m(0) (:func:`predicted_start`), allowed to move the unknowns by
     2 rad (scaled); if it fails or leaves the branch, load continuation from x0 taken as the
-    solution at zero load (lam = 0). Y (M+1, ny) holds the answer's node states when the
-    full-load solve found it. Returns (x, status, residual, iterations, stored)."""
+    solution at zero load (lam = 0). With ``stable_only`` a full-load answer that is unstable
+    (Newton can converge onto an unstable root within its 2 rad) is replaced by the
+    continuation's where that one is stable. Y (M+1, ny) holds the answer's node states when
+    ``stored``. Returns (x, status, residual, iterations, stored, checked, stable): ``checked``
+    says whether ``stable`` holds the conjugate-point test of the answer."""
     xp = predicted_start(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                          tip_index, Y)
     x, st, res, its = loaded_newton(xp, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
                                     nm, Mtip, tip_index, tol, maxiter, 2.0, Y)
     if st == K.STATUS_SUCCESS:
-        return x, st, res, its, True
+        if not stable_only:
+            return x, st, res, its, True, False, False
+        stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
+                            tip_index)
+        if stab:
+            return x, st, res, its, True, True, True
+        x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset,
+                                           trans, nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
+        if st2 == K.STATUS_SUCCESS:
+            Y2 = np.empty_like(Y)
+            node_states(x2, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
+                        tip_index, Y2)
+            stab2, _ = stability(Y2, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
+                                 tip_index)
+            if stab2:
+                Y[:, :] = Y2
+                return x2, st2, res2, its + its2, True, True, True
+        return x, st, res, its + its2, True, True, False
     x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                        nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
-    return x2, st2, res2, its + its2, False
+    return x2, st2, res2, its + its2, False, False, False
 
 
 #: Weighted residual [rad] below which :func:`direct_solve`'s steps shoot without the
@@ -1345,16 +1365,18 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                                               use_guess)
             phis[b] = phi
             if st == K.STATUS_SUCCESS:
-                x, st, res, _, have = solve_from_stored(x0, s, present, comp, ustar, EI, GJ,
-                                                        beta[b], offset, trans, nn, nm, Mtip,
-                                                        tip_index, tol, maxiter, Y)
+                need = check_stability or not use_guess
+                x, st, res, _, have, checked, stab = solve_from_stored(
+                    x0, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm, Mtip,
+                    tip_index, tol, maxiter, Y, need)
                 if st == K.STATUS_SUCCESS and not have:
                     node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
                                 nm, Mtip, tip_index, Y)
-            if st == K.STATUS_SUCCESS and (check_stability or not use_guess):
-                stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans, nn, nm,
-                                    Mtip, tip_index)
-                stable[b] = stab
+                if st == K.STATUS_SUCCESS and need:
+                    if not checked:
+                        stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans,
+                                            nn, nm, Mtip, tip_index)
+                    stable[b] = stab
         status[b] = st
         resid[b] = res
         if st == K.STATUS_SUCCESS:

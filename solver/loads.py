@@ -292,8 +292,8 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
         x0, st0, its0 = _unloaded_start(prob, phi, tol, maxiter)
         iters += its0
         if st0 == K.STATUS_SUCCESS:
-            x, status, _, its1, have = LK.solve_from_stored(x0, *args, float(tol), int(maxiter),
-                                                            Y)
+            x, status, _, its1, have, _, _ = LK.solve_from_stored(
+                x0, *args, float(tol), int(maxiter), Y, bool(check_stability))
             iters += its1
         else:
             x, status = x0, st0

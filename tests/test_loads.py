@@ -565,3 +565,45 @@ def test_loaded_stability_matches_the_unloaded_test_at_vanishing_load(name):
             assert le.stable == e.stable, (np.degrees(th), e.stability_det, le.stability_det)
             seen.add(bool(e.stable))
     assert seen == {True, False} or name == "table2"  # table1 has unstable branches too
+
+
+def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root():
+    """A 4-tube design of the design benchmark (chi ~ 1.04) under a tip force of 52 mN: Newton
+    at full load from the unloaded default state converges within its 2 rad onto an unstable
+    equilibrium 38 mm from the continued one. The default keeps a loaded answer only if it is
+    stable, so it continues the unloaded state in the load instead and returns the stable state
+    that the independent continuation (``continue_in_load``) reaches, to Newton's tolerance."""
+    from solver.loads import continue_in_load, default_step
+
+    spec = [  # (OD, ID, E, straight, curved, kappa)
+        (0.51e-3, 0.38e-3, 53232192573.96778, 0.2788940127151561, 0.08564017483096553,
+         11.46628031724015),
+        (0.89e-3, 0.71e-3, 52043270845.71373, 0.1239288042169861, 0.1438037521280084,
+         16.291704104777644),
+        (1.14e-3, 0.94e-3, 56785310439.12261, 0.08267783392106734, 0.08954083966954504,
+         3.6205648635061993),
+        (1.60e-3, 1.37e-3, 53987680556.498245, 0.0894451997818546, 0.0246129107165213,
+         11.767219602258017),
+    ]
+    robot = Robot(tuple(Tube(outer_diameter=od, inner_diameter=idm, youngs_modulus=E,
+                             poisson_ratio=0.33, straight_length=st, curved_length=cu,
+                             precurvature=k) for od, idm, E, st, cu, k in spec))
+    alpha = np.array([-3.0440717922075873, 2.735427135855443, -0.07818211228760807,
+                      -2.9044948369538655])
+    beta = np.array([-0.2227524399383325, -0.20519514501842512, -0.12611339264707958,
+                     -0.07482846955585279])
+    loads = Loads(tip_force=(0.0521077841154767, -0.0006960630962293376, 0.0))
+    r0 = solve(robot, alpha, beta)
+    step = default_step(robot, loads)
+    prob = build_problem(robot, alpha, beta, "torsion", step)
+    direct = solve_loaded_problem(prob, loads, r0.distal_angles, check_stability=False)
+    (ref,) = continue_in_load(prob, loads, (r0,), max_step=step)
+    r = solve(robot, alpha, beta, loads=loads)
+    assert r0.success and r0.stable and ref.stable
+    assert r.success and r.stable, r.message
+    assert np.linalg.norm(direct.tip_position - ref.tip_position) > 0.01  # the unstable root
+    assert np.max(np.abs(r.distal_angles - ref.distal_angles)) < 1e-7
+    # the compiled batch makes the same choice (the fallback lives in the shared kernel)
+    b = solve_batch(robot, alpha[None], beta[None], loads=loads)
+    assert b.success[0] and b.stable[0]
+    assert np.max(np.abs(b.tip_positions[0] - ref.tip_position)) < 1e-9
