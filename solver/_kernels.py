@@ -920,6 +920,9 @@ def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, to
 #: within the step control's tolerance takes 2-4; a corrector still short after 6 is not
 #: converging, and the step is halved instead.
 ARC_CORRECTOR_ITERATIONS = 6
+#: Step [rad] below which a pseudo-arclength step across a fold near lam = 1 is no longer
+#: shortened: the lam = 1 root then lies within this distance of the step's start.
+ARC_FINE_STEP = 0.02
 
 
 @njit_sig((f8_2, f8_1, f8_1, f8_1))
@@ -972,6 +975,9 @@ def arclength(phi, J, s, present, comp, ustar, EI, GJ, beta, offset, trans, da, 
     span = 0.0
     for i in range(n):
         span = max(span, abs(da[i]))
+    out = phi.copy()
+    if span == 0.0 or m == 0:
+        return out, False, 0, 0
     c = np.empty(m)
     for j in range(m):
         c[j] = da[j + 1] / span
@@ -983,7 +989,6 @@ def arclength(phi, J, s, present, comp, ustar, EI, GJ, beta, offset, trans, da, 
     prev[m] = 1.0
     t = np.empty(m + 1)
     t_new = np.empty(m + 1)
-    out = phi.copy()
     if not _bordered_tangent(J, c, prev, t):
         return out, False, 0, 0
     xp = np.empty(m + 1)
@@ -1061,23 +1066,37 @@ def arclength(phi, J, s, present, comp, ustar, EI, GJ, beta, offset, trans, da, 
             continue
         if not _bordered_tangent(Jg, c, t, t_new):
             break
-        if (det_small(Jg, m) > 0.0) != sign:
-            folds += 1
-            sign = not sign
+        sign_y = det_small(Jg, m) > 0.0
+        if sign_y != sign and h > ARC_FINE_STEP and max(x[m], y[m]) > span - h:
+            # a fold passed within a step of the target: a long step can cross lam = 1 twice
+            # (up and back over the fold's tip) or land on the far side of the fold, and the
+            # stable root at lam = 1 next to x would be missed; shorter steps resolve it
+            h *= 0.5
+            continue
         if (x[m] - span) * (y[m] - span) <= 0.0 and y[m] != x[m]:
             w = (span - x[m]) / (y[m] - x[m])
-            trial[0] = 0.0
-            for j in range(m):
-                d[j] = x[j] + w * (y[j] - x[j])
-                trial[j + 1] = d[j]
-            p1, st, _, it1, J1 = newton_jac(trial, s, present, comp, ustar, EI, GJ, beta, offset,
-                                            trans, tol, 10)
-            shots += it1 + 1
-            near = 0.0
-            for j in range(m):
-                near = max(near, abs(p1[j + 1] - p1[0] - d[j]))
-            if st == STATUS_SUCCESS and det_small(J1, m) > 0.0 and near < 0.5:
-                return p1, True, shots, folds
+            for start in range(2):
+                # Newton at lam = 1 from the chord point, then (x stable-signed) from x itself
+                if start == 1 and not sign:
+                    break
+                trial[0] = 0.0
+                for j in range(m):
+                    d[j] = x[j] + w * (y[j] - x[j]) if start == 0 else x[j]
+                    trial[j + 1] = d[j]
+                p1, st, _, it1, J1 = newton_jac(trial, s, present, comp, ustar, EI, GJ, beta,
+                                                offset, trans, tol, 10)
+                shots += it1 + 1
+                near = 0.0
+                for j in range(m):
+                    near = max(near, abs(p1[j + 1] - p1[0] - d[j]))
+                if st == STATUS_SUCCESS and det_small(J1, m) > 0.0 and near < 0.5:
+                    # the root is stable-signed: one more fold between x and it if x is not
+                    return p1, True, shots, folds + (0 if sign else 1)
+        if sign_y != sign:
+            folds += 1
+            sign = sign_y
+        if y[m] < -span or y[m] > 2.0 * span:
+            break  # the curve left lam in [-1, 2] (a closed loop or a runaway): give up
         step = 0.0
         for q in range(m + 1):
             step += (y[q] - x[q]) ** 2

@@ -574,6 +574,14 @@ def weights_of(s, EI, GJ, present):
     return wr, ws
 
 
+#: Backtracking halvings of a loaded Newton step before it is declared stalled: a step that
+#: does not descend at 2^-10 of its length (about a milliradian, scaled) is not heading for a
+#: root, and further halvings only cost shots (the reasoning of the unloaded Newton's
+#: ``solver._kernels.LINE_SEARCH_HALVINGS``; a constant of this module, because numba's cache
+#: of these kernels is keyed on this file and would not see a change made in that one).
+LINE_SEARCH_HALVINGS = 10
+
+
 @njit
 def newton(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
            tip_index, tol, maxiter, max_jump):
@@ -659,7 +667,7 @@ def newton_core(x0, lam, s, present, comp, ustar, EI, GJ, beta, offset, trans, n
             nt = _weighted_norm(rt, wr)
             accepted = nt < tol and nt <= (1.0 - 1e-4) * norm
         if not accepted:
-            for _ls in range(K.LINE_SEARCH_HALVINGS):
+            for _ls in range(LINE_SEARCH_HALVINGS):
                 for a in range(nx):
                     trial[a] = x[a] + t * step[a] / ws[a]
                 rt, Jt, _, _ = shoot(trial, lam, s, present, comp, ustar, EI, GJ, beta, offset,
@@ -756,34 +764,35 @@ def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, 
     solution at zero load (lam = 0). With ``stable_only`` a full-load answer that is unstable
     (Newton can converge onto an unstable root within its 2 rad) is replaced by the
     continuation's where that one is stable. Y (M+1, ny) holds the answer's node states when
-    ``stored``. Returns (x, status, residual, iterations, stored, checked, stable): ``checked``
-    says whether ``stable`` holds the conjugate-point test of the answer."""
+    ``stored``. Returns (x, status, residual, iterations, stored, checked, stable, det):
+    ``checked`` says whether ``stable`` and ``det`` hold the conjugate-point test of the
+    answer."""
     xp = predicted_start(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                          tip_index, Y)
     x, st, res, its = loaded_newton(xp, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
                                     nm, Mtip, tip_index, tol, maxiter, 2.0, Y)
     if st == K.STATUS_SUCCESS:
         if not stable_only:
-            return x, st, res, its, True, False, False
-        stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
-                            tip_index)
+            return x, st, res, its, True, False, False, np.nan
+        stab, sdet = stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
+                               tip_index)
         if stab:
-            return x, st, res, its, True, True, True
+            return x, st, res, its, True, True, True, sdet
         x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset,
                                            trans, nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
         if st2 == K.STATUS_SUCCESS:
             Y2 = np.empty_like(Y)
             node_states(x2, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                         tip_index, Y2)
-            stab2, _ = stability(Y2, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
-                                 tip_index)
+            stab2, sdet2 = stability(Y2, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm,
+                                     Mtip, tip_index)
             if stab2:
                 Y[:, :] = Y2
-                return x2, st2, res2, its + its2, True, True, True
-        return x, st, res, its + its2, True, True, False
+                return x2, st2, res2, its + its2, True, True, True, sdet2
+        return x, st, res, its + its2, True, True, False, sdet
     x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                        nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
-    return x2, st2, res2, its + its2, False, False, False
+    return x2, st2, res2, its + its2, False, False, False, np.nan
 
 
 #: Weighted residual [rad] below which :func:`direct_solve`'s steps shoot without the
@@ -1365,14 +1374,15 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                                               use_guess)
             phis[b] = phi
             if st == K.STATUS_SUCCESS:
-                need = check_stability or not use_guess
-                x, st, res, _, have, checked, stab = solve_from_stored(
+                # stable_only always, so that check_stability (what is reported) never changes
+                # which equilibrium a row gets
+                x, st, res, _, have, checked, stab, _ = solve_from_stored(
                     x0, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm, Mtip,
-                    tip_index, tol, maxiter, Y, need)
+                    tip_index, tol, maxiter, Y, True)
                 if st == K.STATUS_SUCCESS and not have:
                     node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
                                 nm, Mtip, tip_index, Y)
-                if st == K.STATUS_SUCCESS and need:
+                if st == K.STATUS_SUCCESS and (check_stability or not use_guess):
                     if not checked:
                         stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans,
                                             nn, nm, Mtip, tip_index)

@@ -111,7 +111,9 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         equilibrium unique goes straight to full load from the torsion-free state (kept if
         stable); the other rows solve the unloaded equilibrium first (from ``guess`` or the
         default strategy), then the loaded one from it (Newton at full load, load continuation
-        if needed). ``distal_angles`` are the loaded solutions' twist angles at the tubes' tips
+        if needed; an unstable full-load answer is replaced by the load continuation's where that
+        one is stable, whatever ``check_stability``). ``distal_angles`` are the loaded
+        solutions' twist angles at the tubes' tips
         (as :attr:`SolveResult.distal_angles`; a row that failed keeps its unloaded start's), a
         warm start for the next ``guess``; ``stable`` is the loaded test (checked if
         ``check_stability`` or without a guess).

@@ -272,6 +272,7 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
     # the Newton's shots store the node states: the answer's last shot leaves them in Y
     Y = np.empty((prob.s.size, 15 + 2 * n))
     have = False
+    known: tuple[bool, float] | None = None
     if isinstance(guess, SolveResult) and guess.success and guess.loads is not None:
         x0 = unknowns_of(guess)
         if x0.shape == (n + 2,) and np.all(np.isfinite(x0)):
@@ -292,13 +293,17 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
         x0, st0, its0 = _unloaded_start(prob, phi, tol, maxiter)
         iters += its0
         if st0 == K.STATUS_SUCCESS:
-            x, status, _, its1, have, _, _ = LK.solve_from_stored(
-                x0, *args, float(tol), int(maxiter), Y, bool(check_stability))
+            # stable_only always: check_stability says what is reported, never which
+            # equilibrium is returned
+            x, status, _, its1, have, checked, stab, sdet = LK.solve_from_stored(
+                x0, *args, float(tol), int(maxiter), Y, True)
             iters += its1
+            if checked:
+                known = (bool(stab), float(sdet))
         else:
             x, status = x0, st0
     return loaded_result(lp, x, status, iters, tol=tol, check_stability=check_stability,
-                         states=Y if have else None)
+                         states=Y if have else None, stability=known)
 
 
 def solve_loaded_direct(prob: Problem, loads: Loads, *, tol: float = 1e-10, maxiter: int = 50,
@@ -316,9 +321,11 @@ def solve_loaded_direct(prob: Problem, loads: Loads, *, tol: float = 1e-10, maxi
 
 def loaded_result(lp: LoadedProblem, x: NDArray[np.float64], status: int, iters: int, *,
                   tol: float = 1e-10, check_stability: bool = True,
-                  states: NDArray[np.float64] | None = None) -> SolveResult:
+                  states: NDArray[np.float64] | None = None,
+                  stability: tuple[bool, float] | None = None) -> SolveResult:
     """The :class:`SolveResult` of base unknowns x on a loaded problem; ``states`` (M+1, ny):
-    the node states of x if a shot already gave them (else one pass without sensitivities)."""
+    the node states of x if a shot already gave them (else one pass without sensitivities);
+    ``stability``: (stable, det) of x if already tested (with ``check_stability``)."""
     prob = lp.base
     n = prob.robot.n
     m = prob.s.size
@@ -347,7 +354,9 @@ def loaded_result(lp: LoadedProblem, x: NDArray[np.float64], status: int, iters:
         torsion = prob.GJ[:, None] * tau
         curv = LK.curvature_at_nodes(Y, prob.s, prob.present, prob.ustar, prob.EI)
         force = lp.nn.copy()
-        if check_stability:
+        if check_stability and stability is not None:
+            stable, sdet = stability
+        elif check_stability:
             stable, sdet = LK.stability(Y, prob.s, prob.present, prob.comp, prob.ustar, prob.EI,
                                         prob.GJ, prob.translations, prob.trans, lp.nn, lp.nm,
                                         lp.Mtip, tip_index)

@@ -240,8 +240,8 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
 
 
 #: Pseudo-arclength continuation past folds (Keller 1977; Allgower and Georg 2003, Sec. 2.2):
-#: at most this many accepted steps and this arc length [rad] (relative distal angles and
-#: lam scaled by the largest base rotation) before :func:`_through_folds` gives up.
+#: at most this many steps (accepted or shortened) and this arc length [rad] (relative distal
+#: angles and lam scaled by the largest base rotation) before :func:`_through_folds` gives up.
 ARC_MAX_STEPS = 300
 ARC_MAX_LENGTH = 60.0
 #: Step control [rad]: first step, largest step, smallest step before giving up.

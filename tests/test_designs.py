@@ -136,6 +136,24 @@ def test_default_follows_the_path_through_its_fold(theta):
     assert np.max(np.abs(stable[0].distal_angles - r.distal_angles)) < 1e-7
 
 
+@pytest.mark.parametrize("theta", [3.26, 3.30, 3.34])
+def test_default_stays_on_the_branch_when_the_fold_is_just_past_the_target(theta):
+    """Table 1's pair: the fold of the branch from the aligned configuration lies just beyond
+    these rotations (~3.35 rad), so the robot reaches them without snapping and a second stable
+    equilibrium exists there. Long arc-length steps near lam = 1 could cross the fold's tip and
+    land on the far branch; the default must return the state the path reaches without a snap
+    (``follow``), not the other stable one."""
+    robot = presets.get("table1").robot
+    beta = np.zeros(2)
+    alpha = np.array([0.0, theta])
+    r = solve(robot, alpha, beta)
+    fr = follow(robot, (np.array([np.zeros(2), alpha]), np.array([beta, beta])))
+    assert fr.success and not fr.snaps
+    assert len([e for e in equilibria(robot, alpha, beta) if e.stable]) == 2
+    assert r.success and r.stable and r.strategy == "continuation", r.strategy
+    assert np.max(np.abs(fr.states[-1].distal_angles - r.distal_angles)) < 1e-7
+
+
 def test_default_never_raises_on_random_designs():
     rng = np.random.default_rng(11)
     for k in range(24):

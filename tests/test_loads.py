@@ -593,17 +593,34 @@ def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root
     beta = np.array([-0.2227524399383325, -0.20519514501842512, -0.12611339264707958,
                      -0.07482846955585279])
     loads = Loads(tip_force=(0.0521077841154767, -0.0006960630962293376, 0.0))
+    from solver import _loaded_kernels as LK
+    from solver.loads import loaded_problem
+
     r0 = solve(robot, alpha, beta)
     step = default_step(robot, loads)
     prob = build_problem(robot, alpha, beta, "torsion", step)
-    direct = solve_loaded_problem(prob, loads, r0.distal_angles, check_stability=False)
+    lp = loaded_problem(prob, loads, step)
+    pb = lp.base
+    x0 = LK.base_unknowns(r0.distal_angles, pb.s, pb.present, pb.comp, pb.ustar, pb.EI, pb.GJ,
+                          pb.translations, pb.offset, pb.trans)
+    Y = np.empty((lp.base.s.size, 15 + 2 * robot.n))
+    # the full-load Newton alone (stable_only False): the unstable root
+    x, st, _, _, have, _, _, _ = LK.solve_from_stored(x0, *lp.args(), 1e-10, 50, Y, False)
+    assert st == 0 and have
+    direct_tip = Y[-1, LK.IP:LK.IP + 3]
     (ref,) = continue_in_load(prob, loads, (r0,), max_step=step)
     r = solve(robot, alpha, beta, loads=loads)
     assert r0.success and r0.stable and ref.stable
     assert r.success and r.stable, r.message
-    assert np.linalg.norm(direct.tip_position - ref.tip_position) > 0.01  # the unstable root
+    assert np.linalg.norm(direct_tip - ref.tip_position) > 0.01
     assert np.max(np.abs(r.distal_angles - ref.distal_angles)) < 1e-7
-    # the compiled batch makes the same choice (the fallback lives in the shared kernel)
-    b = solve_batch(robot, alpha[None], beta[None], loads=loads)
-    assert b.success[0] and b.stable[0]
-    assert np.max(np.abs(b.tip_positions[0] - ref.tip_position)) < 1e-9
+    # the compiled batch makes the same choice (the fallback lives in the shared kernel), and
+    # check_stability only decides what is reported, not which equilibrium a row gets
+    for check in (True, False):
+        for guess in (None, r0.distal_angles[None]):
+            b = solve_batch(robot, alpha[None], beta[None], loads=loads, guess=guess,
+                            check_stability=check)
+            assert b.success[0]
+            assert np.max(np.abs(b.tip_positions[0] - ref.tip_position)) < 1e-9
+    r2 = solve_loaded_problem(prob, loads, r0.distal_angles, check_stability=False)
+    assert np.max(np.abs(r2.tip_position - ref.tip_position)) < 1e-9
