@@ -110,10 +110,30 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
         t = float((s.rotations[1] - s.rotations[0]) / DEG)
         ax.annotate("", xy=(t, theta_tip(s.after)), xytext=(t, theta_tip(s.before)),
                     arrowprops={"arrowstyle": "->", "color": "k", "lw": 1.2})
+    # solve() without a guess at rotations of the increasing path: its documented choice is
+    # the state reached from the aligned configuration along the straight path, snapping at
+    # folds (arc-length continuation through them), which is the increasing branch here
+    picks = np.unique(np.linspace(0, k, 13 if ctx.quick else 37).astype(int))
+    agree, strategies, d_x, d_y = 0, {}, [], []
+    for i in picks:
+        st_i = fr.states[i]
+        r = solve(robot, st_i.rotations, st_i.translations)
+        strategies[r.strategy] = strategies.get(r.strategy, 0) + 1
+        same = r.success and float(np.max(np.abs(r.tip_position - st_i.tip_position))) < 1e-6
+        agree += int(same)
+        y0 = theta_tip(r)
+        d_x.append(path[i])
+        d_y.append(y0 + 360.0 * np.round((thl[i] - y0) / 360.0))
+    ax.plot(d_x, d_y, "o", mfc="none", color="k", ms=6, lw=0,
+            label="solve() without a guess (default rule)")
     numbers: dict = {"snaps_deg": h["snaps_deg"],
-                     "energy_released_mJ": [s.energy_released * 1e3 for s in fr.snaps]}
+                     "energy_released_mJ": [s.energy_released * 1e3 for s in fr.snaps],
+                     "default_solve_strategies": strategies,
+                     "default_solve_agrees": agree, "default_solve_points": int(picks.size)}
     text = (f"Solver continuation ({3 if ctx.quick else 2} deg steps, folds located by "
-            f"bisection): {fr.message}.")
+            f"bisection): {fr.message}. solve() without a guess at {picks.size} rotations of "
+            f"the increasing path returns its state at {agree} "
+            f"(strategies: {', '.join(f'{k_} {v}' for k_, v in sorted(strategies.items()))}).")
     if ctx.use_mujoco:
         from workbench.report import mujoco
 
@@ -140,10 +160,16 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
     rows = tuple((f"snap {i + 1}", f"{t:.2f}", f"{theta_tip(s.before):.2f}",
                   f"{theta_tip(s.after):.2f}", f"{s.energy_released * 1e3:.3f}")
                  for i, (t, s) in enumerate(zip(h["snaps_deg"], fr.snaps, strict=True)))
-    checks: tuple[Check, ...] = (Check(name="the followed 0 -> 360 -> 0 deg path completes "
-                                       "(1 = yes)",
-                                       value=float(fr.success), tolerance=1.0, unit="",
-                                       at_least=True, why="continuation must not fail"),)
+    checks: tuple[Check, ...] = (
+        Check(name="the followed 0 -> 360 -> 0 deg path completes (1 = yes)",
+              value=float(fr.success), tolerance=1.0, unit="", at_least=True,
+              why="continuation must not fail"),
+        Check(name="solve() without a guess returns the increasing path's state (fraction of "
+              f"{picks.size} rotations)", value=agree / picks.size, tolerance=1.0, unit="",
+              at_least=True, why="the documented default: the state reached from the aligned "
+              "configuration, snapping at folds (the same tip to 1 um; both are Newton to "
+              "1e-10 rad on the same grid)"),
+    )
     if ctx.robot_name == "table1" and h["snaps_deg"]:
         checks += (Check(name="first fold against the README's 192.29 deg",
                          value=abs(h["snaps_deg"][0] - FOLD_TABLE1_DEG), tolerance=0.01,
@@ -155,7 +181,8 @@ def hysteresis(ctx: ReportContext) -> SectionResult:
                         caption=f"{ctx.robot_name}: theta(L) against theta0 for the inner tube "
                         "turned 0 -> 360 -> 0 deg. Dots: every equilibrium at each theta0 "
                         "(green stable, orange unstable); black: the branch followed "
-                        "quasi-statically; arrows: snaps."),),
+                        "quasi-statically; arrows: snaps; circles: solve() without a guess "
+                        "at rotations of the increasing path."),),
         tables=(Table(header=("event", "theta0 at the fold [deg]", "theta(L) before [deg]",
                               "theta(L) after [deg]", "energy released [mJ]"), rows=rows),),
         checks=checks, text=text, numbers=numbers)
