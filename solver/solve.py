@@ -194,8 +194,11 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
     conjugate-point test gives stable states); steps grow while Newton converges quickly. At
     the first step that fails (a fold ends the branch, or the step was too long) the
     pseudo-arclength continuation of :func:`_through_folds` takes over from the last accepted
-    state (never from scratch). Returns (distal angles at lam = 1 or None, Newton iterations
-    and shots, reason: "reached" or the folds passed).
+    state (never from scratch). Returns (distal angles at lam = 1 or None, work, reason). The
+    work counts Newton iterations of the natural steps and shots of the arc-length phase (each
+    about one iteration's cost), which is what ``SolveResult.iterations`` reports for the
+    default rule. The reason is "reached", "through N fold(s)", "no stable aligned state",
+    "singular tangent" or "no stable state at lam = 1 past lam ~ L".
     """
     args = _args(prob)
     alpha = prob.rotations
