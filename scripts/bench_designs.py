@@ -188,7 +188,7 @@ def check_case(case, row, res, loads: Loads | None, ref_unloaded=None):
 
         exp, how = None, "no unloaded choice"
         if ref_unloaded is not None:
-            step = default_step(robot, loads)
+            step = default_step(robot, loads, translations=b)
             cont = continue_in_load(build_problem(robot, a, b, "torsion", step), loads,
                                     (ref_unloaded,), max_step=step)
             exp, how = (cont[0], "unloaded choice continued in load") if cont else (

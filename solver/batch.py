@@ -123,16 +123,17 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     BatchResult
     """
     code = model_code(model)
+    a, b = validate_actuations(robot, rotations, translations)
     if max_step is None and loads is not None and not loads.is_zero:
         from .loads import default_step
 
-        max_step = default_step(robot, loads, cap=BATCH_STEP_CAP)
+        # the smallest of the rows' steps: one grid spacing for the whole batch
+        max_step = default_step(robot, loads, cap=BATCH_STEP_CAP, translations=b)
     if max_step is None:
         # tips only: the node spacing does not matter for the output, so the step is set by
         # accuracy alone (h kappa = 0.1 keeps the tip within ~1e-9 m, benchmarks/solver.md)
         max_step = auto_step(robot, cap=BATCH_STEP_CAP)
     _validate_numerics(max_step, min_steps)
-    a, b = validate_actuations(robot, rotations, translations)
     warn_if_degrees(a, "solve_batch")
     B, n = a.shape
     if model == "planar":

@@ -212,26 +212,52 @@ def loaded_problem(prob: Problem, loads: Loads, max_step: float | None = None) -
                          tip_index=prob.tip_index.astype(np.int64))
 
 
-def default_step(robot: Robot, loads: Loads, cap: float | None = None) -> float:
+def default_step(robot: Robot, loads: Loads, cap: float | None = None,
+                 translations: ArrayLike | None = None) -> float:
     """Default largest step [m] under ``loads``: the unloaded default (:func:`auto_step`) and at
-    most 0.1 / kappa_load, with kappa_load = (|F| L + |M| + |f| L^2 / 2) / EI_1 a bound of the
-    curvature the loads can add (L the longest tube, f the total weight and constant
-    distributed force per length, EI_1 the innermost tube's), so that h kappa <= 0.1 as without
-    loads."""
+    most 0.1 / kappa_load, a bound of the curvature the loads can add, so that h kappa <= 0.1 as
+    without loads.
+
+    The bending moment the loads cause at arc length s is at most M(s) = |F| (l - s) + |M| +
+    f (l - s)^2 / 2 (l the innermost tip's arc length, F and M the tip force and moment, f the
+    total weight and constant distributed force per length), carried by the tubes present
+    there, so kappa_load = max_s M(s) / EI(s). Every tube starts at the exit (s = 0) and ends at
+    its tip, so EI(s) is the sum over the tubes whose tip lies beyond s, and the maximum is at
+    the exit or at a tube's tip. With ``translations`` (n,) [m] the tips are those of that
+    actuation (or, for (B, n) rows, the smallest step over them); without, the bound holds for
+    every actuation (all tubes but the innermost retracted: l = its length, EI = EI_1).
+    """
     from .problem import STEP_CAP
 
     h = auto_step(robot, cap=STEP_CAP if cap is None else cap)
-    length = float(np.max(robot.lengths))
+    lengths = np.asarray(robot.lengths, dtype=float)
     g = float(np.linalg.norm(loads.gravity))
     f = g * sum(t.linear_density for t in robot.tubes)
     if loads._fd_const is not None:
         f += float(np.linalg.norm(loads._fd_const))
     elif loads.distributed_force is not None:
-        q = np.linspace(0.0, length, 33)
+        q = np.linspace(0.0, float(np.max(lengths)), 33)
         f += float(np.max(np.linalg.norm(loads.distributed_at(q), axis=1)))
-    moment = (float(np.linalg.norm(loads.tip_force)) * length
-              + float(np.linalg.norm(loads.tip_moment)) + 0.5 * f * length**2)
-    kappa = moment / robot.tubes[0].bending_stiffness
+    force = float(np.linalg.norm(loads.tip_force))
+    tip_moment = float(np.linalg.norm(loads.tip_moment))
+    EI = np.array([t.bending_stiffness for t in robot.tubes])
+    rows = None if translations is None else np.asarray(translations, dtype=float)
+    if rows is not None and (rows.shape[-1:] != (robot.n,) or not np.all(np.isfinite(rows))):
+        rows = None  # malformed: the caller's validation reports it; the bound for any actuation
+    if rows is None:
+        arm, stiff = np.array([float(np.max(lengths))]), EI[:1]
+    else:
+        # (B, n) rows of actuations (one row for (n,)); candidate maxima at the exit and at
+        # every tip short of the innermost one, per row
+        tips = np.maximum(np.atleast_2d(rows) + lengths, 0.0)
+        ell = tips.max(axis=1, keepdims=True)
+        starts = np.concatenate([np.zeros((tips.shape[0], 1)), tips], axis=1)
+        beyond = tips[:, None, :] > starts[:, :, None]  # (B, n + 1, n): tube beyond the start
+        stiff = (beyond * EI).sum(axis=2)
+        keep = (starts < ell) & (stiff > 0.0)
+        arm, stiff = (ell - starts)[keep], stiff[keep]
+    moment = force * arm + tip_moment + 0.5 * f * arm**2
+    kappa = float(np.max(moment / stiff)) if arm.size else 0.0
     return h if kappa == 0.0 else min(h, 0.1 / kappa)
 
 
@@ -262,8 +288,9 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
                          max_step: float | None = None) -> SolveResult:
     """Solve a prepared problem under ``loads`` (see :func:`solver.solve`); ``max_step`` [m]
     refines the all-straight sections (default: the robot's default step)."""
-    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
-                        else max_step)
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads,
+                                                  translations=prob.translations)
+                        if max_step is None else max_step)
     prob = lp.base
     n = prob.robot.n
     args = lp.args()
@@ -311,8 +338,9 @@ def solve_loaded_direct(prob: Problem, loads: Loads, *, tol: float = 1e-10, maxi
     """The loaded equilibrium reached from the torsion-free state (:func:`LK.direct_solve`),
     without solving the unloaded one first; stability is always checked (the default rule keeps
     the answer only if stable)."""
-    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
-                        else max_step)
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads,
+                                                  translations=prob.translations)
+                        if max_step is None else max_step)
     Y = np.empty((lp.base.s.size, 15 + 2 * lp.base.robot.n))
     x, status, _, iters = LK.direct_solve(*lp.args(), float(tol), int(maxiter), Y)
     return loaded_result(lp, x, int(status), int(iters), tol=tol, check_stability=True,
@@ -583,8 +611,9 @@ def continue_in_load(prob: Problem, loads: Loads, unloaded: tuple[SolveResult, .
                      ) -> tuple[SolveResult, ...]:
     """Continue unloaded equilibria of ``prob`` to ``loads``; distinct results, lowest energy
     first (see :func:`solver.equilibria`)."""
-    lp = loaded_problem(prob, loads, default_step(prob.robot, loads) if max_step is None
-                        else max_step)
+    lp = loaded_problem(prob, loads, default_step(prob.robot, loads,
+                                                  translations=prob.translations)
+                        if max_step is None else max_step)
     prob = lp.base
     args = lp.args()
     found: list[SolveResult] = []
@@ -634,7 +663,8 @@ class _LoadedTracker:
         from .problem import build_problem
 
         ld = self.loads_at(frac)
-        h = default_step(self.robot, ld) if self.max_step is None else self.max_step
+        h = (default_step(self.robot, ld, translations=b) if self.max_step is None
+             else self.max_step)
         return loaded_problem(build_problem(self.robot, a, b, self.model, h), ld, h)
 
     def at(self, a0, b0, a1, b1, frac: float) -> LoadedProblem:
@@ -720,7 +750,7 @@ def follow_loaded(robot: Robot, rot: NDArray[np.float64], tr: NDArray[np.float64
     hooks.seg = (seq[0], seq[0])
     if start is not None:
         guess = start
-        h = default_step(robot, seq[0]) if max_step is None else max_step
+        h = default_step(robot, seq[0], translations=tr[0]) if max_step is None else max_step
         first = solve_loaded_problem(build_problem(robot, rot[0], tr[0], model, h),
                                      seq[0], guess, tol=tol, max_step=h)
         unique = True

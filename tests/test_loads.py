@@ -567,14 +567,8 @@ def test_loaded_stability_matches_the_unloaded_test_at_vanishing_load(name):
     assert seen == {True, False} or name == "table2"  # table1 has unstable branches too
 
 
-def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root():
-    """A 4-tube design of the design benchmark (chi ~ 1.04) under a tip force of 52 mN: Newton
-    at full load from the unloaded default state converges within its 2 rad onto an unstable
-    equilibrium 38 mm from the continued one. The default keeps a loaded answer only if it is
-    stable, so it continues the unloaded state in the load instead and returns the stable state
-    that the independent continuation (``continue_in_load``) reaches, to Newton's tolerance."""
-    from solver.loads import continue_in_load, default_step
-
+def _design_case() -> tuple[Robot, np.ndarray, np.ndarray, Loads]:
+    """A 4-tube design of the design benchmark (chi ~ 1.04) with its tip force (52 mN)."""
     spec = [  # (OD, ID, E, straight, curved, kappa)
         (0.51e-3, 0.38e-3, 53232192573.96778, 0.2788940127151561, 0.08564017483096553,
          11.46628031724015),
@@ -593,11 +587,41 @@ def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root
     beta = np.array([-0.2227524399383325, -0.20519514501842512, -0.12611339264707958,
                      -0.07482846955585279])
     loads = Loads(tip_force=(0.0521077841154767, -0.0006960630962293376, 0.0))
-    from solver import _loaded_kernels as LK
-    from solver.loads import loaded_problem
+    return robot, alpha, beta, loads
 
+
+def test_load_step_follows_the_actuation_and_keeps_the_tip_converged():
+    """The load's curvature bound at this actuation (the moment carried by the tubes present
+    at each arc length) allows a step several times the bound for any actuation (the
+    innermost tube alone carrying the whole moment); the loaded tip at that step agrees with
+    a quarter of it to 1e-7 m (RK4's error at h kappa <= 0.1, as without loads: ~1e-8 m)."""
+    from solver.loads import default_step
+
+    robot, alpha, beta, loads = _design_case()
+    h_any = default_step(robot, loads)
+    h = default_step(robot, loads, translations=beta)
+    assert h > 2 * h_any
+    # rows: the smallest step over them; malformed translations fall back to the safe bound
+    assert default_step(robot, loads, translations=np.stack([beta, beta])) == h
+    assert default_step(robot, loads, translations=[0.0]) == h_any
+    r = solve(robot, alpha, beta, loads=loads)
+    fine = solve(robot, alpha, beta, loads=loads, max_step=h / 4, guess=r)
+    assert r.success and fine.success
+    assert np.linalg.norm(r.tip_position - fine.tip_position) < 1e-7
+
+
+def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root():
+    """A 4-tube design of the design benchmark (chi ~ 1.04) under a tip force of 52 mN: Newton
+    at full load from the unloaded default state converges within its 2 rad onto an unstable
+    equilibrium 38 mm from the continued one. The default keeps a loaded answer only if it is
+    stable, so it continues the unloaded state in the load instead and returns the stable state
+    that the independent continuation (``continue_in_load``) reaches, to Newton's tolerance."""
+    from solver import _loaded_kernels as LK
+    from solver.loads import continue_in_load, default_step, loaded_problem
+
+    robot, alpha, beta, loads = _design_case()
     r0 = solve(robot, alpha, beta)
-    step = default_step(robot, loads)
+    step = default_step(robot, loads, translations=beta)
     prob = build_problem(robot, alpha, beta, "torsion", step)
     lp = loaded_problem(prob, loads, step)
     pb = lp.base
