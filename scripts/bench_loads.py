@@ -234,7 +234,8 @@ def bench_profile(robot, loads, A, B, reps):
     ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
     weights = np.array([t.linear_density * np.array(loads.gravity) for t in robot.tubes])
     rest = (robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
-            robot.torsional_stiffness, default_step(robot, loads, cap=BATCH_STEP_CAP), 1e-10, 50,
+            robot.torsional_stiffness,
+            default_step(robot, loads, cap=BATCH_STEP_CAP, translations=B), 1e-10, 50,
             weights, np.array(loads.tip_force), np.array(loads.tip_moment))
     for st in range(len(PROFILE_STAGES)):
         rows(st, A[:4], B[:4], *rest)  # compile

@@ -921,7 +921,7 @@ def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, to
 #: converging, and the step is halved instead.
 ARC_CORRECTOR_ITERATIONS = 6
 #: Step [rad] below which a pseudo-arclength step across a fold near lam = 1 is no longer
-#: shortened: the lam = 1 root then lies within this distance of the step's start.
+#: shortened: the fold then lies within this distance of the step's start.
 ARC_FINE_STEP = 0.02
 
 

@@ -101,10 +101,14 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         Distal angles to start each Newton from (e.g. the previous batch on a path); default as
         :func:`solver.solve`.
     max_step : float, optional
-        Largest integration step [m]; default min(10 mm, 0.1 / max precurvature).
+        Largest integration step [m]; default min(10 mm, 0.1 / max precurvature), under
+        ``loads`` the smallest of the rows' loaded steps (:func:`solver.loads.default_step`
+        with a 10 mm cap: one grid spacing for the batch, so a row's tip can move at the
+        grid's error level, ~1e-8 m, with the other rows of its batch).
     check_stability : bool
         Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
-        the cost). Without a guess the default strategy always checks stability.
+        the cost; under ``loads`` a row whose full-load Newton is not kept is always tested,
+        see below). Without a guess the default strategy always checks stability.
     loads : Loads, optional
         The same external loads on every row (:class:`solver.Loads`), solved as
         :func:`solver.solve` does: without ``guess``, a row whose coupling makes the stable

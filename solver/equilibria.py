@@ -126,7 +126,8 @@ def equilibria(robot: Robot, rotations: ArrayLike, translations: ArrayLike | Non
         from .loads import continue_in_load, default_step
 
         if max_step is None:
-            max_step = default_step(robot, loads, translations=translations)
+            max_step = default_step(robot, loads, translations=np.zeros(robot.n)
+                                    if translations is None else translations)
         unloaded = equilibria(robot, rotations, translations, model=model, max_step=max_step,
                               tol=tol, resolution=resolution)
         prob = build_problem(robot, rotations, translations, model, max_step)

@@ -214,42 +214,50 @@ def loaded_problem(prob: Problem, loads: Loads, max_step: float | None = None) -
 
 def default_step(robot: Robot, loads: Loads, cap: float | None = None,
                  translations: ArrayLike | None = None) -> float:
-    """Default largest step [m] under ``loads``: the unloaded default (:func:`auto_step`) and at
-    most 0.1 / kappa_load, a bound of the curvature the loads can add, so that h kappa <= 0.1 as
-    without loads.
+    """Default largest step [m] under ``loads``: at most the unloaded default's cap
+    (:func:`auto_step`) and STEP_KAPPA / (kappa_max + kappa_load), kappa_max the largest
+    precurvature and kappa_load a bound of the curvature the loads add, so that h kappa <= 0.1
+    for the loaded shape as without loads.
 
     The bending moment the loads cause at arc length s is at most M(s) = |F| (l - s) + |M| +
     f (l - s)^2 / 2 (l the innermost tip's arc length, F and M the tip force and moment, f the
     total weight and constant distributed force per length), carried by the tubes present
     there, so kappa_load = max_s M(s) / EI(s). Every tube starts at the exit (s = 0) and ends at
     its tip, so EI(s) is the sum over the tubes whose tip lies beyond s, and the maximum is at
-    the exit or at a tube's tip. With ``translations`` (n,) [m] the tips are those of that
-    actuation (or, for (B, n) rows, the smallest step over them); without, the bound holds for
-    every actuation (all tubes but the innermost retracted: l = its length, EI = EI_1).
+    the exit or at a tube's tip. The innermost tube alone carries the tip moment's axial part
+    along its whole length, which twists it at up to |M| / GJ_1: |M| / min(EI_1, GJ_1) is always
+    included. With ``translations`` (n,) [m] the tips are those of that actuation (for (B, n)
+    rows, the smallest step over them); without, the bound holds for every actuation (all
+    tubes but the innermost retracted: l = its length, EI = EI_1).
     """
-    from .problem import STEP_CAP
+    from .problem import STEP_CAP, STEP_KAPPA
 
     h = auto_step(robot, cap=STEP_CAP if cap is None else cap)
+    h_free = auto_step(robot, cap=np.inf)
+    kmax = 0.0 if not np.isfinite(h_free) else STEP_KAPPA / h_free
     lengths = np.asarray(robot.lengths, dtype=float)
-    g = float(np.linalg.norm(loads.gravity))
-    f = g * sum(t.linear_density for t in robot.tubes)
-    if loads._fd_const is not None:
-        f += float(np.linalg.norm(loads._fd_const))
-    elif loads.distributed_force is not None:
-        q = np.linspace(0.0, float(np.max(lengths)), 33)
-        f += float(np.max(np.linalg.norm(loads.distributed_at(q), axis=1)))
-    force = float(np.linalg.norm(loads.tip_force))
-    tip_moment = float(np.linalg.norm(loads.tip_moment))
     EI = np.array([t.bending_stiffness for t in robot.tubes])
     rows = None if translations is None else np.asarray(translations, dtype=float)
     if rows is not None and (rows.shape[-1:] != (robot.n,) or not np.all(np.isfinite(rows))):
         rows = None  # malformed: the caller's validation reports it; the bound for any actuation
     if rows is None:
-        arm, stiff = np.array([float(np.max(lengths))]), EI[:1]
+        tips = lengths[None, :1]
     else:
-        # (B, n) rows of actuations (one row for (n,)); candidate maxima at the exit and at
-        # every tip short of the innermost one, per row
         tips = np.maximum(np.atleast_2d(rows) + lengths, 0.0)
+    ell_max = float(np.max(tips))
+    g = float(np.linalg.norm(loads.gravity))
+    f = g * sum(t.linear_density for t in robot.tubes)
+    if loads._fd_const is not None:
+        f += float(np.linalg.norm(loads._fd_const))
+    elif loads.distributed_force is not None:
+        q = np.linspace(0.0, ell_max, 65)
+        f += float(np.max(np.linalg.norm(loads.distributed_at(q), axis=1)))
+    force = float(np.linalg.norm(loads.tip_force))
+    tip_moment = float(np.linalg.norm(loads.tip_moment))
+    if rows is None:
+        arm, stiff = np.array([ell_max]), EI[:1]
+    else:
+        # candidate maxima at the exit and at every tip short of the innermost one, per row
         ell = tips.max(axis=1, keepdims=True)
         starts = np.concatenate([np.zeros((tips.shape[0], 1)), tips], axis=1)
         beyond = tips[:, None, :] > starts[:, :, None]  # (B, n + 1, n): tube beyond the start
@@ -258,7 +266,11 @@ def default_step(robot: Robot, loads: Loads, cap: float | None = None,
         arm, stiff = (ell - starts)[keep], stiff[keep]
     moment = force * arm + tip_moment + 0.5 * f * arm**2
     kappa = float(np.max(moment / stiff)) if arm.size else 0.0
-    return h if kappa == 0.0 else min(h, 0.1 / kappa)
+    inner = robot.tubes[0]
+    kappa = max(kappa, tip_moment / min(inner.bending_stiffness, inner.torsional_stiffness))
+    if kappa == 0.0:
+        return h
+    return min(h, STEP_KAPPA / (kmax + kappa))
 
 
 def unknowns_of(result: SolveResult) -> NDArray[np.float64]:

@@ -479,7 +479,8 @@ def solve(robot: Robot, rotations: ArrayLike, translations: ArrayLike | None = N
         from .loads import default_step, solve_loaded_direct, solve_loaded_problem
 
         if max_step is None:
-            max_step = default_step(robot, loads, translations=translations)
+            max_step = default_step(robot, loads, translations=np.zeros(robot.n)
+                                    if translations is None else translations)
         prob = build_problem(robot, rotations, translations, model, max_step, min_steps)
         how = "loaded, from the guess"
         if guess is None and unique_by_coupling(prob):
