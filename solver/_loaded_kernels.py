@@ -1322,7 +1322,7 @@ def node_states(x, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm,
 
 
 @njit_parallel
-def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_step, min_steps,
+def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_steps, min_steps,
                       trans, tol, maxiter, phi_guess, use_guess, check_stability, weights, fdc,
                       has_fd, F, Mtip):
     """Batched loaded solves for constant precurvature and a constant distributed force fdc (3,).
@@ -1334,7 +1334,8 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
     Newton at full load from it, with load continuation if needed (:func:`solve_from_stored`,
     whose last shot leaves the node states for the stability test and the tip). Returns tip
     positions, frames, distal angles (the loaded solution's twist at each tube's tip; the
-    unloaded start's where the row failed), status, residual and stability.
+    unloaded start's where the row failed), status, residual and stability. ``max_steps`` (B,)
+    [m]: each row's largest step, so that a row's grid does not depend on the other rows.
     """
     B, n = alpha.shape
     ny = 15 + 2 * n
@@ -1346,8 +1347,8 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
     stable = np.zeros(B, dtype=np.bool_)
     for b in prange(B):
         s0, present0, comp0, ustar0, offset = K.grid_and_offset_const(
-            alpha[b], beta[b], lengths, straight, ucon, model, max_step, min_steps)
-        s, present, comp, ustar = refine_grid(s0, present0, comp0, ustar0, max_step)
+            alpha[b], beta[b], lengths, straight, ucon, model, max_steps[b], min_steps)
+        s, present, comp, ustar = refine_grid(s0, present0, comp0, ustar0, max_steps[b])
         M = s.size - 1
         fd = np.zeros((M, 3, 3))
         if has_fd:

@@ -102,9 +102,8 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         :func:`solver.solve`.
     max_step : float, optional
         Largest integration step [m]; default min(10 mm, 0.1 / max precurvature), under
-        ``loads`` the smallest of the rows' loaded steps (:func:`solver.loads.default_step`
-        with a 10 mm cap: one grid spacing for the batch, so a row's tip can move at the
-        grid's error level, ~1e-8 m, with the other rows of its batch).
+        ``loads`` each row's own loaded step (:func:`solver.loads.default_steps` with a 10 mm
+        cap), so that a row's answer does not depend on the other rows of its batch.
     check_stability : bool
         Run the conjugate-point test on each solution started from ``guess`` (about 20 % of
         the cost; under ``loads`` a row whose full-load Newton is not kept is always tested,
@@ -128,16 +127,19 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
     """
     code = model_code(model)
     a, b = validate_actuations(robot, rotations, translations)
+    steps = None  # per-row steps under loads (each row's own load bound)
     if max_step is None and loads is not None and not loads.is_zero:
-        from .loads import default_step
+        from .loads import default_steps
 
-        # the smallest of the rows' steps: one grid spacing for the whole batch
-        max_step = default_step(robot, loads, cap=BATCH_STEP_CAP, translations=b)
+        steps = default_steps(robot, loads, b, cap=BATCH_STEP_CAP)
+        max_step = float(np.min(steps))
     if max_step is None:
         # tips only: the node spacing does not matter for the output, so the step is set by
         # accuracy alone (h kappa = 0.1 keeps the tip within ~1e-9 m, benchmarks/solver.md)
         max_step = auto_step(robot, cap=BATCH_STEP_CAP)
     _validate_numerics(max_step, min_steps)
+    if steps is None:
+        steps = np.full(a.shape[0], float(max_step))
     warn_if_degrees(a, "solve_batch")
     B, n = a.shape
     if model == "planar":
@@ -161,7 +163,7 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         with parallel_chunksize(LOADED_CHUNK):
             tips, frames, phis, status, resid, stable = LK.solve_batch_const(
                 a, b, robot.lengths, robot.straight_lengths, ucon, robot.bending_stiffness,
-                robot.torsional_stiffness, code, float(max_step), int(min_steps),
+                robot.torsional_stiffness, code, steps, int(min_steps),
                 0.0 if code == K.MODEL_BENDING else 1.0, float(tol), int(maxiter), g, use_guess,
                 bool(check_stability), weights, fdc, loads.distributed_force is not None,
                 np.array(loads.tip_force), np.array(loads.tip_moment))
@@ -185,7 +187,7 @@ def solve_batch(robot: Robot, rotations: ArrayLike, translations: ArrayLike | No
         stable = np.zeros(B, dtype=bool)
         for row in range(B):
             r = solve(robot, a[row], b[row], model=model, guess=g[row] if use_guess else None,
-                      max_step=max_step, tol=tol, maxiter=maxiter, min_steps=min_steps,
+                      max_step=float(steps[row]), tol=tol, maxiter=maxiter, min_steps=min_steps,
                       loads=loads)
             tips[row], frames[row], phis[row] = r.tip_position, r.tip_frame, r.distal_angles
             status[row], resid[row], stable[row] = r.status, r.residual, r.stable

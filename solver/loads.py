@@ -227,9 +227,28 @@ def default_step(robot: Robot, loads: Loads, cap: float | None = None,
     the exit or at a tube's tip. The innermost tube alone carries the tip moment's axial part
     along its whole length, which twists it at up to |M| / GJ_1: |M| / min(EI_1, GJ_1) is always
     included. With ``translations`` (n,) [m] the tips are those of that actuation (for (B, n)
-    rows, the smallest step over them); without, the bound holds for every actuation (all
-    tubes but the innermost retracted: l = its length, EI = EI_1).
+    rows, the smallest of :func:`default_steps`); without, the bound holds for every actuation
+    (all tubes but the innermost retracted: l = its length, EI = EI_1).
     """
+    rows = None if translations is None else np.asarray(translations, dtype=float)
+    if rows is not None and (rows.shape[-1:] != (robot.n,) or not np.all(np.isfinite(rows))):
+        rows = None  # malformed: the caller's validation reports it; the bound for any actuation
+    return float(np.min(_steps(robot, loads, cap, rows)))
+
+
+def default_steps(robot: Robot, loads: Loads, translations: ArrayLike,
+                  cap: float | None = None) -> NDArray[np.float64]:
+    """:func:`default_step` of each row of ``translations`` (B, n) [m]: (B,) steps [m]."""
+    rows = np.atleast_2d(np.asarray(translations, dtype=float))
+    if rows.shape[-1] != robot.n or rows.ndim != 2 or not np.all(np.isfinite(rows)):
+        raise ValueError(f"translations must be finite with shape (B, {robot.n}) [m], got "
+                         f"shape {rows.shape}")
+    return _steps(robot, loads, cap, rows)
+
+
+def _steps(robot: Robot, loads: Loads, cap: float | None,
+           rows: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The steps of :func:`default_step`, one per row of ``rows`` (B, n) (one for None)."""
     from .problem import STEP_CAP, STEP_KAPPA
 
     h = auto_step(robot, cap=STEP_CAP if cap is None else cap)
@@ -237,13 +256,7 @@ def default_step(robot: Robot, loads: Loads, cap: float | None = None,
     kmax = 0.0 if not np.isfinite(h_free) else STEP_KAPPA / h_free
     lengths = np.asarray(robot.lengths, dtype=float)
     EI = np.array([t.bending_stiffness for t in robot.tubes])
-    rows = None if translations is None else np.asarray(translations, dtype=float)
-    if rows is not None and (rows.shape[-1:] != (robot.n,) or not np.all(np.isfinite(rows))):
-        rows = None  # malformed: the caller's validation reports it; the bound for any actuation
-    if rows is None:
-        tips = lengths[None, :1]
-    else:
-        tips = np.maximum(np.atleast_2d(rows) + lengths, 0.0)
+    tips = lengths[None, :1] if rows is None else np.maximum(np.atleast_2d(rows) + lengths, 0.0)
     ell_max = float(np.max(tips))
     g = float(np.linalg.norm(loads.gravity))
     f = g * sum(t.linear_density for t in robot.tubes)
@@ -255,7 +268,7 @@ def default_step(robot: Robot, loads: Loads, cap: float | None = None,
     force = float(np.linalg.norm(loads.tip_force))
     tip_moment = float(np.linalg.norm(loads.tip_moment))
     if rows is None:
-        arm, stiff = np.array([ell_max]), EI[:1]
+        arm, stiff, keep = np.array([[ell_max]]), EI[None, :1], np.ones((1, 1), dtype=bool)
     else:
         # candidate maxima at the exit and at every tip short of the innermost one, per row
         ell = tips.max(axis=1, keepdims=True)
@@ -263,14 +276,15 @@ def default_step(robot: Robot, loads: Loads, cap: float | None = None,
         beyond = tips[:, None, :] > starts[:, :, None]  # (B, n + 1, n): tube beyond the start
         stiff = (beyond * EI).sum(axis=2)
         keep = (starts < ell) & (stiff > 0.0)
-        arm, stiff = (ell - starts)[keep], stiff[keep]
+        arm = ell - starts
     moment = force * arm + tip_moment + 0.5 * f * arm**2
-    kappa = float(np.max(moment / stiff)) if arm.size else 0.0
+    ratio = np.where(keep, moment / np.where(keep, stiff, 1.0), 0.0)
+    kappa = ratio.max(axis=1)
     inner = robot.tubes[0]
-    kappa = max(kappa, tip_moment / min(inner.bending_stiffness, inner.torsional_stiffness))
-    if kappa == 0.0:
-        return h
-    return min(h, STEP_KAPPA / (kmax + kappa))
+    kappa = np.maximum(kappa, tip_moment / min(inner.bending_stiffness,
+                                               inner.torsional_stiffness))
+    with np.errstate(divide="ignore"):
+        return np.where(kappa == 0.0, h, np.minimum(h, STEP_KAPPA / (kmax + kappa)))
 
 
 def unknowns_of(result: SolveResult) -> NDArray[np.float64]:

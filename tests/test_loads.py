@@ -590,6 +590,24 @@ def _design_case() -> tuple[Robot, np.ndarray, np.ndarray, Loads]:
     return robot, alpha, beta, loads
 
 
+def test_loaded_batch_row_does_not_depend_on_its_batch():
+    """Each row of a loaded batch runs on its own step (its own load bound), so a row gives the
+    same answer alone and beside a row of a different actuation (whose bound is smaller)."""
+    from solver.loads import default_steps
+
+    robot, alpha, beta, loads = _design_case()
+    other = beta.copy()
+    other[0] = beta[1]  # the innermost tube 18 mm further out: a longer lever arm
+    steps = default_steps(robot, loads, np.stack([beta, other]))
+    assert steps[1] < steps[0]
+    alone = solve_batch(robot, alpha[None], beta[None], loads=loads)
+    pair = solve_batch(robot, np.stack([alpha, alpha]), np.stack([beta, other]), loads=loads)
+    assert alone.success[0] and pair.success[0]
+    assert np.array_equal(alone.tip_positions[0], pair.tip_positions[0])
+    with pytest.raises(ValueError, match="translations must be finite with shape"):
+        default_steps(robot, loads, np.zeros((2, 3)))
+
+
 def test_load_step_follows_the_actuation_and_keeps_the_tip_converged():
     """The load's curvature bound at this actuation (the moment carried by the tubes present
     at each arc length) allows a step several times the bound for any actuation (the
