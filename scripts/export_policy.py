@@ -30,11 +30,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _portable(command: str) -> str:
-    """A recorded command line without this machine's paths: the interpreter's, and a
-    ``--log-folder`` outside the repository (where the run was written changes nothing)."""
+    """A recorded command line without this machine's paths: the interpreter's, the script's
+    (run from another checkout of this repository: ``scripts/NAME.py``), a ``--resume`` run
+    folder outside the repository (``RUN``), and a ``--log-folder`` outside it (where the run
+    was written changes nothing)."""
     words = shlex.split(command.strip())
     if words and Path(words[0]).name.startswith("python"):
         words[0] = "python"
+    if len(words) > 1 and Path(words[1]).is_absolute() and Path(words[1]).parent.name == "scripts":
+        words[1] = f"scripts/{Path(words[1]).name}"
+    for k in range(len(words) - 1):
+        if words[k] == "--resume" and Path(words[k + 1]).is_absolute() \
+                and ROOT not in Path(words[k + 1]).parents:
+            words[k + 1] = "RUN"
     out: list[str] = []
     k = 0
     while k < len(words):

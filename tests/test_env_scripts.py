@@ -267,6 +267,9 @@ def test_policy_card_commands_drop_this_machines_paths():
     assert export_policy._portable(inside) == inside  # a folder in the repository is kept
     assert export_policy._portable("python scripts/train.py --log-folder=/scratch/r -n 5") == \
         "python scripts/train.py -n 5"
+    # another checkout's script, a run folder resumed from outside the repository
+    assert export_policy._portable("python /scratch/wt/scripts/train.py --resume /scratch/r "
+                                   "-n 5") == "python scripts/train.py --resume RUN -n 5"
 
 
 def test_baseline_evaluation_runs_the_jacobian_controller(tmp_path):
