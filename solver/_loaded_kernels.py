@@ -757,27 +757,24 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
 
 @njit
 def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
-                      tip_index, tol, maxiter, Y, stable_only):
+                      tip_index, tol, maxiter, Y):
     """The unloaded solution x0 continued to full load: :func:`loaded_newton` from x0 with the
     loads' moment on its shape as m(0) (:func:`predicted_start`), allowed to move the unknowns by
-    2 rad (scaled); if it fails or leaves the branch, load continuation from x0 taken as the
-    solution at zero load (lam = 0). With ``stable_only`` a full-load answer that is unstable
-    (Newton can converge onto an unstable root within its 2 rad) is replaced by the
-    continuation's where that one is stable. Y (M+1, ny) holds the answer's node states when
-    ``stored``. Returns (x, status, residual, iterations, stored, checked, stable, det):
-    ``checked`` says whether ``stable`` and ``det`` hold the conjugate-point test of the
-    answer."""
+    2 rad (scaled), kept if stable; if it fails, or converges onto an unstable root (possible
+    within its 2 rad), load continuation from x0 taken as the solution at zero load (lam = 0),
+    whose answer replaces an unstable full-load one where it is stable. Y (M+1, ny) holds the
+    answer's node states when ``stored``. Returns (x, status, residual, iterations, stored,
+    stable, det): ``stable`` and ``det`` are the answer's conjugate-point test where ``stored``
+    (not computed otherwise)."""
     xp = predicted_start(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                          tip_index, Y)
     x, st, res, its = loaded_newton(xp, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn,
                                     nm, Mtip, tip_index, tol, maxiter, 2.0, Y)
     if st == K.STATUS_SUCCESS:
-        if not stable_only:
-            return x, st, res, its, True, False, False, np.nan
         stab, sdet = stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip,
                                tip_index)
         if stab:
-            return x, st, res, its, True, True, True, sdet
+            return x, st, res, its, True, True, sdet
         x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset,
                                            trans, nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
         if st2 == K.STATUS_SUCCESS:
@@ -788,11 +785,11 @@ def solve_from_stored(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, 
                                      Mtip, tip_index)
             if stab2:
                 Y[:, :] = Y2
-                return x2, st2, res2, its + its2, True, True, True, sdet2
-        return x, st, res, its + its2, True, True, False, sdet
+                return x2, st2, res2, its + its2, True, True, sdet2
+        return x, st, res, its + its2, True, False, sdet
     x2, st2, res2, its2 = continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans,
                                        nn, nm, Mtip, tip_index, tol, maxiter, 0.0)
-    return x2, st2, res2, its + its2, False, False, False, np.nan
+    return x2, st2, res2, its + its2, False, False, np.nan
 
 
 #: Weighted residual [rad] below which :func:`direct_solve`'s steps shoot without the
@@ -1375,16 +1372,14 @@ def solve_batch_const(alpha, beta, lengths, straight, ucon, EI, GJ, model, max_s
                                               use_guess)
             phis[b] = phi
             if st == K.STATUS_SUCCESS:
-                # stable_only always, so that check_stability (what is reported) never changes
-                # which equilibrium a row gets
-                x, st, res, _, have, checked, stab, _ = solve_from_stored(
+                x, st, res, _, have, stab, _ = solve_from_stored(
                     x0, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn, nm, Mtip,
-                    tip_index, tol, maxiter, Y, True)
+                    tip_index, tol, maxiter, Y)
                 if st == K.STATUS_SUCCESS and not have:
                     node_states(x, s, present, comp, ustar, EI, GJ, beta[b], offset, trans, nn,
                                 nm, Mtip, tip_index, Y)
                 if st == K.STATUS_SUCCESS and (check_stability or not use_guess):
-                    if not checked:
+                    if not have:
                         stab, _ = stability(Y, s, present, comp, ustar, EI, GJ, beta[b], trans,
                                             nn, nm, Mtip, tip_index)
                     stable[b] = stab

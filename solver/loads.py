@@ -256,7 +256,12 @@ def _steps(robot: Robot, loads: Loads, cap: float | None,
     kmax = 0.0 if not np.isfinite(h_free) else STEP_KAPPA / h_free
     lengths = np.asarray(robot.lengths, dtype=float)
     EI = np.array([t.bending_stiffness for t in robot.tubes])
-    tips = lengths[None, :1] if rows is None else np.maximum(np.atleast_2d(rows) + lengths, 0.0)
+    if rows is None:
+        # any actuation: the worst is the innermost tube out alone, the others at the exit
+        tips = np.zeros((1, robot.n))
+        tips[0, 0] = lengths[0]
+    else:
+        tips = np.maximum(np.atleast_2d(rows) + lengths, 0.0)
     ell_max = float(np.max(tips))
     g = float(np.linalg.norm(loads.gravity))
     f = g * sum(t.linear_density for t in robot.tubes)
@@ -267,16 +272,13 @@ def _steps(robot: Robot, loads: Loads, cap: float | None,
         f += float(np.max(np.linalg.norm(loads.distributed_at(q), axis=1)))
     force = float(np.linalg.norm(loads.tip_force))
     tip_moment = float(np.linalg.norm(loads.tip_moment))
-    if rows is None:
-        arm, stiff, keep = np.array([[ell_max]]), EI[None, :1], np.ones((1, 1), dtype=bool)
-    else:
-        # candidate maxima at the exit and at every tip short of the innermost one, per row
-        ell = tips.max(axis=1, keepdims=True)
-        starts = np.concatenate([np.zeros((tips.shape[0], 1)), tips], axis=1)
-        beyond = tips[:, None, :] > starts[:, :, None]  # (B, n + 1, n): tube beyond the start
-        stiff = (beyond * EI).sum(axis=2)
-        keep = (starts < ell) & (stiff > 0.0)
-        arm = ell - starts
+    # candidate maxima at the exit and at every tip short of the innermost one, per row
+    ell = tips.max(axis=1, keepdims=True)
+    starts = np.concatenate([np.zeros((tips.shape[0], 1)), tips], axis=1)
+    beyond = tips[:, None, :] > starts[:, :, None]  # (B, n + 1, n): tube beyond the start
+    stiff = (beyond * EI).sum(axis=2)
+    keep = (starts < ell) & (stiff > 0.0)
+    arm = ell - starts
     moment = force * arm + tip_moment + 0.5 * f * arm**2
     ratio = np.where(keep, moment / np.where(keep, stiff, 1.0), 0.0)
     kappa = ratio.max(axis=1)
@@ -346,12 +348,12 @@ def solve_loaded_problem(prob: Problem, loads: Loads, guess: Any = None, *, tol:
         x0, st0, its0 = _unloaded_start(prob, phi, tol, maxiter)
         iters += its0
         if st0 == K.STATUS_SUCCESS:
-            # stable_only always: check_stability says what is reported, never which
-            # equilibrium is returned
-            x, status, _, its1, have, checked, stab, sdet = LK.solve_from_stored(
-                x0, *args, float(tol), int(maxiter), Y, True)
+            # an unstable full-load answer is replaced inside the kernel whatever
+            # check_stability, which only says what is reported
+            x, status, _, its1, have, stab, sdet = LK.solve_from_stored(
+                x0, *args, float(tol), int(maxiter), Y)
             iters += its1
-            if checked:
+            if have:
                 known = (bool(stab), float(sdet))
         else:
             x, status = x0, st0

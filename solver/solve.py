@@ -267,8 +267,6 @@ def _through_folds(prob: Problem, phi: NDArray[np.float64], J: NDArray[np.float6
     shots, folds passed).
     """
     da = prob.rotations - prob.rotations[0]
-    if not np.any(da):
-        return None, 0, 0  # nothing to follow: the aligned state is the target's
     h0, h_max, h_min = ARC_STEP
     p1, found, shots, folds = K.arclength(
         np.ascontiguousarray(phi, dtype=float), np.ascontiguousarray(J, dtype=float),

@@ -646,9 +646,10 @@ def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root
     x0 = LK.base_unknowns(r0.distal_angles, pb.s, pb.present, pb.comp, pb.ustar, pb.EI, pb.GJ,
                           pb.translations, pb.offset, pb.trans)
     Y = np.empty((lp.base.s.size, 15 + 2 * robot.n))
-    # the full-load Newton alone (stable_only False): the unstable root
-    x, st, _, _, have, _, _, _ = LK.solve_from_stored(x0, *lp.args(), 1e-10, 50, Y, False)
-    assert st == 0 and have
+    # the full-load Newton alone (what solve_from_stored tries first): the unstable root
+    xp = LK.predicted_start(x0, *lp.args(), Y)
+    _, st, _, _ = LK.loaded_newton(xp, *lp.args(), 1e-10, 50, 2.0, Y)
+    assert st == 0
     direct_tip = Y[-1, LK.IP:LK.IP + 3]
     (ref,) = continue_in_load(prob, loads, (r0,), max_step=step)
     r = solve(robot, alpha, beta, loads=loads)
