@@ -201,7 +201,7 @@ def cell_fields_constant_kernel(h: float, nc: int, tips: NDArray[np.float64],
                 bend[k, j] = min(kbar * w[k] / filled, cmax)
                 curv[k, j, 0] = filled * v[k, 0] / w[k]
                 curv[k, j, 1] = filled * v[k, 1] / w[k]
-                twist[k, j] = 1.0
+                twist[k, j] = frac[k, j]
     return bend, twist, curv, frac
 
 

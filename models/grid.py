@@ -214,7 +214,8 @@ class CellFields:
         Factor c of each tube's bending stiffness EI / (2 h) in each cell (1 where the cell is
         full of all the tubes it holds, 0 where the tube is absent).
     twist : (n, N) ndarray
-        Factor of each tube's torsional stiffness GJ / (2 h) (1 where present, 0 if absent).
+        Factor of each tube's torsional stiffness GJ / (2 h): the present fraction of the cell
+        (1 where the tube fills it, 0 where it is absent).
     curvature : (n, N, 2) ndarray
         Rest curvature of each tube in each cell, model material frame [1/m].
     fraction : (n, N) ndarray
@@ -250,12 +251,17 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
     The empty part of the innermost tube's tip cell counts as rigid (F < 1): the cell then turns
     by the tip's own rotation; its factor is capped at :data:`_CMAX`.
 
-    Torsion keeps the full factor 1 in a partial cell (0 where the tube is absent). The exact
-    value, 1 / (present fraction), changed the tube-tip angles by < 0.003 deg (three-tube and
-    Table 2 presets, N = 40) but factors above ~2 on the 1e-11 kg m^2 twist bodies made MuJoCo's
-    iterative M + K solve run out of iterations (mjWARN_INERTIA) during a translation sweep; the
-    presence fraction, on the other hand, leaves the twist of a nearly absent tube's last edge
-    nearly free.
+    Torsion scales by the presence fraction f in a partial cell (1 where the tube fills it, 0
+    where it is absent): the factor then grows continuously from 0 as a tip enters a cell. A
+    factor that jumps from 0 to 1 there (the previous scheme) couples the tube's free edge
+    beyond its tip at once to a 1e-11 kg m^2 twist body; on long four-tube rods that kick blew
+    the model up within one env step whatever the time step, damping or masses. The statics
+    barely see the choice: the edge beyond the tip carries no torque at equilibrium (over 12
+    random actuations of the three-tube, Table 2 and Table 1 presets at N = 20 the backbone
+    moved by < 2e-7 m and the tip angle by < 1e-3 deg, against model errors of 0.02-0.17 mm
+    and 0.004-0.4 deg). The exact series value, 1 / f, changed the tube-tip angles by
+    < 0.003 deg but factors above ~2 on the twist bodies made MuJoCo's iterative M + K solve
+    run out of iterations (mjWARN_INERTIA) during a translation sweep.
 
     Parameters
     ----------
@@ -316,7 +322,7 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
         on = w > 0.0
         bend[on, j] = np.minimum(kbar * w[on] / filled, _CMAX)
         curv[on, j] = filled * v[on] / w[on, None]
-        twist[on, j] = 1.0
+        twist[on, j] = frac[on, j]
     return CellFields(bend=bend, twist=twist, curvature=curv, fraction=frac)
 
 

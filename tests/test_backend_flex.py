@@ -340,3 +340,65 @@ def test_tips_in_the_first_cell_settle():
     assert m.settle().converged
     assert m.tie_gap() == 0.0
     assert np.all(np.isfinite(m.tip_positions()))
+
+
+def _long_four_tube_robot() -> Robot:
+    """A held-out design of the robot family (seed 1,000,018) whose frame-skip MuJoCo dynamics
+    blew up when the torsion factor of a cell jumped from 0 to 1 at a tip."""
+    rows = ((1.78e-3, 1.50e-3, 63.18e9, 0.16979, 0.12967, 6.1015),
+            (2.16e-3, 1.88e-3, 67.03e9, 0.15524, 0.02801, 15.729),
+            (2.54e-3, 2.29e-3, 64.29e9, 0.00659, 0.13943, 4.8675),
+            (3.00e-3, 2.67e-3, 61.85e9, 0.08038, 0.03583, 5.0944))
+    return Robot(tubes=tuple(
+        Tube(outer_diameter=od, inner_diameter=idd, youngs_modulus=e, straight_length=ls,
+             curved_length=lc, precurvature=k, poisson_ratio=0.33, name=f"tube{i + 1}")
+        for i, (od, idd, e, ls, lc, k) in enumerate(rows)))
+
+
+def test_torsion_factor_grows_continuously_as_a_tip_enters_a_cell():
+    """The torsion factor of a tip cell is the present fraction: just past a cell boundary it
+    is ~0, not 1 (a jump couples the drifted free twist beyond the tip at once)."""
+    robot = _long_four_tube_robot()
+    g = grid.make_grid(float(robot.lengths[0]), 20)
+    beta = np.array([-0.1869202, -0.1339263, -0.0983647, -0.0716014])
+    tip4 = beta[3] + robot.lengths[3]
+    j = int(np.ceil(tip4 / g.h))  # the next cell boundary ahead of tube 4's tip
+    for eps in (1e-6 * g.h, 0.3 * g.h):
+        b = beta.copy()
+        b[3] += j * g.h + eps - tip4  # tube 4's tip eps into cell j (its neighbours stay ahead)
+        cf = grid.cell_fields(g, robot, b)
+        np.testing.assert_allclose(cf.twist[3, j], eps / g.h, rtol=1e-6)
+        assert cf.twist[3, j + 1] == 0.0 and cf.twist[3, j - 1] == 1.0
+
+
+def test_long_four_tube_rod_survives_its_outer_tip_entering_a_cell_with_two_tips():
+    """Frame-skip dynamics (6 mj_steps per command, the env's MuJoCo dynamics) along the
+    commands a policy gave on this design: at the last one the outer tube's tip enters the
+    cell where two other tips lie. With a torsion factor jumping from 0 to 1 the rod blew up
+    there (a vertex 2 m out, at any time step, damping or vertex mass); it now follows, its
+    tip within the model's discretisation error (~1 mm at this coarse N = 20 on a 0.3 m grid)
+    of the solver's."""
+    robot = _long_four_tube_robot()
+    alpha = np.array([[-2.06104, -2.66768, 2.77737, 3.14149],
+                      [-1.96119, -2.57946, 2.68797, 3.05746],
+                      [-1.86144, -2.48531, 2.59964, 2.96551],
+                      [-1.76178, -2.38802, 2.51351, 2.87052],
+                      [-1.66221, -2.28979, 2.42564, 2.77460],
+                      [-1.56277, -2.19119, 2.33371, 2.67892]])
+    beta = np.array([[-0.1789784, -0.1263847, -0.0997391, -0.0795719],
+                     [-0.1809677, -0.1282970, -0.0993697, -0.0775809],
+                     [-0.1829547, -0.1301940, -0.0990229, -0.0755883],
+                     [-0.1849383, -0.1320829, -0.0986963, -0.0735947],
+                     [-0.1869202, -0.1339263, -0.0983647, -0.0716014],
+                     [-0.1889022, -0.1355885, -0.0983647, -0.0696101]])
+    m = models.build(robot, segments_per_tube=20, rotations=alpha[0], translations=beta[0],
+                     options=models.dynamics_options(
+                         max_exposed_length=float(robot.lengths[0])))
+    m.settle(models.SettleOptions(max_steps=3000))
+    for a, b in zip(alpha[1:], beta[1:], strict=True):
+        m.set_actuation(a, b)
+        m.step(6)  # raises ModelInstabilityError on a blow-up
+    m.settle(models.SettleOptions(max_steps=3000))
+    ref = solve(robot, alpha[-1], beta[-1])
+    assert ref.success and ref.stable
+    assert np.linalg.norm(m.tip_positions()[0] - ref.tip_position) < 2e-3
