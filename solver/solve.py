@@ -183,6 +183,33 @@ def _det(J: NDArray[np.float64]) -> float:
     return float(np.linalg.det(J)) if J.size else 1.0
 
 
+#: A converged state's stored backward pass: (residual [rad], psi (n, M+1), tau (n, M+1),
+#: det (M+1,), d psi(0) / d phi (n, n), d tau(0) / d phi (n, n)).
+Stored = tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+               NDArray[np.float64], NDArray[np.float64]]
+
+
+def _newton_stored(prob: Problem, phi0: NDArray[np.float64], tol: float, maxiter: int
+                   ) -> tuple[NDArray[np.float64], int, int, Stored | None]:
+    """Newton on the fine grid whose last shot stores its nodes (:func:`K.newton_core`):
+    (phi, status, iterations, stored pass or None unless converged). The stored pass is the
+    one the result and the stability test need, so a converged solve shoots no extra pass."""
+    n, m1 = prob.robot.n, prob.s.size
+    psi, tau, det = np.empty((n, m1)), np.empty((n, m1)), np.empty(m1)
+    phi, st, norm, its, _J, Sp, St = K.newton_core(
+        np.ascontiguousarray(phi0, dtype=float), *_args(prob), prob.offset, prob.trans,
+        float(tol), int(maxiter), True, psi, tau, det)
+    if st != K.STATUS_SUCCESS:
+        return phi, int(st), int(its), None
+    # the reduced residual at the returned angles (common rotation removed: r_0 = 0 there)
+    return phi, int(st), int(its), (float(norm), psi, tau, det, Sp, St)
+
+
+def _stable(prob: Problem, stored: Stored) -> bool:
+    _, _, _, det, Sp, St = stored
+    return bool(K.stability_from(Sp, St, det, prob.translations, prob.trans)[0])
+
+
 def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, int, str]:
     """Adaptive continuation from the aligned configuration along the straight path.
 
@@ -333,43 +360,47 @@ def default_strategy(prob: Problem, tol: float = 1e-10, maxiter: int = 50
        and the states found so far.
     With no stable equilibrium found, a converged unstable one (stable False) or the failure.
     """
+    phi, st, total, name, _ = _default(prob, tol, maxiter)
+    return phi, st, total, name
+
+
+def _default(prob: Problem, tol: float, maxiter: int
+             ) -> tuple[NDArray[np.float64], int, int, str, Stored | None]:
+    """:func:`default_strategy` and the stored pass of its answer (None: not stored)."""
     n = prob.robot.n
     args = _args(prob)
     rigid = prob.trans == 0.0 or not np.any(prob.comp)
     phi = prob.offset.copy()
     st, total = -1, 0
+    stored: Stored | None = None
     if unique_by_coupling(prob):
-        phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
-                                   maxiter)
-        total = int(its)
-        if st == K.STATUS_SUCCESS:
-            if n == 1 or rigid:
-                return phi, st, total, "torsion-free"
-            stab, _ = K.stability(phi, *args, prob.offset, prob.trans)
-            if stab:
-                return phi, st, total, "torsion-free"
+        phi, st, its, stored = _newton_stored(prob, prob.offset, tol, maxiter)
+        total = its
+        if stored is not None and (n == 1 or rigid or _stable(prob, stored)):
+            return phi, st, total, "torsion-free", stored
     coarse = _coarse(prob)
     pc, its_c, why = _continue(coarse, max(tol, 1e-9))
     total += its_c
     extra = []
     if pc is not None:
-        p2, st2, _, its2 = K.newton(pc, *args, prob.offset, prob.trans, tol, maxiter)
-        total += int(its2)
-        if st2 == K.STATUS_SUCCESS:
-            stab, _ = K.stability(p2, *args, prob.offset, prob.trans)
-            if stab:
-                return p2, st2, total, "continuation" if why == "reached" else "through folds"
+        p2, st2, its2, stored2 = _newton_stored(prob, pc, tol, maxiter)
+        total += its2
+        if stored2 is not None:
+            if _stable(prob, stored2):
+                name = "continuation" if why == "reached" else "through folds"
+                return p2, st2, total, name, stored2
             extra.append(p2)
     if st == K.STATUS_SUCCESS:
         extra.append(phi)
     best = _lowest_energy(prob, coarse, tol, maxiter, extra)
     if best is not None:
-        return best, K.STATUS_SUCCESS, total, "lowest-energy"
+        return best, K.STATUS_SUCCESS, total, "lowest-energy", None
     if st == -1:  # the torsion-free start was skipped: try it for an unstable equilibrium
         phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
                                    maxiter)
         total += int(its)
-    return phi, int(st), total, "torsion-free" if st == K.STATUS_SUCCESS else "none"
+        stored = None
+    return phi, int(st), total, "torsion-free" if st == K.STATUS_SUCCESS else "none", stored
 
 
 def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float = 1e-10,
@@ -377,16 +408,18 @@ def solve_problem(prob: Problem, guess: ArrayLike | None = None, *, tol: float =
     """Solve a prepared :class:`~solver.problem.Problem` (see :func:`solve`)."""
     n = prob.robot.n
     if guess is None:
-        phi, status, iters, strategy = default_strategy(prob, float(tol), int(maxiter))
+        phi, status, iters, strategy, stored = _default(prob, float(tol), int(maxiter))
     else:
         phi0 = np.asarray(guess, dtype=float).reshape(-1)
         if phi0.shape != (n,) or not np.all(np.isfinite(phi0)):
             raise ValueError(f"guess must be {n} finite distal angles [rad], got {guess!r}")
-        phi, status, _res, iters = K.newton(phi0, *_args(prob), prob.offset, prob.trans,
-                                            float(tol), int(maxiter))
+        phi, status, iters, stored = _newton_stored(prob, phi0, float(tol), int(maxiter))
         strategy = "guess"
-    r, _J, Sp, St, psi, tau, det = prob.shoot(phi, sens=True, store=True)
-    residual = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+    if stored is None:  # not converged, or by a path that keeps no pass: shoot it
+        r, _J, Sp, St, psi, tau, det = prob.shoot(phi, sens=True, store=True)
+        residual = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+    else:
+        residual, psi, tau, det, Sp, St = stored
     m = prob.s.size
     if status == K.STATUS_SUCCESS and not residual <= 10 * tol + 1e-13:
         status = K.STATUS_MAXITER

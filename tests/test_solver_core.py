@@ -283,3 +283,28 @@ def test_rotations_in_degrees_warn(call):
     with warnings.catch_warnings():
         warnings.simplefilter("error", solver.RotationUnitsWarning)
         solver.solve(p.robot, np.deg2rad(deg), p.beta())  # radians: no warning
+
+
+@pytest.mark.parametrize("how", ["default", "guess"])
+def test_result_is_the_fresh_pass_of_its_distal_angles(how):
+    """A converged solve reports the stored pass of Newton's last shot, shifted by the common
+    rotation (the equations see only twist differences) instead of shooting again: a fresh
+    backward pass from the returned distal angles gives the same twists, torsion, residual,
+    stability determinant and energy, to rounding."""
+    from solver import _kernels as K
+
+    rng = np.random.default_rng(4)
+    p = presets.get("three_tube")
+    for _ in range(5):
+        alpha = rng.uniform(-np.pi, np.pi, 3)
+        ref = solve(p.robot, alpha, p.beta())
+        res = ref if how == "default" else solve(p.robot, alpha, p.beta(),
+                                                 guess=ref.distal_angles + 0.1)
+        assert res.success
+        prob = res.problem
+        r, _J, Sp, St, psi, tau, det = prob.shoot(res.distal_angles, sens=True, store=True)
+        np.testing.assert_allclose(res.twist, psi, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(res.torsion, prob.GJ[:, None] * tau, rtol=1e-10, atol=1e-14)
+        assert abs(res.residual - np.max(np.abs(r))) < 1e-12
+        stable, sdet = K.stability_from(Sp, St, det, prob.translations, prob.trans)
+        assert res.stable == stable and abs(res.stability_det - sdet) <= 1e-10 * abs(sdet)
