@@ -277,11 +277,8 @@ ARC_MAX_LENGTH = 60.0
 #: Step control [rad]: first step, largest step, smallest step before giving up.
 ARC_STEP = (0.3, 1.0, 1e-4)
 #: Corrector tolerance [rad] along the curve: its points only start the next step and the
-#: final Newton at lam = 1, which converges to the caller's tolerance; fold detection needs
-#: only the sign of det dg/dd. A tenth of the smallest step; on 146 random fold crossings
-#: (2-4 tubes) 1e-5 returns the same states as 1e-7 with ~10 % fewer shots (the corrector's
-#: last quadratic iteration).
-ARC_TOL = 1e-5
+#: final Newton at lam = 1, which converges to the caller's tolerance.
+ARC_TOL = 1e-7
 
 
 def _through_folds(prob: Problem, phi: NDArray[np.float64], J: NDArray[np.float64], lam: float,
