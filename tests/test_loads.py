@@ -667,3 +667,29 @@ def test_loaded_default_falls_back_to_the_load_continuation_off_an_unstable_root
             assert np.max(np.abs(b.tip_positions[0] - ref.tip_position)) < 1e-9
     r2 = solve_loaded_problem(prob, loads, r0.distal_angles, check_stability=False)
     assert np.max(np.abs(r2.tip_position - ref.tip_position)) < 1e-9
+
+
+def test_load_path_ending_at_a_fold_fails_clearly():
+    """A four-tube design near a fold (its unloaded default-rule state comes through folds):
+    continued in the load from that state, the branch ends at a fold between 25 and 50 % of a
+    tip force of 3 % deflection. The default rule (the unloaded choice continued in the load)
+    then has no answer, and says so: success False, a non-success status, the fold in the
+    message and the residual; at a quarter of the force it still converges on a stable state."""
+    rows = ((3.0e-4, 0.0, 55.216e9, 0.426461, 0.0420963, 13.0540),
+            (8.0e-4, 5.0e-4, 51.876e9, 0.246633, 0.142870, 9.31773),
+            (1.3e-3, 9.5e-4, 68.684e9, 0.204260, 0.0690737, 2.85391),
+            (1.78e-3, 1.5e-3, 69.503e9, 0.0701508, 0.111027, 16.1920))
+    robot = Robot(tubes=tuple(
+        Tube(outer_diameter=od, inner_diameter=idd, youngs_modulus=e, straight_length=ls,
+             curved_length=lc, precurvature=k, poisson_ratio=0.33, name=f"t{i}")
+        for i, (od, idd, e, ls, lc, k) in enumerate(rows)))
+    alpha = np.array([1.22550, -2.95458, -2.01743, 0.296646])
+    beta = np.array([-0.129402, -0.0741162, -0.0524353, -0.0287088])
+    force = np.array([-0.0143316, -0.0130432, 0.0])
+    assert solve(robot, alpha, beta).strategy == "through folds"
+    quarter = solve(robot, alpha, beta, loads=Loads(tip_force=tuple(0.25 * force)))
+    assert quarter.success and quarter.stable
+    res = solve(robot, alpha, beta, loads=Loads(tip_force=tuple(force)))
+    assert not res.success and res.status != 0  # 0: converged
+    assert "fold" in res.message and "residual" in res.message
+    assert np.all(np.isnan(res.positions))
