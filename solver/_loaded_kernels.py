@@ -1063,14 +1063,21 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
              dn, False, ustar, -1, kk, KK, yt, St, wx, wy)
     # A positive determinant only says that an even number of eigenvalues crossed zero: two
     # at once is the rule when two directions are alike (a round tube buckling in any plane).
-    # Where the determinant has a local minimum (a crossing pair dips it) and at the exit the
-    # eigenvalues are checked: a negative real one means a conjugate point was passed.
+    # Such a pair dips the determinant (it vanishes quadratically where they cross), so across
+    # every local minimum (and the exit) the eigenvalues are compared on its two sides: a
+    # conjugate point was passed if more eigenvalues have a negative real part after it and
+    # the new ones are real (they went through zero). A complex pair that crosses the imaginary
+    # axis away from zero, or meets on the negative real axis, passes no conjugate point.
     for k in range(M):
         dip = k == 0 or (dets[k] <= dets[k - 1] and dets[k] <= dets[k + 1])
-        if dip and not _right_half_plane(Cs[k], sizes[k]) and _negative_real_eigenvalue(
-                Cs[k], sizes[k]):
-            return False, -dets[k]
+        if dip:
+            a = min(k + 1, M - 1)  # the tip side (the exit's previous node)
+            b = max(k - 1, 0)
+            if _crossed_zero(Cs[a], sizes[a], Cs[b], sizes[b]):
+                return False, -dets[k]
     last = 0.0
+    prev = Cs[0].copy()
+    mprev = sizes[0]
     for q in range(1, 17):
         t = q / 16.0
         _config_rows(y, S, n, started, C)
@@ -1080,9 +1087,41 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         last = det_lu(C, ncol)
         if not last > 0.0:
             return False, last
-    if trans != 0.0 and not _right_half_plane(C, ncol) and _negative_real_eigenvalue(C, ncol):
-        return False, -last
+        if trans != 0.0 and _crossed_zero(prev, mprev, C, ncol):
+            return False, -last
+        prev[:, :] = C
+        mprev = ncol
     return True, last
+
+
+@njit
+def _negative_counts(C, m):
+    """(eigenvalues with a negative real part, of them real) of the leading m x m block of C.
+
+    Real means |imag| <= 1e-4 |real|: a double root split by rounding stays within ~sqrt(eps)
+    of the axis.
+    """
+    lam = np.linalg.eigvals(C[:m, :m].astype(np.complex128))
+    neg = 0
+    real = 0
+    for v in lam:
+        if v.real < 0.0:
+            neg += 1
+            if abs(v.imag) <= 1e-4 * abs(v.real):
+                real += 1
+    return neg, real
+
+
+@njit
+def _crossed_zero(Ca, ma, Cb, mb):
+    """Whether real eigenvalues went through zero from Ca to Cb (leading ma, mb blocks): more
+    eigenvalues with a negative real part in Cb, and as many more of them real. A tube that
+    starts between the two adds an eigenvalue near 1, which moves neither count."""
+    if _right_half_plane(Cb, mb):
+        return False
+    na, ra = _negative_counts(Ca, ma)
+    nb, rb = _negative_counts(Cb, mb)
+    return nb > na and rb - ra >= nb - na
 
 
 @njit
@@ -1092,7 +1131,7 @@ def _right_half_plane(C, m):
     The real part of an eigenvalue lies in the numerical range of the symmetric part
     H = (C + C^T) / 2, so H - delta I positive definite (Cholesky) bounds them below by delta.
     delta = 1e-8 ||C||_F is far above the backward error of the eigenvalue solver (~1e-15
-    ||C||), so :func:`_negative_real_eigenvalue` would say False too: it need not run.
+    ||C||), so no eigenvalue has a negative real part: :func:`_negative_counts` need not run.
     """
     f = 0.0
     for a in range(m):
@@ -1114,21 +1153,6 @@ def _right_half_plane(C, m):
             else:
                 L[a, c] = v / L[c, c]
     return True
-
-
-@njit
-def _negative_real_eigenvalue(C, m):
-    """Whether the leading m x m block of C has a real negative eigenvalue.
-
-    Eigenvalues that cross zero together (a double conjugate point, by symmetry) stay real, up
-    to the ~sqrt(machine epsilon) split of a perturbed double root; a complex pair in the left
-    half-plane has not crossed zero (the determinant never vanished) and says nothing.
-    """
-    lam = np.linalg.eigvals(C[:m, :m].astype(np.complex128))
-    for v in lam:
-        if v.real < 0.0 and abs(v.imag) <= 1e-4 * abs(v.real):
-            return True
-    return False
 
 
 @njit

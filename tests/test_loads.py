@@ -693,3 +693,56 @@ def test_load_path_ending_at_a_fold_fails_clearly():
     assert not res.success and res.status != 0  # 0: converged
     assert "fold" in res.message and "residual" in res.message
     assert np.all(np.isnan(res.positions))
+
+
+def _four_tubes(rows) -> Robot:
+    return Robot(tubes=tuple(
+        Tube(outer_diameter=od, inner_diameter=idd, youngs_modulus=e, straight_length=ls,
+             curved_length=lc, precurvature=k, poisson_ratio=0.33, name=f"t{i}")
+        for i, (od, idd, e, ls, lc, k) in enumerate(rows)))
+
+
+def test_a_complex_pair_past_the_imaginary_axis_is_no_conjugate_point():
+    """The Jacobi test's check for a pair of eigenvalues crossing zero together (where the
+    determinant keeps its sign): real eigenvalues through zero count, a complex pair that
+    moves into the left half-plane, or meets on the negative real axis there, does not."""
+    from solver._loaded_kernels import _crossed_zero
+
+    def block(*diag2):  # 2 x 2 blocks with eigenvalues a +- i b, then a 1 (a started tube)
+        C = np.eye(1 + 2 * len(diag2))
+        for j, (a, b) in enumerate(diag2):
+            C[2 * j:2 * j + 2, 2 * j:2 * j + 2] = [[a, b], [-b, a]]
+        return C
+
+    m = 3
+    assert _crossed_zero(block((0.1, 0.0)), m, block((-0.1, 0.0)), m)  # a real pair through 0
+    assert not _crossed_zero(block((0.1, 0.5)), m, block((-0.1, 0.5)), m)  # complex, off 0
+    assert not _crossed_zero(block((-1.0, 0.2)), m, block((-1.0, 0.0)), m)  # meets on the axis
+    assert not _crossed_zero(block((0.5, 0.0)), m, block((0.4, 0.0)), m)  # nothing crosses
+
+
+def test_loaded_stability_has_no_false_alarm_from_a_complex_pair():
+    """A four-tube design under a growing tip force follows one branch whose state moves
+    smoothly and whose Jacobi determinant stays near 1. The exit's configuration block has a
+    complex pair in the left half-plane there; with the transmissions switched on it meets on
+    the negative real axis. Counted as a conjugate point, that made the state 'unstable' from
+    95 % of the load on, with the determinant's sign flipped (+1.07 -> -1.09) although it never
+    approached zero."""
+    robot = _four_tubes(((1.14e-3, 9.4e-4, 68.9587e9, 0.445529, 0.0615357, 23.887),
+                         (1.6e-3, 1.37e-3, 58.3385e9, 0.355309, 0.044004, 23.7571),
+                         (2.16e-3, 1.88e-3, 69.6171e9, 0.249485, 0.0321768, 8.09177),
+                         (2.54e-3, 2.29e-3, 58.6095e9, 0.0726773, 0.134689, 16.7678)))
+    alpha = np.array([2.772118, 2.549286, 1.539719, 2.253206])
+    beta = np.array([-0.2023941, -0.1786526, -0.1366897, -0.1349545])
+    force = np.array([0.078726, -0.021174, 0.0])
+    prev, dets = None, []
+    for f in (0.8, 0.9, 0.95, 1.0):
+        r = solve(robot, alpha, beta, loads=Loads(tip_force=tuple(f * force)), guess=prev)
+        assert r.success and r.stable, (f, r.stability_det)
+        if prev is not None:
+            # one branch: the tip moves ~1.1 mm per 5 % of this load, and smoothly
+            assert np.linalg.norm(r.tip_position - prev.tip_position) < 5e-3
+        dets.append(r.stability_det)
+        prev = r
+    assert min(dets) > 0.9 and max(dets) < 1.3
+    assert solve(robot, alpha, beta, loads=Loads(tip_force=tuple(force))).stable
