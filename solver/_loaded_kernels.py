@@ -710,6 +710,15 @@ def _weighted_norm(r, wr):
     return nt
 
 
+#: First step of :func:`continuation` in the load factor. It runs where Newton at full load
+#: failed or found an unstable root, so a first step to full load would often converge onto
+#: that root again (Newton may move a radian from the prediction); a quarter of the load
+#: stays on the branch: over 315 random loaded solves (63 designs, 2-4 tubes, 5 force
+#: directions of 3 % deflection each) it left no unstable answer where a full first step left
+#: one, and the p99 time fell (78 -> 32 ms) because failed long steps cost more than short ones.
+FIRST_LOAD_STEP = 0.25
+
+
 @njit
 def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, nm, Mtip,
                  tip_index, tol, maxiter, lam0):
@@ -717,7 +726,8 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
 
     The load is the only thing that changes, so the branch is followed in the load magnitude;
     each step starts from the secant prediction of the last two solutions and may move the
-    unknowns by at most about a radian (scaled) from it. Returns (x, status, residual, steps).
+    unknowns by at most about a radian (scaled) from it; the first step is at most
+    :data:`FIRST_LOAD_STEP`. Returns (x, status, residual, steps).
     """
     n = EI.size
     nx = n + 2
@@ -729,7 +739,7 @@ def continuation(x0, s, present, comp, ustar, EI, GJ, beta, offset, trans, nn, n
     lam = lam0
     xprev = x.copy()
     lprev = lam0
-    dl = 1.0 - lam0
+    dl = min(1.0 - lam0, FIRST_LOAD_STEP)
     total = its
     guess = np.empty(nx)
     while lam < 1.0:

@@ -746,3 +746,25 @@ def test_loaded_stability_has_no_false_alarm_from_a_complex_pair():
         prev = r
     assert min(dets) > 0.9 and max(dets) < 1.3
     assert solve(robot, alpha, beta, loads=Loads(tip_force=tuple(force))).stable
+
+
+def test_load_continuation_stays_on_the_branch():
+    """A four-tube design whose full-load Newton from the unloaded state converges onto an
+    unstable root: the load continuation that replaces it must follow the branch. A first step
+    to full load converged onto an unstable root too (det -0.23, the tip 14 mm from the
+    branch's); its first step is now a quarter of the load, and it ends where a 20-step
+    continuation of the same branch does, stable."""
+    robot = _four_tubes(((5.0e-4, 0.0, 69.871e9, 0.249925, 0.0737797, 8.92075),
+                         (8.9e-4, 7.1e-4, 55.883e9, 0.181163, 0.0674265, 9.25165),
+                         (1.3e-3, 9.5e-4, 62.981e9, 0.066738, 0.129543, 6.25708),
+                         (1.78e-3, 1.5e-3, 67.4162e9, 0.0889086, 0.0770894, 16.9067)))
+    alpha = np.array([-2.505628, -0.093701, 1.95074, 1.551213])
+    beta = np.array([-0.1685042, -0.1386611, -0.1129862, -0.107411])
+    force = np.array([0.079265, -0.042079, 0.0])
+    prev = None
+    for f in np.linspace(0.05, 1.0, 20):
+        prev = solve(robot, alpha, beta, loads=Loads(tip_force=tuple(f * force)), guess=prev)
+        assert prev.success and prev.stable
+    res = solve(robot, alpha, beta, loads=Loads(tip_force=tuple(force)))
+    assert res.success and res.stable
+    assert np.linalg.norm(res.tip_position - prev.tip_position) < 1e-9
