@@ -255,13 +255,17 @@ def cell_fields(grid: Grid, robot: Robot, translations: NDArray[np.float64]) -> 
     where it is absent): the factor then grows continuously from 0 as a tip enters a cell. A
     factor that jumps from 0 to 1 there (the previous scheme) couples the tube's free edge
     beyond its tip at once to a 1e-11 kg m^2 twist body; on long four-tube rods that kick blew
-    the model up within one env step whatever the time step, damping or masses. The statics
-    barely see the choice: the edge beyond the tip carries no torque at equilibrium (over 12
-    random actuations of the three-tube, Table 2 and Table 1 presets at N = 20 the backbone
-    moved by < 2e-7 m and the tip angle by < 1e-3 deg, against model errors of 0.02-0.17 mm
-    and 0.004-0.4 deg). The exact series value, 1 / f, changed the tube-tip angles by
-    < 0.003 deg but factors above ~2 on the twist bodies made MuJoCo's iterative M + K solve
-    run out of iterations (mjWARN_INERTIA) during a translation sweep.
+    the model up within one env step whatever the time step, damping or masses. The price is
+    small: the edge past a tip carries a bending-twist torque from the tip cell, so the
+    statics move a little (263 settled cases of the three-tube, Table 2 and Table 1 presets
+    with tips inside cells: the backbone by up to 1.1e-6 m at N = 20 and 1.3e-7 m at N = 40;
+    the outer tubes' tip twist read-out, interpolated onto that edge, by up to 0.03 deg at
+    N = 20 and 0.006 deg at N = 40, a bias of about f times the cell's twist increment).
+    For tube 1 the flex model keeps the tail's full factor beyond the tip, so its tip cell's
+    factor drops from 1 to f as the tip enters a cell: a spring removed, not added, which
+    kicks nothing. The exact series value, 1 / f, changed the tube-tip angles by < 0.003 deg
+    but factors above ~2 on the twist bodies made MuJoCo's iterative M + K solve run out of
+    iterations (mjWARN_INERTIA) during a translation sweep.
 
     Parameters
     ----------
