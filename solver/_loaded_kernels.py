@@ -1083,11 +1083,12 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         if dip:
             a = min(k + 1, M - 1)  # the tip side (the exit's previous node)
             b = max(k - 1, 0)
-            if _crossed_zero(Cs[a], sizes[a], Cs[b], sizes[b]):
+            if _crossed_zero(_negative_counts(Cs[a], sizes[a]),
+                             _negative_counts(Cs[b], sizes[b])):
                 return False, -dets[k]
     last = 0.0
-    prev = Cs[0].copy()
-    mprev = sizes[0]
+    # along the homotopy only the new end's counts are computed: the last step's carry over
+    counts = _negative_counts(Cs[0], sizes[0]) if trans != 0.0 else (0, 0)
     for q in range(1, 17):
         t = q / 16.0
         _config_rows(y, S, n, started, C)
@@ -1097,10 +1098,11 @@ def stability(Y, s, present, comp, ustar, EI, GJ, beta, trans, nn, nm, Mtip, tip
         last = det_lu(C, ncol)
         if not last > 0.0:
             return False, last
-        if trans != 0.0 and _crossed_zero(prev, mprev, C, ncol):
-            return False, -last
-        prev[:, :] = C
-        mprev = ncol
+        if trans != 0.0:
+            nxt = _negative_counts(C, ncol)
+            if _crossed_zero(counts, nxt):
+                return False, -last
+            counts = nxt
     return True, last
 
 
@@ -1109,8 +1111,11 @@ def _negative_counts(C, m):
     """(eigenvalues with a negative real part, of them real) of the leading m x m block of C.
 
     Real means |imag| <= 1e-4 |real|: a double root split by rounding stays within ~sqrt(eps)
-    of the axis.
+    of the axis. A block provably in the right half-plane (the common case) costs a Cholesky
+    factorisation, not an eigenvalue solve.
     """
+    if _right_half_plane(C, m):
+        return 0, 0
     lam = np.linalg.eigvals(C[:m, :m].astype(np.complex128))
     neg = 0
     real = 0
@@ -1123,14 +1128,13 @@ def _negative_counts(C, m):
 
 
 @njit
-def _crossed_zero(Ca, ma, Cb, mb):
-    """Whether real eigenvalues went through zero from Ca to Cb (leading ma, mb blocks): more
-    eigenvalues with a negative real part in Cb, and as many more of them real. A tube that
-    starts between the two adds an eigenvalue near 1, which moves neither count."""
-    if _right_half_plane(Cb, mb):
-        return False
-    na, ra = _negative_counts(Ca, ma)
-    nb, rb = _negative_counts(Cb, mb)
+def _crossed_zero(before, after):
+    """Whether real eigenvalues went through zero between two configuration blocks, given
+    their :func:`_negative_counts`: more eigenvalues with a negative real part after, and as
+    many more of them real. A tube that starts between the two adds an eigenvalue near 1,
+    which moves neither count."""
+    na, ra = before
+    nb, rb = after
     return nb > na and rb - ra >= nb - na
 
 

@@ -399,7 +399,6 @@ def _default(prob: Problem, tol: float, maxiter: int
         phi, st, _, its = K.newton(prob.offset.copy(), *args, prob.offset, prob.trans, tol,
                                    maxiter)
         total += int(its)
-        stored = None
     return phi, int(st), total, "torsion-free" if st == K.STATUS_SUCCESS else "none", stored
 
 

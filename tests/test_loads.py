@@ -706,7 +706,7 @@ def test_a_complex_pair_past_the_imaginary_axis_is_no_conjugate_point():
     """The Jacobi test's check for a pair of eigenvalues crossing zero together (where the
     determinant keeps its sign): real eigenvalues through zero count, a complex pair that
     moves into the left half-plane, or meets on the negative real axis there, does not."""
-    from solver._loaded_kernels import _crossed_zero
+    from solver._loaded_kernels import _crossed_zero, _negative_counts
 
     def block(*diag2):  # 2 x 2 blocks with eigenvalues a +- i b, then a 1 (a started tube)
         C = np.eye(1 + 2 * len(diag2))
@@ -714,11 +714,13 @@ def test_a_complex_pair_past_the_imaginary_axis_is_no_conjugate_point():
             C[2 * j:2 * j + 2, 2 * j:2 * j + 2] = [[a, b], [-b, a]]
         return C
 
-    m = 3
-    assert _crossed_zero(block((0.1, 0.0)), m, block((-0.1, 0.0)), m)  # a real pair through 0
-    assert not _crossed_zero(block((0.1, 0.5)), m, block((-0.1, 0.5)), m)  # complex, off 0
-    assert not _crossed_zero(block((-1.0, 0.2)), m, block((-1.0, 0.0)), m)  # meets on the axis
-    assert not _crossed_zero(block((0.5, 0.0)), m, block((0.4, 0.0)), m)  # nothing crosses
+    def crossed(Ca, Cb, m=3):
+        return _crossed_zero(_negative_counts(Ca, m), _negative_counts(Cb, m))
+
+    assert crossed(block((0.1, 0.0)), block((-0.1, 0.0)))  # a real pair through 0
+    assert not crossed(block((0.1, 0.5)), block((-0.1, 0.5)))  # complex, off 0
+    assert not crossed(block((-1.0, 0.2)), block((-1.0, 0.0)))  # meets on the axis
+    assert not crossed(block((0.5, 0.0)), block((0.4, 0.0)))  # nothing crosses
 
 
 def test_loaded_stability_has_no_false_alarm_from_a_complex_pair():
