@@ -157,15 +157,14 @@ def _turned(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit_sig((f8_1, f8_1, f8, f8_1, f8_1, f8_1))
+@njit_inline
 def _turn_all(c, s, f, rate, c_out, s_out):
     """cos and sin of (x + f rate) for every tube, from c = cos x, s = sin x (:func:`_turned`)."""
     for i in range(c.size):
         c_out[i], s_out[i] = _turned(c[i], s[i], f * rate[i])
 
 
-@njit_sig((f8_1, f8_1, f8_1, f8_1, f8_1, f8_4, i8, i8, f8_2, f8_2, f8_1, f8_1, b1, f8_1, f8_1,
-           f8_1, f8_1, f8_1, f8_1))
+@njit_inline
 def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp,
          dSt, wx, wy):
     """Right-hand side of eq. 23-24 (and its variational equations with ``sens``) in step k at
@@ -174,7 +173,11 @@ def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens,
 
     The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
     Indices rather than row views and flat arrays: this runs four times per step of every
-    shot, and a row view per call (reference counted) cost more than its arithmetic.
+    shot, and a row view per call (reference counted) cost more than its arithmetic. For the
+    same reason it is inlined into the integrator (with :func:`_turn_all`): called as a
+    separate kernel, passing its 17 arrays cost more than a shot's arithmetic without
+    sensitivities (inlined, that shot is 2.7x faster on the ``three_tube`` preset and a shot
+    with sensitivities 1.1x; the integrators take ~14 s longer to compile, once).
     """
     n = tau.size
     eis = 0.0
