@@ -489,12 +489,23 @@ def _reduced(r, J, g, Jg):
 @njit_sig((f8_1, *_PROB, f8, i8, b1, f8_2, f8_2, f8_1))
 def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter, store,
                 psi_out, tau_out, det_out):
-    """:func:`newton_jac`; with ``store`` every shot stores its nodes (as :func:`shoot`), so on
-    SUCCESS psi_out, tau_out (n, M+1) and det_out (M+1,) hold the last shot's, and the returned
-    Sp, St (n, n) are its d psi(0) / d phi, d tau(0) / d phi: the stored pass of the solution up
-    to its common rotation (the equations see only differences of the twist angles, eq. 18 and
-    23-24, so psi shifts by that rotation and tau, Sp, St and the determinants do not change).
-    Returns (phi, status, residual, iterations, Jg, Sp, St)."""
+    """:func:`newton_jac`; with ``store`` the shots with sensitivities store their nodes (as
+    :func:`shoot`), so on SUCCESS psi_out, tau_out (n, M+1) and det_out (M+1,) hold those of the
+    returned state, and the returned Sp, St (n, n) are its d psi(0) / d phi, d tau(0) / d phi:
+    the stored pass of the solution up to its common rotation (the equations see only
+    differences of the twist angles, eq. 18 and 23-24, so psi shifts by that rotation and tau,
+    Sp, St and the determinants do not change). Returns (phi, status, residual, iterations,
+    Jg, Sp, St).
+
+    Quasi-Newton with exact restarts: the first shot carries the sensitivities (the exact
+    Jacobian); the trials after it are shot without them (about a third of the cost) and the
+    Jacobian is carried by Broyden's update, until a trial is expected to converge (the
+    residual predicted from the last contraction, norm^2 / previous norm, below tol) or a
+    step fails to descend (a restart from the exact Jacobian), which shoot with them again.
+    The returned state's Jacobian, Sp and St are always those of a shot with sensitivities at
+    that state (one more shot there if the converged trial had none), so callers see the same
+    exact quantities as from Newton's method.
+    """
     n = phi0.size
     phi = phi0.copy()
     if n == 1:
@@ -525,6 +536,8 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
                          psi_out, tau_out, det_out)
     norm, ok = _reduced(r, J, g, Jg)
     r0 = r[0]
+    exact = True  # Jg, Sp, St (and the stored nodes) are those of a shot at d
+    prev = np.inf
     status = STATUS_MAXITER
     it = 0
     while True:
@@ -537,39 +550,80 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
         if it >= maxiter:
             status = STATUS_MAXITER
             break
-        # A singular Jacobian means a fold (Section 4.3) or a degenerate robot.
         for j in range(m):
             mg[j] = -g[j]
-        if abs(lu_solve(Jg, mg, step)) < 1e-300:
-            status = STATUS_SINGULAR
-            break
-        smax = np.abs(step).max()
-        if smax > 1.0:  # keep steps within about a radian: the residual is trigonometric in d
-            step *= 1.0 / smax
+        # A singular Jacobian means a fold (Section 4.3) or a degenerate robot.
+        singular = abs(lu_solve(Jg, mg, step)) < 1e-300
+        if not singular:
+            smax = np.abs(step).max()
+            if smax > 1.0:  # keep steps within about a radian: the residual is trigonometric in d
+                step *= 1.0 / smax
+        # with sensitivities where the trial is expected to converge: the residual shrinking
+        # by the last step's ratio (norm^2 on the first step)
+        sens = norm * norm < tol * min(prev, 1.0)
         t = 1.0
         accepted = False
         nt = np.inf
-        for _ls in range(LINE_SEARCH_HALVINGS):
-            for j in range(m):
-                trial[j + 1] = d[j] + t * step[j]
-            rt, JJ, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans,
-                                   True, store, psi_out, tau_out, det_out)
-            nt, okt = _reduced(rt, JJ, gt, Jt)
-            if okt and nt <= (1.0 - 1e-4 * t) * norm:
-                accepted = True
-                break
-            t *= 0.5
-        it += 1
+        okt = False
+        rt = r
+        Spt = Sp
+        Stt = St
+        if not singular:
+            for _ls in range(LINE_SEARCH_HALVINGS):
+                for j in range(m):
+                    trial[j + 1] = d[j] + t * step[j]
+                rt, JJ, Spt, Stt = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset,
+                                         trans, sens, store and sens, psi_out, tau_out, det_out)
+                nt, okt = _reduced(rt, JJ, gt, Jt)
+                if okt and nt <= (1.0 - 1e-4 * t) * norm:
+                    accepted = True
+                    break
+                if not exact:
+                    break  # the estimate may be what fails: restart from the exact Jacobian
+                t *= 0.5
         if not accepted:
-            status = STATUS_SINGULAR
-            break
+            if exact:
+                if not singular:
+                    it += 1
+                status = STATUS_SINGULAR
+                break
+            # restart: the exact Jacobian at d (a shot with sensitivities there)
+            for j in range(m):
+                trial[j + 1] = d[j]
+            r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                                 store, psi_out, tau_out, det_out)
+            norm, ok = _reduced(r, J, g, Jg)
+            r0 = r[0]
+            exact = True
+            continue
+        it += 1
+        if sens:
+            for j in range(m):
+                for q in range(m):
+                    Jg[j, q] = Jt[j, q]
+            Sp = Spt
+            St = Stt
+        else:
+            for j in range(m):
+                step[j] *= t
+            broyden_update(Jg, step, g, gt, m)
+            for j in range(m):
+                step[j] /= t
         for j in range(m):
             d[j] += t * step[j]
             g[j] = gt[j]
-            for q in range(m):
-                Jg[j, q] = Jt[j, q]
+        exact = sens
+        prev = norm
         norm = nt
         r0 = rt[0]
+    if not exact and ok:
+        # the state's own Jacobian, sensitivities and stored nodes: one shot with them at d
+        for j in range(m):
+            trial[j + 1] = d[j]
+        r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                             store, psi_out, tau_out, det_out)
+        _reduced(r, J, gt, Jg)
+        r0 = r[0]
     phi[0] = -r0
     for j in range(m):
         phi[j + 1] = d[j] - r0

@@ -308,3 +308,50 @@ def test_result_is_the_fresh_pass_of_its_distal_angles(how):
         assert abs(res.residual - np.max(np.abs(r))) < 1e-12
         stable, sdet = K.stability_from(Sp, St, det, prob.translations, prob.trans)
         assert res.stable == stable and abs(res.stability_det - sdet) <= 1e-10 * abs(sdet)
+
+
+def test_quasi_newton_returns_the_exact_jacobian_and_the_newton_root():
+    """Newton's trials after the first are shot without sensitivities and the Jacobian carried
+    by Broyden's update (a third of a shot's cost), yet the returned reduced Jacobian is the
+    exact one at the returned angles (the branch follower takes its stability sign and next
+    predictor from it), and the root is the one full Newton reaches: the same angles to the
+    tolerance's scale. Full Newton here is the same iteration with a fresh shot with
+    sensitivities at every accepted point."""
+    from solver import _kernels as K
+    from solver.designs import random_design, random_translations
+    from solver.problem import build_problem
+
+    rng = np.random.default_rng(8)
+    checked = 0
+    for _ in range(40):
+        robot = random_design(rng, int(rng.integers(2, 5)))
+        beta = random_translations(robot, rng)
+        prob = build_problem(robot, rng.uniform(-np.pi, np.pi, robot.n), beta)
+        args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ,
+                prob.translations, prob.offset, prob.trans)
+        phi, st, norm, its, Jg = K.newton_jac(prob.offset.copy(), *args, 1e-10, 50)
+        if st != K.STATUS_SUCCESS:
+            continue
+        checked += 1
+        r, J, _, _ = K.shoot(phi, *args, True, False, np.zeros((1, 1)), np.zeros((1, 1)),
+                             np.zeros(1))
+        m = robot.n - 1
+        exact = J[1:, 1:] - J[0, 1:][None, :]
+        np.testing.assert_allclose(Jg[:m, :m], exact, rtol=0, atol=1e-12 * np.abs(exact).max())
+        # at the returned angles (shifted by the common rotation): the same residual to rounding
+        assert abs(np.max(np.abs(r[1:] - r[0])) - norm) < 1e-13 and norm < 1e-10
+        # full Newton from the same start: a shot with sensitivities at every iterate
+        d = prob.offset[1:] - prob.offset[0]
+        for _it in range(50):
+            rr, JJ, _, _ = K.shoot(np.concatenate([[0.0], d]), *args, True, False,
+                                   np.zeros((1, 1)), np.zeros((1, 1)), np.zeros(1))
+            g = rr[1:] - rr[0]
+            if np.max(np.abs(g)) < 1e-12:
+                break
+            step = np.linalg.solve(JJ[1:, 1:] - JJ[0, 1:][None, :], -g)
+            d = d + step / max(1.0, np.max(np.abs(step)))
+        else:
+            continue
+        # both solve the same equations to 1e-10 rad with the same (invertible) Jacobian
+        np.testing.assert_allclose(phi[1:] - phi[0], d, rtol=0, atol=1e-8)
+    assert checked >= 20
