@@ -486,15 +486,16 @@ def _reduced(r, J, g, Jg):
     return norm, ok
 
 
-@njit_sig((f8_1, *_PROB, f8, i8, b1, f8_2, f8_2, f8_1))
-def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter, store,
-                psi_out, tau_out, det_out):
-    """:func:`newton_jac`; with ``store`` the shots with sensitivities store their nodes (as
-    :func:`shoot`), so on SUCCESS psi_out, tau_out (n, M+1) and det_out (M+1,) hold those of the
-    returned state, and the returned Sp, St (n, n) are its d psi(0) / d phi, d tau(0) / d phi:
-    the stored pass of the solution up to its common rotation (the equations see only
-    differences of the twist angles, eq. 18 and 23-24, so psi shifts by that rotation and tau,
-    Sp, St and the determinants do not change). Returns (phi, status, residual, iterations,
+@njit_sig((f8_1, *_PROB, f8, i8, i8, b1, f8_2, f8_2, f8_1))
+def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter,
+                halvings, store, psi_out, tau_out, det_out):
+    """:func:`newton_jac` with at most ``halvings`` backtracking trials of a step (from the
+    exact Jacobian) before it stalls; with ``store`` the shots with sensitivities store their
+    nodes (as :func:`shoot`), so on SUCCESS psi_out, tau_out (n, M+1) and det_out (M+1,) hold
+    those of the returned state, and the returned Sp, St (n, n) are its d psi(0) / d phi and
+    d tau(0) / d phi: the stored pass of the solution up to its common rotation (the equations
+    see only differences of the twist angles, eq. 18 and 23-24, so psi shifts by that rotation
+    and tau, Sp, St and the determinants do not change). Returns (phi, status, residual, iterations,
     Jg, Sp, St).
 
     Quasi-Newton with exact restarts: the first shot carries the sensitivities (the exact
@@ -569,7 +570,7 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
         Spt = Sp
         Stt = St
         if not singular:
-            for _ls in range(LINE_SEARCH_HALVINGS):
+            for _ls in range(max(halvings, 1)):
                 for j in range(m):
                     trial[j + 1] = d[j] + t * step[j]
                 rt, JJ, Spt, Stt = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset,
@@ -644,8 +645,8 @@ def newton_jac(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, 
     """
     d2 = np.zeros((1, 1))
     phi, status, norm, it, Jg, _, _ = newton_core(phi0, s, present, comp, ustar, EI, GJ, beta,
-                                                  offset, trans, tol, maxiter, False, d2, d2,
-                                                  np.zeros(1))
+                                                  offset, trans, tol, maxiter,
+                                                  LINE_SEARCH_HALVINGS, False, d2, d2, np.zeros(1))
     return phi, status, norm, it, Jg
 
 

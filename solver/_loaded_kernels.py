@@ -1324,15 +1324,15 @@ def unloaded_start(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, 
     det = np.empty(M + 1)
     if use_guess:
         phi, st, res, _, _, _, _ = K.newton_core(phi_guess.copy(), s, present, comp, ustar, EI,
-                                                 GJ, beta, offset, trans, tol, maxiter, True,
-                                                 psi, tau, det)
+                                                 GJ, beta, offset, trans, tol, maxiter,
+                                                 K.LINE_SEARCH_HALVINGS, True, psi, tau, det)
         if st == K.STATUS_SUCCESS:
             for i in range(n):
                 x0[2 + i] = tau[i, 0]
         return x0, phi, st, res
     phi, st, res, _, _, Sp, St = K.newton_core(offset.copy(), s, present, comp, ustar, EI, GJ,
-                                               beta, offset, trans, tol, maxiter, True, psi, tau,
-                                               det)
+                                               beta, offset, trans, tol, maxiter,
+                                               K.LINE_SEARCH_HALVINGS, True, psi, tau, det)
     if st == K.STATUS_SUCCESS:
         stab, _ = K.stability_from(Sp, St, det, beta, trans)
         if stab:

@@ -198,7 +198,7 @@ def _newton_stored(prob: Problem, phi0: NDArray[np.float64], tol: float, maxiter
     psi, tau, det = np.empty((n, m1)), np.empty((n, m1)), np.empty(m1)
     phi, st, norm, its, _J, Sp, St = K.newton_core(
         np.ascontiguousarray(phi0, dtype=float), *_args(prob), prob.offset, prob.trans,
-        float(tol), int(maxiter), True, psi, tau, det)
+        float(tol), int(maxiter), K.LINE_SEARCH_HALVINGS, True, psi, tau, det)
     if st != K.STATUS_SUCCESS:
         return phi, int(st), int(its), None
     # the reduced residual at the returned angles (common rotation removed: r_0 = 0 there)
@@ -208,6 +208,23 @@ def _newton_stored(prob: Problem, phi0: NDArray[np.float64], tol: float, maxiter
 def _stable(prob: Problem, stored: Stored) -> bool:
     _, _, _, det, Sp, St = stored
     return bool(K.stability_from(Sp, St, det, prob.translations, prob.trans)[0])
+
+
+#: Line-search trials of a natural continuation step's Newton. From the tangent predictor, a
+#: step that needs more backtracking than this is at a fold or too long, and both go to the
+#: pseudo-arclength phase; the default ten trials per iteration only cost shots there (about
+#: 40 of a fold case's 130).
+NATURAL_TRIALS = 2
+
+
+def _natural_step(prob: Problem, guess: NDArray[np.float64], off: NDArray[np.float64],
+                  tol: float) -> tuple[NDArray[np.float64], int, int, NDArray[np.float64]]:
+    """Newton of one natural continuation step (at offsets ``off``, from ``guess``), failing
+    fast (:data:`NATURAL_TRIALS`): (phi, status, iterations, reduced Jacobian)."""
+    d2, d1 = np.zeros((1, 1)), np.zeros(1)
+    phi, st, _, its, J, _, _ = K.newton_core(guess, *_args(prob), off, prob.trans, tol, 8,
+                                             NATURAL_TRIALS, False, d2, d2, d1)
+    return phi, int(st), int(its), J
 
 
 def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, int, str]:
@@ -247,8 +264,8 @@ def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, in
         d = phi[1:] - phi[0] + (nxt - lam) * tangent
         trial = np.concatenate([[0.0], d])
         off = prob.offset - (1.0 - nxt) * da
-        p2, st, _, its, J2 = K.newton_jac(trial, *args, off, prob.trans, tol, 8)
-        total += int(its)
+        p2, st, its, J2 = _natural_step(prob, trial, off, tol)
+        total += its
         ok = (st == K.STATUS_SUCCESS and _det(J2) > 0
               and float(np.max(np.abs(p2[1:] - p2[0] - d))) < 0.5)
         if ok:

@@ -355,3 +355,33 @@ def test_quasi_newton_returns_the_exact_jacobian_and_the_newton_root():
         # both solve the same equations to 1e-10 rad with the same (invertible) Jacobian
         np.testing.assert_allclose(phi[1:] - phi[0], d, rtol=0, atol=1e-8)
     assert checked >= 20
+
+
+def test_newton_backtracking_trials_bound_the_line_search():
+    """``halvings`` bounds the backtracking trials of a step from the exact Jacobian: with one
+    trial, Newton stalls (status 2) at the first full step that does not descend, where the
+    default line search backtracks and converges. The default rule's natural continuation
+    steps use two trials (:data:`solver.solve.NATURAL_TRIALS`): from a tangent predictor, a
+    step that needs more is at a fold or too long, and the arc-length phase takes over."""
+    from solver import _kernels as K
+    from solver.problem import build_problem
+
+    p = presets.get("table1")  # strongly coupled: Newton from far off needs backtracking
+    rng = np.random.default_rng(3)
+    d2, d1 = np.zeros((1, 1)), np.zeros(1)
+    found = 0
+    for _ in range(400):
+        prob = build_problem(p.robot, rng.uniform(-np.pi, np.pi, 2), p.beta())
+        args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ,
+                prob.translations, prob.offset, prob.trans)
+        start = prob.offset + rng.uniform(-2.5, 2.5, 2)
+        full = K.newton_core(start.copy(), *args, 1e-10, 50, K.LINE_SEARCH_HALVINGS, False, d2,
+                             d2, d1)
+        one = K.newton_core(start.copy(), *args, 1e-10, 50, 1, False, d2, d2, d1)
+        if full[1] == K.STATUS_SUCCESS and one[1] == K.STATUS_SINGULAR:
+            found += 1
+        elif one[1] == K.STATUS_SUCCESS:
+            # no step needed backtracking: the same iterates, the same root
+            assert full[1] == K.STATUS_SUCCESS
+            np.testing.assert_allclose(one[0], full[0], rtol=0, atol=1e-9)
+    assert found >= 3
