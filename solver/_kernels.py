@@ -157,82 +157,6 @@ def _turned(c, s, d):
     return c * cd - s * sd, s * cd + c * sd
 
 
-@njit_inline
-def _turn_all(c, s, f, rate, c_out, s_out):
-    """cos and sin of (x + f rate) for every tube, from c = cos x, s = sin x (:func:`_turned`)."""
-    for i in range(c.size):
-        c_out[i], s_out[i] = _turned(c[i], s[i], f * rate[i])
-
-
-@njit_inline
-def _rhs(cpsi, spsi, tau, Sp, St, ustar, k, q, present, compliant, EI, GJ, sens, dpsi, dtau, dSp,
-         dSt, wx, wy):
-    """Right-hand side of eq. 23-24 (and its variational equations with ``sens``) in step k at
-    its sample q (0 start, 1 midpoint, 2 end), given cpsi, spsi = cos, sin of the twist angles
-    (the right-hand side depends on the angles only through them).
-
-    The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
-    Indices rather than row views and flat arrays: this runs four times per step of every
-    shot, and a row view per call (reference counted) cost more than its arithmetic. For the
-    same reason it is inlined into the integrator (with :func:`_turn_all`): called as a
-    separate kernel, passing its 17 arrays cost more than a shot's arithmetic without
-    sensitivities (inlined, that shot is 2.7x faster on the ``three_tube`` preset and a shot
-    with sensitivities 1.1x; the integrators take ~14 s longer to compile, once).
-    """
-    n = tau.size
-    eis = 0.0
-    ubx = 0.0
-    uby = 0.0
-    for i in range(n):
-        if present[k, i] > 0.5:
-            c = cpsi[i]
-            s = spsi[i]
-            ux = ustar[k, q, i, 0]
-            uy = ustar[k, q, i, 1]
-            wx[i] = c * ux - s * uy
-            wy[i] = s * ux + c * uy
-            eis += EI[i]
-            ubx += EI[i] * wx[i]
-            uby += EI[i] * wy[i]
-        else:
-            wx[i] = 0.0
-            wy[i] = 0.0
-    ubx /= eis
-    uby /= eis
-    for i in range(n):
-        if present[k, i] > 0.5:
-            dtau[i] = EI[i] / GJ[i] * (ubx * wy[i] - uby * wx[i])
-            dpsi[i] = compliant[k, i] * (tau[i] + ustar[k, q, i, 2])
-        else:
-            dtau[i] = 0.0
-            dpsi[i] = 0.0
-    if sens:
-        # variational equations: d/ds (d tau_i) = EI_i / (GJ_i sum EI) sum_l EI_l (w_l . w_i)
-        # (d psi_i - d psi_l), the derivative of tau_i' above with respect to the angles
-        for i in range(n):
-            pi = present[k, i] > 0.5
-            ci = compliant[k, i]
-            for j in range(n):
-                dSp[i * n + j] = ci * St[i * n + j] if pi else 0.0
-                dSt[i * n + j] = 0.0
-        for i in range(n):
-            if present[k, i] < 0.5:
-                continue
-            f = EI[i] / (GJ[i] * eis)
-            diag = 0.0
-            for l in range(n):  # noqa: E741
-                if l == i or present[k, l] < 0.5:
-                    continue
-                dot = wx[l] * wx[i] + wy[l] * wy[i]
-                a_il = -f * EI[l] * dot
-                diag += EI[l] * dot
-                for j in range(n):
-                    dSt[i * n + j] += a_il * Sp[l * n + j]
-            a_ii = f * diag
-            for j in range(n):
-                dSt[i * n + j] += a_ii * Sp[i * n + j]
-
-
 @njit_sig((f8_2, f8_1, f8_1))
 def lu_solve(A, b, x):
     """Solve A x = b (A square, small) by Gaussian elimination with partial pivoting.
@@ -320,7 +244,18 @@ def _start_tube(i, phi, psi, tau, Sp, St):
 def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens, store, psi_out,
                 tau_out, det_out):
     """:func:`shoot` for a constant ``sens`` (inlined into :func:`_shoot_plain` and
-    :func:`_shoot_sens`)."""
+    :func:`_shoot_sens`).
+
+    RK4 on eq. 23-24 (and with ``sens`` their variational equations), the right-hand side
+    written once in the loop over the four stages, which keep their slopes in rows of (4, n)
+    and (4, n * n) arrays. The right-hand side depends on the angles only through their cosines
+    and sines: those of the step's start are evaluated, the stages' follow by angle addition
+    (:func:`_turned`). The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat
+    (n * n,) row-major arrays. No helper takes an array argument, and no array is a view:
+    either, in this loop of a few dozen operations, costs more than the arithmetic (a called
+    right-hand side passed 17 arrays, each reference counted; inlined, every stage aliased
+    them, and the reference counting cost a shot with sensitivities twice its arithmetic).
+    """
     n = phi.size
     M = s.size - 1
     psi = np.zeros(n)
@@ -332,23 +267,10 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
     St2 = St.reshape((n, n))
     started = np.zeros(n, dtype=np.bool_)
     nstarted = 0
-    # RK4 work arrays
-    k1p = np.zeros(n)
-    k1t = np.zeros(n)
-    k2p = np.zeros(n)
-    k2t = np.zeros(n)
-    k3p = np.zeros(n)
-    k3t = np.zeros(n)
-    k4p = np.zeros(n)
-    k4t = np.zeros(n)
-    K1p = np.zeros(nn)
-    K1t = np.zeros(nn)
-    K2p = np.zeros(nn)
-    K2t = np.zeros(nn)
-    K3p = np.zeros(nn)
-    K3t = np.zeros(nn)
-    K4p = np.zeros(nn)
-    K4t = np.zeros(nn)
+    kp = np.zeros((4, n))  # stage slopes of psi, tau and of the sensitivities
+    kt = np.zeros((4, n))
+    Kp = np.zeros((4, nn))
+    Kt = np.zeros((4, nn))
     cp = np.zeros(n)  # cos, sin of the twist angles at the step's start and at a stage
     sp = np.zeros(n)
     cy = np.zeros(n)
@@ -377,44 +299,92 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
         for i in range(n):
             cp[i] = math.cos(psi[i])
             sp[i] = math.sin(psi[i])
-        _rhs(cp, sp, tau, Sp, St, ustar, k, 2, present, comp, EI, GJ, sens, k1p, k1t, K1p, K1t, wx,
-             wy)
-        for i in range(n):
-            yt[i] = tau[i] + 0.5 * h * k1t[i]
-        _turn_all(cp, sp, 0.5 * h, k1p, cy, sy)
-        if sens:
-            for q in range(nn):
-                Yp[q] = Sp[q] + 0.5 * h * K1p[q]
-                Yt[q] = St[q] + 0.5 * h * K1t[q]
-        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k2p, k2t, K2p, K2t, wx,
-             wy)
-        for i in range(n):
-            yt[i] = tau[i] + 0.5 * h * k2t[i]
-        _turn_all(cp, sp, 0.5 * h, k2p, cy, sy)
-        if sens:
-            for q in range(nn):
-                Yp[q] = Sp[q] + 0.5 * h * K2p[q]
-                Yt[q] = St[q] + 0.5 * h * K2t[q]
-        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 1, present, comp, EI, GJ, sens, k3p, k3t, K3p, K3t, wx,
-             wy)
-        for i in range(n):
-            yt[i] = tau[i] + h * k3t[i]
-        _turn_all(cp, sp, h, k3p, cy, sy)
-        if sens:
-            for q in range(nn):
-                Yp[q] = Sp[q] + h * K3p[q]
-                Yt[q] = St[q] + h * K3t[q]
-        _rhs(cy, sy, yt, Yp, Yt, ustar, k, 0, present, comp, EI, GJ, sens, k4p, k4t, K4p, K4t, wx,
-             wy)
+        for st in range(4):
+            # the stage's state: the step's start, or start + a * (previous stage's slope)
+            if st == 0:
+                q = 2  # the precurvature sample: 0 start, 1 midpoint, 2 end of step k
+                for i in range(n):
+                    cy[i] = cp[i]
+                    sy[i] = sp[i]
+                    yt[i] = tau[i]
+                if sens:
+                    for j in range(nn):
+                        Yp[j] = Sp[j]
+                        Yt[j] = St[j]
+            else:
+                q = 1 if st < 3 else 0
+                a = 0.5 * h if st < 3 else h
+                for i in range(n):
+                    yt[i] = tau[i] + a * kt[st - 1, i]
+                    cy[i], sy[i] = _turned(cp[i], sp[i], a * kp[st - 1, i])
+                if sens:
+                    for j in range(nn):
+                        Yp[j] = Sp[j] + a * Kp[st - 1, j]
+                        Yt[j] = St[j] + a * Kt[st - 1, j]
+            # eq. 18: the backbone curvature, the EI-weighted mean of the precurvatures seen in
+            # the backbone frame, w_i = Rz(psi_i) u*_i,xy
+            eis = 0.0
+            ubx = 0.0
+            uby = 0.0
+            for i in range(n):
+                if present[k, i] > 0.5:
+                    c = cy[i]
+                    sn = sy[i]
+                    ux = ustar[k, q, i, 0]
+                    uy = ustar[k, q, i, 1]
+                    wx[i] = c * ux - sn * uy
+                    wy[i] = sn * ux + c * uy
+                    eis += EI[i]
+                    ubx += EI[i] * wx[i]
+                    uby += EI[i] * wy[i]
+                else:
+                    wx[i] = 0.0
+                    wy[i] = 0.0
+            ubx /= eis
+            uby /= eis
+            # eq. 23-24: tau_i' = EI_i / GJ_i (u_b x w_i)_z, psi_i' = c_i (tau_i + u*_iz)
+            for i in range(n):
+                if present[k, i] > 0.5:
+                    kt[st, i] = EI[i] / GJ[i] * (ubx * wy[i] - uby * wx[i])
+                    kp[st, i] = comp[k, i] * (yt[i] + ustar[k, q, i, 2])
+                else:
+                    kt[st, i] = 0.0
+                    kp[st, i] = 0.0
+            if sens:
+                # variational equations: d/ds (d tau_i) = EI_i / (GJ_i sum EI) sum_l EI_l
+                # (w_l . w_i) (d psi_i - d psi_l), the derivative of tau_i' above with respect
+                # to the angles
+                for i in range(n):
+                    pi = present[k, i] > 0.5
+                    ci = comp[k, i]
+                    for j in range(n):
+                        Kp[st, i * n + j] = ci * Yt[i * n + j] if pi else 0.0
+                        Kt[st, i * n + j] = 0.0
+                for i in range(n):
+                    if present[k, i] < 0.5:
+                        continue
+                    f = EI[i] / (GJ[i] * eis)
+                    diag = 0.0
+                    for l in range(n):  # noqa: E741
+                        if l == i or present[k, l] < 0.5:
+                            continue
+                        dot = wx[l] * wx[i] + wy[l] * wy[i]
+                        a_il = -f * EI[l] * dot
+                        diag += EI[l] * dot
+                        for j in range(n):
+                            Kt[st, i * n + j] += a_il * Yp[l * n + j]
+                    a_ii = f * diag
+                    for j in range(n):
+                        Kt[st, i * n + j] += a_ii * Yp[i * n + j]
         for i in range(n):
             if present[k, i] < 0.5:
                 continue
-            psi[i] += h / 6.0 * (k1p[i] + 2.0 * k2p[i] + 2.0 * k3p[i] + k4p[i])
-            tau[i] += h / 6.0 * (k1t[i] + 2.0 * k2t[i] + 2.0 * k3t[i] + k4t[i])
+            psi[i] += h / 6.0 * (kp[0, i] + 2.0 * kp[1, i] + 2.0 * kp[2, i] + kp[3, i])
+            tau[i] += h / 6.0 * (kt[0, i] + 2.0 * kt[1, i] + 2.0 * kt[2, i] + kt[3, i])
             if sens:
                 for j in range(i * n, (i + 1) * n):
-                    Sp[j] += h / 6.0 * (K1p[j] + 2.0 * (K2p[j] + K3p[j]) + K4p[j])
-                    St[j] += h / 6.0 * (K1t[j] + 2.0 * (K2t[j] + K3t[j]) + K4t[j])
+                    Sp[j] += h / 6.0 * (Kp[0, j] + 2.0 * (Kp[1, j] + Kp[2, j]) + Kp[3, j])
+                    St[j] += h / 6.0 * (Kt[0, j] + 2.0 * (Kt[1, j] + Kt[2, j]) + Kt[3, j])
     for i in range(n):
         if not started[i]:  # tip exactly at the exit: zero exposed length, psi(0) = phi, tau = 0
             _start_tube(i, phi, psi, tau, Sp, St)
