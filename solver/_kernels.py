@@ -944,6 +944,79 @@ def continuation(s, present, comp, ustar, EI, GJ, beta, alpha, offset, trans, to
     return phi, STATUS_SUCCESS, res, total
 
 
+#: :func:`natural_path` outcomes: lam = 1 reached; no stable equilibrium at the aligned
+#: configuration; a singular tangent; a step failed (a fold, or too long a step), handed over
+#: to the pseudo-arclength phase at the last accepted lam.
+NATURAL_REACHED = 0
+NATURAL_NO_ALIGNED = 1
+NATURAL_SINGULAR = 2
+NATURAL_STEP_FAILED = 3
+
+
+@njit_sig((*_PROB, f8_1, f8, i8))
+def natural_path(s, present, comp, ustar, EI, GJ, beta, offset, trans, da, tol, trials):
+    """Natural continuation of the straight path's equilibria from the aligned configuration.
+
+    The base angles move as alpha_1 + lam da (da = alpha - alpha_1), lam 0 -> 1 (``offset``
+    is the target's); only the proximal offsets depend on lam, and the reduced residual's
+    derivative is d g / d lam = -da[1:], so the tangent d d / d lam = J^-1 da[1:] comes from
+    Newton's last Jacobian (no extra shooting). Each step is Newton (at most ``trials``
+    line-search trials) from the tangent predictor, accepted if it converged within 0.5 rad of
+    the predictor on a stable-signed state (det J > 0); steps double while Newton converges
+    in at most 3 iterations and shrink by 0.6 beyond 5. Returns (phi, reduced Jacobian, lam of
+    the last accepted state, outcome :data:`NATURAL_REACHED` ..., Newton iterations).
+    """
+    n = offset.size
+    m = n - 1
+    d2 = np.zeros((1, 1))
+    d1 = np.zeros(1)
+    span = 0.0
+    for i in range(n):
+        span = max(span, abs(da[i]))
+    off = np.empty(n)
+    for i in range(n):
+        off[i] = offset[i] - da[i]
+    phi, st, _, its, J, _, _ = newton_core(off.copy(), s, present, comp, ustar, EI, GJ, beta, off,
+                                           trans, tol, 30, LINE_SEARCH_HALVINGS, False, d2, d2,
+                                           d1)
+    total = its
+    if st != STATUS_SUCCESS or not det_small(J, m) > 0.0:
+        return phi, J, 0.0, NATURAL_NO_ALIGNED, total
+    lam = 0.0
+    dl = 1.0 if span == 0.0 else min(1.0, 1.5 / span)
+    rhs = np.empty(m)
+    tangent = np.empty(m)
+    d = np.empty(m)
+    trial = np.zeros(n)
+    while lam < 1.0:
+        nxt = min(1.0, lam + dl)
+        for j in range(m):
+            rhs[j] = da[j + 1]
+        if m > 0 and abs(lu_solve(J, rhs, tangent)) < 1e-300:
+            return phi, J, lam, NATURAL_SINGULAR, total
+        for j in range(m):
+            d[j] = phi[j + 1] - phi[0] + (nxt - lam) * tangent[j]
+            trial[j + 1] = d[j]
+        for i in range(n):
+            off[i] = offset[i] - (1.0 - nxt) * da[i]
+        p2, st, _, its, J2, _, _ = newton_core(trial, s, present, comp, ustar, EI, GJ, beta, off,
+                                               trans, tol, 8, trials, False, d2, d2, d1)
+        total += its
+        far = 0.0
+        for j in range(m):
+            far = max(far, abs(p2[j + 1] - p2[0] - d[j]))
+        if not (st == STATUS_SUCCESS and det_small(J2, m) > 0.0 and far < 0.5):
+            return phi, J, lam, NATURAL_STEP_FAILED, total
+        phi = p2
+        J = J2
+        lam = nxt
+        if its <= 3:
+            dl = min(1.0, 2.0 * dl)
+        elif its > 5:
+            dl *= 0.6
+    return phi, J, lam, NATURAL_REACHED, total
+
+
 #: Corrector iterations of one pseudo-arclength step: quadratic convergence from a predictor
 #: within the step control's tolerance takes 2-4; a corrector still short after 6 is not
 #: converging, and the step is halved instead.

@@ -6,7 +6,7 @@ reused by Newton, the backbone integration, stability and energy evaluation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,13 +27,7 @@ STEP_KAPPA = 0.1
 
 def auto_step(robot: Robot, cap: float = STEP_CAP) -> float:
     """Default largest integration step [m] for ``robot`` (see :data:`DEFAULT_MAX_STEP`)."""
-    kmax = 0.0
-    for t in robot.tubes:
-        if t.constant_precurvature is not None:
-            u = np.array([t.constant_precurvature])
-        else:
-            u = t.precurvature_at(np.linspace(0.0, t.curved_length, 65))
-        kmax = max(kmax, float(np.max(np.abs(u))))
+    kmax = robot.max_precurvature
     return cap if kmax == 0.0 else min(cap, STEP_KAPPA / kmax)
 
 
@@ -118,28 +112,16 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
     alpha, beta = validate_actuation(robot, rotations, translations)
     if model == "planar":
         _check_planar(robot, alpha)
-    n = robot.n
-    lengths = robot.lengths
-    straight = robot.straight_lengths
-    tips = beta + lengths
-    cst = beta + straight
-    s, present, curved = _grid(robot, tips, cst, float(max_step), int(min_steps))
+    tips = beta + robot.lengths
+    cst = beta + robot.straight_lengths
+    s, present, comp, ustar = _discretise(robot, beta, code, float(max_step), int(min_steps))
     if robot.all_constant:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
-        ustar = K.constant_ustar(curved, ucon)
         behind = np.maximum(0.0, np.minimum(0.0, tips) - cst)
         offset = alpha + ucon[:, 2] * behind
     else:
-        ustar = np.zeros((s.size - 1, 3, n, 3))
         offset = alpha.copy()
         for i, tube in enumerate(robot.tubes):
-            rows = curved[:, i] > 0.5
-            if np.any(rows):
-                frac = np.array(step_fractions(tube))
-                pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
-                t = (pts[rows] - cst[i]).ravel()
-                u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
-                ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
             held = float(np.clip(min(0.0, float(tips[i])) - float(cst[i]), 0.0, None))
             if held > 0.0:
                 # built-in twist rate of the curved part held straight behind the exit
@@ -149,6 +131,46 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
                 for lo, hi in zip(knots[:-1], knots[1:], strict=True):
                     tq = lo + 0.5 * (hi - lo) * (xg + 1.0)
                     offset[i] += 0.5 * (hi - lo) * float(wg @ tube.precurvature_at(tq)[:, 2])
+    return Problem(
+        robot=robot, rotations=alpha, translations=beta, model=model, s=s, present=present,
+        comp=comp, ustar=ustar, offset=offset, EI=robot.bending_stiffness,
+        GJ=robot.torsional_stiffness, trans=0.0 if code == K.MODEL_BENDING else 1.0,
+    )
+
+
+def regrid(prob: Problem, max_step: float, min_steps: int = 1) -> Problem:
+    """The same (already validated) actuation discretised on another grid: only the grid and
+    the samples on it change (the proximal offsets do not depend on the grid). For the default
+    rule's coarse continuation, which would otherwise validate and integrate the offsets
+    again."""
+    _validate_numerics(max_step, min_steps)
+    s, present, comp, ustar = _discretise(prob.robot, prob.translations, model_code(prob.model),
+                                          float(max_step), int(min_steps))
+    return replace(prob, s=s, present=present, comp=comp, ustar=ustar)
+
+
+def _discretise(robot: Robot, beta: NDArray[np.float64], code: int, max_step: float,
+                min_steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                         NDArray[np.float64], NDArray[np.float64]]:
+    """Grid (:func:`_grid`), presence, torsional compliance and precurvature samples of one
+    translation: (s (M+1,), present (M, n), comp (M, n), ustar (M, 3, n, 3))."""
+    n = robot.n
+    tips = beta + robot.lengths
+    cst = beta + robot.straight_lengths
+    s, present, curved = _grid(robot, tips, cst, max_step, min_steps)
+    if robot.all_constant:
+        ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
+        ustar = K.constant_ustar(curved, ucon)
+    else:
+        ustar = np.zeros((s.size - 1, 3, n, 3))
+        for i, tube in enumerate(robot.tubes):
+            rows = curved[:, i] > 0.5
+            if np.any(rows):
+                frac = np.array(step_fractions(tube))
+                pts = s[:-1, None] + np.diff(s)[:, None] * frac[None, :]  # (M, 3)
+                t = (pts[rows] - cst[i]).ravel()
+                u = tube.precurvature_at(np.clip(t, 0.0, tube.curved_length))
+                ustar[rows, :, i, :] = u.reshape(-1, 3, 3)
     M = s.size - 1
     if code == K.MODEL_TORSION:
         comp = np.ones((M, n))
@@ -156,11 +178,7 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
         comp = 1.0 - curved
     else:
         comp = np.zeros((M, n))
-    return Problem(
-        robot=robot, rotations=alpha, translations=beta, model=model, s=s, present=present,
-        comp=comp, ustar=ustar, offset=offset, EI=robot.bending_stiffness,
-        GJ=robot.torsional_stiffness, trans=0.0 if code == K.MODEL_BENDING else 1.0,
-    )
+    return s, present, comp, ustar
 
 
 def _grid(robot: Robot, tips: NDArray[np.float64], cst: NDArray[np.float64], max_step: float,

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from . import _coupling as _C
 from . import _kernels as K
-from .problem import DEFAULT_MAX_STEP, STEP_KAPPA, Problem, auto_step, build_problem
+from .problem import DEFAULT_MAX_STEP, Problem, build_problem, regrid
 from .tubes import Robot, warn_if_degrees
 
 if TYPE_CHECKING:
@@ -174,13 +174,9 @@ def _args(prob: Problem) -> tuple:
 
 
 def _coarse(prob: Problem) -> Problem:
-    kmax = STEP_KAPPA / auto_step(prob.robot, cap=np.inf)
-    h = COARSE_CAP if not np.isfinite(kmax) or kmax == 0 else min(COARSE_CAP, COARSE_KAPPA / kmax)
-    return build_problem(prob.robot, prob.rotations, prob.translations, prob.model, h, 1)
-
-
-def _det(J: NDArray[np.float64]) -> float:
-    return float(np.linalg.det(J)) if J.size else 1.0
+    kmax = prob.robot.max_precurvature
+    h = COARSE_CAP if kmax == 0.0 else min(COARSE_CAP, COARSE_KAPPA / kmax)
+    return regrid(prob, h, 1)
 
 
 #: A converged state's stored backward pass: (residual [rad], psi (n, M+1), tau (n, M+1),
@@ -217,73 +213,38 @@ def _stable(prob: Problem, stored: Stored) -> bool:
 NATURAL_TRIALS = 2
 
 
-def _natural_step(prob: Problem, guess: NDArray[np.float64], off: NDArray[np.float64],
-                  tol: float) -> tuple[NDArray[np.float64], int, int, NDArray[np.float64]]:
-    """Newton of one natural continuation step (at offsets ``off``, from ``guess``), failing
-    fast (:data:`NATURAL_TRIALS`): (phi, status, iterations, reduced Jacobian)."""
-    d2, d1 = np.zeros((1, 1)), np.zeros(1)
-    phi, st, _, its, J, _, _ = K.newton_core(guess, *_args(prob), off, prob.trans, tol, 8,
-                                             NATURAL_TRIALS, False, d2, d2, d1)
-    return phi, int(st), int(its), J
-
-
 def _continue(prob: Problem, tol: float) -> tuple[NDArray[np.float64] | None, int, str]:
     """Adaptive continuation from the aligned configuration along the straight path.
 
-    The base angles move as alpha_1 + lam (alpha - alpha_1), lam 0 -> 1; only the proximal
-    offsets depend on lam, and the reduced residual's derivative is d g / d lam =
-    -(alpha_k - alpha_1), so the tangent d d / d lam = J^-1 (alpha_k - alpha_1) comes from
-    Newton's last Jacobian (no extra shooting). Each step is Newton from the tangent predictor,
-    accepted if it converged near the predictor on a stable state (det J > 0, the sign the
-    conjugate-point test gives stable states); steps grow while Newton converges quickly. At
-    the first step that fails (a fold ends the branch, or the step was too long) the
-    pseudo-arclength continuation of :func:`_through_folds` takes over from the last accepted
-    state (never from scratch). Returns (distal angles at lam = 1 or None, work, reason). The
-    work counts Newton iterations of the natural steps and shots of the arc-length phase (each
-    about one iteration's cost), which is what ``SolveResult.iterations`` reports for the
-    default rule. The reason is "reached", "through N fold(s)", "no stable aligned state",
-    "singular tangent" or "no stable state at lam = 1 past lam ~ L".
+    The base angles move as alpha_1 + lam (alpha - alpha_1), lam 0 -> 1. Natural continuation
+    (:func:`solver._kernels.natural_path`) steps in lam with tangent predictors from Newton's
+    last Jacobian, each step accepted if it converged near the predictor on a stable state
+    (det J > 0, the sign the conjugate-point test gives stable states), steps growing while
+    Newton converges quickly. At the first step that fails (a fold ends the branch: Newton
+    fails from ever closer predictors as the branch's tangent turns back; or the step was too
+    long) the pseudo-arclength continuation of :func:`_through_folds` takes over from the last
+    accepted state (never from scratch). Returns (distal angles at lam = 1 or None, work,
+    reason). The work counts Newton iterations of the natural steps and shots of the
+    arc-length phase (each about one iteration's cost), which is what
+    ``SolveResult.iterations`` reports for the default rule. The reason is "reached",
+    "through N fold(s)", "no stable aligned state", "singular tangent" or "no stable state at
+    lam = 1 past lam ~ L".
     """
-    args = _args(prob)
-    alpha = prob.rotations
-    da = alpha - alpha[0]
-    span = float(np.max(np.abs(da)))
-    off0 = prob.offset - da
-    phi, st, _, its, J = K.newton_jac(off0.copy(), *args, off0, prob.trans, tol, 30)
-    total = int(its)
-    if st != K.STATUS_SUCCESS or not _det(J) > 0:
+    da = prob.rotations - prob.rotations[0]
+    phi, J, lam, outcome, total = K.natural_path(*_args(prob), prob.offset, prob.trans, da,
+                                                 float(tol), NATURAL_TRIALS)
+    total = int(total)
+    if outcome == K.NATURAL_REACHED:
+        return phi, total, "reached"
+    if outcome == K.NATURAL_NO_ALIGNED:
         return None, total, "no stable aligned state"
-    lam = 0.0
-    dl = 1.0 if span == 0.0 else min(1.0, 1.5 / span)
-    while lam < 1.0:
-        nxt = min(1.0, lam + dl)
-        try:
-            tangent = np.linalg.solve(J, da[1:])
-        except np.linalg.LinAlgError:
-            return None, total, "singular tangent"
-        d = phi[1:] - phi[0] + (nxt - lam) * tangent
-        trial = np.concatenate([[0.0], d])
-        off = prob.offset - (1.0 - nxt) * da
-        p2, st, its, J2 = _natural_step(prob, trial, off, tol)
-        total += its
-        ok = (st == K.STATUS_SUCCESS and _det(J2) > 0
-              and float(np.max(np.abs(p2[1:] - p2[0] - d))) < 0.5)
-        if ok:
-            phi, J, lam = p2, J2, nxt
-            if its <= 3:
-                dl = min(1.0, 2.0 * dl)
-            elif its > 5:
-                dl *= 0.6
-        else:
-            # a fold ends the branch (Newton fails from ever closer predictors: the branch's
-            # tangent turns back), or the step was too long for Newton: arc-length
-            # continuation from the last accepted state handles both
-            out, its, folds = _through_folds(prob, phi, J, lam, tol)
-            total += its
-            if out is None:
-                return None, total, f"no stable state at lam = 1 past lam ~ {lam:.3f}"
-            return out, total, "reached" if folds == 0 else f"through {folds} fold(s)"
-    return phi, total, "reached"
+    if outcome == K.NATURAL_SINGULAR:
+        return None, total, "singular tangent"
+    out, its, folds = _through_folds(prob, phi, J, float(lam), tol)
+    total += its
+    if out is None:
+        return None, total, f"no stable state at lam = 1 past lam ~ {lam:.3f}"
+    return out, total, "reached" if folds == 0 else f"through {folds} fold(s)"
 
 
 #: Pseudo-arclength continuation past folds (Keller 1977; Allgower and Georg 2003, Sec. 2.2):

@@ -20,6 +20,7 @@ import math
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -367,6 +368,19 @@ class Robot:
     def torsional_stiffness(self) -> NDArray[np.float64]:
         """(n,) GJ [N m^2]."""
         return np.array([t.torsional_stiffness for t in self.tubes])
+
+    @cached_property
+    def max_precurvature(self) -> float:
+        """Largest precurvature magnitude of any tube component [1/m] (0 for straight tubes),
+        sampled at 65 points of each curved part where it varies; sets the default step."""
+        kmax = 0.0
+        for t in self.tubes:
+            if t.constant_precurvature is not None:
+                u = np.array([t.constant_precurvature])
+            else:
+                u = t.precurvature_at(np.linspace(0.0, t.curved_length, 65))
+            kmax = max(kmax, float(np.max(np.abs(u))))
+        return kmax
 
     @property
     def all_constant(self) -> bool:

@@ -385,3 +385,32 @@ def test_newton_backtracking_trials_bound_the_line_search():
             assert full[1] == K.STATUS_SUCCESS
             np.testing.assert_allclose(one[0], full[0], rtol=0, atol=1e-9)
     assert found >= 3
+
+
+@pytest.mark.parametrize("model", ["torsion", "transmission", "bending"])
+@pytest.mark.parametrize("varying", [False, True])
+def test_regrid_is_the_problem_built_on_that_grid(model, varying):
+    """The default rule's coarse problem comes from the fine one by :func:`regrid` (grid and
+    samples only, no second validation or offset integration): it equals the problem built
+    from scratch with that step, field by field, for constant and varying precurvature (the
+    varying kind held partly behind the exit, whose offset is integrated) and every model."""
+    from solver import Robot
+    from solver.problem import build_problem, regrid
+
+    robot = presets.get("three_tube").robot
+    if varying:
+        robot = Robot(tubes=tuple(
+            t.with_(precurvature=lambda x, k=t.constant_precurvature[0]: (k * (1 + 2 * x), 0.0))
+            for t in robot.tubes))
+        assert not robot.all_constant
+    beta = np.array([-0.2, -0.13, -0.08])  # the outer tube's curved part partly held behind
+    fine = build_problem(robot, [0.4, -1.2, 2.0], beta, model)
+    for h, steps in [(2e-2, 1), (7e-3, 2)]:
+        got = regrid(fine, h, steps)
+        ref = build_problem(robot, [0.4, -1.2, 2.0], beta, model, h, steps)
+        for name in ("s", "present", "comp", "ustar", "offset", "EI", "GJ", "rotations",
+                     "translations"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+        assert got.trans == ref.trans and got.model == ref.model
+    with pytest.raises(ValueError, match="max_step"):
+        regrid(fine, 0.0)
