@@ -249,9 +249,10 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
     RK4 on eq. 23-24 (and with ``sens`` their variational equations), the right-hand side
     written once in the loop over the four stages, which keep their slopes in rows of (4, n)
     and (4, n * n) arrays. The right-hand side depends on the angles only through their cosines
-    and sines: those of the step's start are evaluated, the stages' follow by angle addition
-    (:func:`_turned`). The sensitivities Sp, St = d psi / d phi, d tau / d phi are flat
-    (n * n,) row-major arrays. No helper takes an array argument, and no array is a view:
+    and sines: evaluated where a tube starts, then carried by angle addition (:func:`_turned`)
+    to every stage and step (the trigonometric functions were a sixth of a shot). The
+    sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
+    No helper takes an array argument, and no array is a view:
     either, in this loop of a few dozen operations, costs more than the arithmetic (a called
     right-hand side passed 17 arrays, each reference counted; inlined, every stage aliased
     them, and the reference counting cost a shot with sensitivities twice its arithmetic).
@@ -286,6 +287,8 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
                 started[i] = True
                 nstarted += 1
                 _start_tube(i, phi, psi, tau, Sp, St)
+                cp[i] = math.cos(psi[i])
+                sp[i] = math.sin(psi[i])
         if store:
             for i in range(n):
                 if started[i]:
@@ -296,9 +299,6 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
                     tau_out[i, k + 1] = np.nan
             det_out[k + 1] = det_small(Sp2, nstarted) if sens else 1.0
         h = s[k] - s[k + 1]
-        for i in range(n):
-            cp[i] = math.cos(psi[i])
-            sp[i] = math.sin(psi[i])
         for st in range(4):
             # the stage's state: the step's start, or start + a * (previous stage's slope)
             if st == 0:
@@ -379,7 +379,11 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
         for i in range(n):
             if present[k, i] < 0.5:
                 continue
-            psi[i] += h / 6.0 * (kp[0, i] + 2.0 * kp[1, i] + 2.0 * kp[2, i] + kp[3, i])
+            dp = h / 6.0 * (kp[0, i] + 2.0 * kp[1, i] + 2.0 * kp[2, i] + kp[3, i])
+            psi[i] += dp
+            # the next step's cosine and sine by angle addition too (rounding drift ~1e-16
+            # per step against cos(psi), far below the tolerances; a tube's start resets them)
+            cp[i], sp[i] = _turned(cp[i], sp[i], dp)
             tau[i] += h / 6.0 * (kt[0, i] + 2.0 * kt[1, i] + 2.0 * kt[2, i] + kt[3, i])
             if sens:
                 for j in range(i * n, (i + 1) * n):
