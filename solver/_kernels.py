@@ -1030,6 +1030,49 @@ ARC_CORRECTOR_ITERATIONS = 6
 ARC_FINE_STEP = 0.02
 
 
+#: Margin [fraction of the step] of the fold-tip estimate (:func:`_step_top`) below the
+#: target under which a step that passes a fold near lam = 1 is kept: the cubic's error on a
+#: step of length h is O(h^4) of the curve's third derivative, far below 0.25 h on the steps
+#: the control allows (h <= 1 rad).
+ARC_TIP_MARGIN = 0.25
+
+
+@njit_sig((f8_1, f8_1, f8_1, f8_1, i8))
+def _step_top(x, y, tx, ty, m):
+    """Largest ell on a pseudo-arclength step from x to y (x, y, unit tangents tx, ty (m + 1,),
+    ell their last entry): the maximum over sigma in [0, 1] of the cubic Hermite interpolant of
+    ell with the tangents scaled by the chord length. Where a fold lies on the step, this is
+    its tip (the turning point of ell)."""
+    L = 0.0
+    for q in range(m + 1):
+        L += (y[q] - x[q]) ** 2
+    L = math.sqrt(L)
+    p0 = x[m]
+    p1 = y[m]
+    m0 = L * tx[m]
+    m1 = L * ty[m]
+    # ell(sig) = a3 sig^3 + a2 sig^2 + m0 sig + p0
+    a3 = 2.0 * p0 + m0 - 2.0 * p1 + m1
+    a2 = -3.0 * p0 - 2.0 * m0 + 3.0 * p1 - m1
+    top = max(p0, p1)
+    # ell'(sig) = 3 a3 sig^2 + 2 a2 sig + m0 = 0
+    qa = 3.0 * a3
+    qb = 2.0 * a2
+    if abs(qa) < 1e-300:
+        roots = (-m0 / qb if abs(qb) > 1e-300 else -1.0, -1.0)
+    else:
+        disc = qb * qb - 4.0 * qa * m0
+        if disc < 0.0:
+            roots = (-1.0, -1.0)
+        else:
+            sq = math.sqrt(disc)
+            roots = ((-qb + sq) / (2.0 * qa), (-qb - sq) / (2.0 * qa))
+    for r in roots:
+        if 0.0 < r < 1.0:
+            top = max(top, ((a3 * r + a2) * r + m0) * r + p0)
+    return top
+
+
 @njit_sig((f8_2, f8_1, f8_1, f8_1))
 def _bordered_tangent(Jg, c, prev, t):
     """Unit tangent t (m + 1,) of the curve g(d) + (1 - ell / span) da = 0: the null vector of
@@ -1172,10 +1215,13 @@ def arclength(phi, J, s, present, comp, ustar, EI, GJ, beta, offset, trans, da, 
         if not _bordered_tangent(Jg, c, t, t_new):
             break
         sign_y = det_small(Jg, m) > 0.0
-        if sign_y != sign and h > ARC_FINE_STEP and max(x[m], y[m]) > span - h:
+        if (sign_y != sign and h > ARC_FINE_STEP and max(x[m], y[m]) > span - h
+                and _step_top(x, y, t, t_new, m) > span - ARC_TIP_MARGIN * h):
             # a fold passed within a step of the target: a long step can cross lam = 1 twice
             # (up and back over the fold's tip) or land on the far side of the fold, and the
-            # stable root at lam = 1 next to x would be missed; shorter steps resolve it
+            # stable root at lam = 1 next to x would be missed; shorter steps resolve it. The
+            # fold's tip is estimated from the step's ends and tangents; a tip clearly below
+            # the target needs no shorter step
             h *= 0.5
             continue
         if (x[m] - span) * (y[m] - span) <= 0.0 and y[m] != x[m]:

@@ -204,3 +204,30 @@ def test_extreme_four_tube_robot_fails_clearly_when_newton_is_starved():
     r = solve(robot, [0.0, np.pi / 2, np.pi, -np.pi / 2], beta, maxiter=1)
     assert not r.success and r.status in (1, 2, 3)
     assert "residual" in r.message and np.all(np.isnan(r.positions))
+
+
+def test_fold_tip_estimate_of_an_arclength_step():
+    """Near lam = 1, a pseudo-arclength step that passes a fold is shortened only if the fold's
+    tip may reach the target; the tip comes from the cubic Hermite interpolant of the step's
+    ends and tangents (:func:`solver._kernels._step_top`). On a circle (ell = c + R cos theta,
+    tip c + R at theta = 0) the estimate is within the interpolant's O(h^4) error of the tip,
+    below the margin the shortening keeps (0.25 h); with no turning point on the step it is
+    the larger end."""
+    from solver import _kernels as K
+
+    R, c = 2.0, 1.0
+
+    def point(th):
+        return np.array([R * np.sin(th), c + R * np.cos(th)])
+
+    def tangent(th):  # unit, in the direction of increasing theta
+        return np.array([np.cos(th), -np.sin(th)])
+
+    for a, b in [(-0.4, 0.3), (-0.05, 0.45), (-0.25, 0.25)]:
+        h = float(np.linalg.norm(point(b) - point(a)))
+        top = K._step_top(point(a), point(b), tangent(a), tangent(b), 1)
+        assert abs(top - (c + R)) < 0.02 * h**4 * R + 1e-12, (a, b, top)
+        assert abs(top - (c + R)) < K.ARC_TIP_MARGIN * h
+    # a step beyond the tip: ell falls monotonically, the top is the start
+    top = K._step_top(point(0.2), point(0.6), tangent(0.2), tangent(0.6), 1)
+    assert top == point(0.2)[1]
