@@ -632,77 +632,68 @@ def newton(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxi
     return phi, status, norm, it
 
 
-@njit_sig((f8_1, f8_1, i8, i8, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1))
-def _point_energy(ps, ts, k, j, present, comp, ustar, EI, GJ, dtau):
-    """Energy density [J/m] at one point of step k (j = 0 start, 1 middle, 2 end); writes tau'."""
-    n = ps.size
-    eis = 0.0
-    ubx = 0.0
-    uby = 0.0
-    for i in range(n):
-        if present[k, i] > 0.5:
-            c = math.cos(ps[i])
-            sn = math.sin(ps[i])
-            wx = c * ustar[k, j, i, 0] - sn * ustar[k, j, i, 1]
-            wy = sn * ustar[k, j, i, 0] + c * ustar[k, j, i, 1]
-            eis += EI[i]
-            ubx += EI[i] * wx
-            uby += EI[i] * wy
-    ubx /= eis
-    uby /= eis
-    e = 0.0
-    for i in range(n):
-        dtau[i] = 0.0
-        if present[k, i] < 0.5:
-            continue
-        c = math.cos(ps[i])
-        sn = math.sin(ps[i])
-        wx = c * ustar[k, j, i, 0] - sn * ustar[k, j, i, 1]
-        wy = sn * ustar[k, j, i, 0] + c * ustar[k, j, i, 1]
-        e += 0.5 * EI[i] * ((ubx - wx) ** 2 + (uby - wy) ** 2)
-        e += 0.5 * comp[k, i] * GJ[i] * ts[i] * ts[i]
-        dtau[i] = EI[i] / GJ[i] * (ubx * wy - uby * wx)
-    return e
-
-
 @njit_sig((f8_1, f8_2, f8_2, f8_2, f8_2, f8_4, f8_1, f8_1, f8_1, f8))
 def energy(s, psi, tau, present, comp, ustar, EI, GJ, beta, trans):
     """Elastic energy [J] of a stored solution: eq. 6 for every tube plus the transmissions.
 
     Simpson's rule per step; psi and tau at the midpoint by cubic Hermite interpolation from
-    their end values and derivatives (fourth order, as the backbone reconstruction).
+    their end values and derivatives (fourth order, as the backbone reconstruction). The
+    energy density is written once in the loop over a step's three points (start, end, then
+    the midpoint from those two), with no helper taking array arguments: as in the shooting
+    pass, a called helper's reference-counted arguments cost more than its arithmetic.
     """
     n = psi.shape[0]
     M = s.size - 1
     total = 0.0
-    pa = np.zeros(n)
-    pb = np.zeros(n)
-    ta = np.zeros(n)
-    tb = np.zeros(n)
-    pm = np.zeros(n)
-    tm = np.zeros(n)
-    dta = np.zeros(n)
-    dtb = np.zeros(n)
-    dtm = np.zeros(n)
+    P = np.zeros((3, n))  # twist, torsion and tau' at the step's start, end and midpoint
+    T = np.zeros((3, n))
+    DT = np.zeros((3, n))
+    wx = np.zeros(n)
+    wy = np.zeros(n)
+    e = np.zeros(3)
     for k in range(M):
         h = s[k + 1] - s[k]
         for i in range(n):
             if present[k, i] > 0.5:
-                pa[i] = psi[i, k]
-                pb[i] = psi[i, k + 1]
-                ta[i] = tau[i, k]
-                tb[i] = tau[i, k + 1]
+                P[0, i] = psi[i, k]
+                P[1, i] = psi[i, k + 1]
+                T[0, i] = tau[i, k]
+                T[1, i] = tau[i, k + 1]
             else:
-                pa[i] = pb[i] = ta[i] = tb[i] = 0.0
-        ea = _point_energy(pa, ta, k, 0, present, comp, ustar, EI, GJ, dta)
-        eb = _point_energy(pb, tb, k, 2, present, comp, ustar, EI, GJ, dtb)
-        for i in range(n):
-            da = comp[k, i] * (ta[i] + ustar[k, 0, i, 2])
-            db = comp[k, i] * (tb[i] + ustar[k, 2, i, 2])
-            pm[i] = 0.5 * (pa[i] + pb[i]) + h / 8.0 * (da - db)
-            tm[i] = 0.5 * (ta[i] + tb[i]) + h / 8.0 * (dta[i] - dtb[i])
-        em = _point_energy(pm, tm, k, 1, present, comp, ustar, EI, GJ, dtm)
-        total += h / 6.0 * (ea + 4.0 * em + eb)
+                P[0, i] = P[1, i] = T[0, i] = T[1, i] = 0.0
+        for pt in range(3):
+            j = 0 if pt == 0 else (2 if pt == 1 else 1)  # the precurvature sample of the point
+            if pt == 2:
+                for i in range(n):
+                    da = comp[k, i] * (T[0, i] + ustar[k, 0, i, 2])
+                    db = comp[k, i] * (T[1, i] + ustar[k, 2, i, 2])
+                    P[2, i] = 0.5 * (P[0, i] + P[1, i]) + h / 8.0 * (da - db)
+                    T[2, i] = 0.5 * (T[0, i] + T[1, i]) + h / 8.0 * (DT[0, i] - DT[1, i])
+            # the energy density [J/m] at the point (eq. 6 with eq. 18's bending) and tau'
+            eis = 0.0
+            ubx = 0.0
+            uby = 0.0
+            for i in range(n):
+                if present[k, i] > 0.5:
+                    c = math.cos(P[pt, i])
+                    sn = math.sin(P[pt, i])
+                    wx[i] = c * ustar[k, j, i, 0] - sn * ustar[k, j, i, 1]
+                    wy[i] = sn * ustar[k, j, i, 0] + c * ustar[k, j, i, 1]
+                    eis += EI[i]
+                    ubx += EI[i] * wx[i]
+                    uby += EI[i] * wy[i]
+            ubx /= eis
+            uby /= eis
+            ep = 0.0
+            for i in range(n):
+                DT[pt, i] = 0.0
+                if present[k, i] < 0.5:
+                    continue
+                ep += 0.5 * EI[i] * ((ubx - wx[i]) ** 2 + (uby - wy[i]) ** 2)
+                ep += 0.5 * comp[k, i] * GJ[i] * T[pt, i] * T[pt, i]
+                DT[pt, i] = EI[i] / GJ[i] * (ubx * wy[i] - uby * wx[i])
+            e[pt] = ep
+        total += h / 6.0 * (e[0] + 4.0 * e[2] + e[1])
     for i in range(n):
         total += 0.5 * GJ[i] * tau[i, 0] * tau[i, 0] * (-beta[i]) * trans
     return total
