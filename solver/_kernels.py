@@ -460,6 +460,11 @@ def _reduced(r, J, g, Jg):
     return norm, ok
 
 
+#: A quasi-Newton step that shrinks the residual by less than this factor is followed by an
+#: exact Jacobian: Broyden's estimate is trusted only while it contracts like Newton's.
+BROYDEN_CONTRACTION = 0.5
+
+
 @njit_sig((f8_1, *_PROB, f8, i8, i8, b1, f8_2, f8_2, f8_1))
 def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol, maxiter,
                 halvings, store, psi_out, tau_out, det_out):
@@ -475,8 +480,9 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
     Quasi-Newton with exact restarts: the first shot carries the sensitivities (the exact
     Jacobian); the trials after it are shot without them (about a third of the cost) and the
     Jacobian is carried by Broyden's update, until a trial is expected to converge (the
-    residual predicted from the last contraction, norm^2 / previous norm, below tol) or a
-    step fails to descend (a restart from the exact Jacobian), which shoot with them again.
+    residual predicted from the last contraction, norm^2 / previous norm, below tol), which is
+    shot with them, or a step fails to descend or contracts by less than
+    :data:`BROYDEN_CONTRACTION`, which restarts from a shot with them at the current point.
     The returned state's Jacobian, Sp and St are always those of a shot with sensitivities at
     that state (one more shot there if the converged trial had none), so callers see the same
     exact quantities as from Newton's method.
@@ -591,6 +597,16 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
         prev = norm
         norm = nt
         r0 = rt[0]
+        if not exact and norm > BROYDEN_CONTRACTION * prev and norm >= tol:
+            # slow progress on the estimate (far from the root, where Broyden's steps can
+            # wander into a region Newton's would not): the exact Jacobian at the new point
+            for j in range(m):
+                trial[j + 1] = d[j]
+            r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                                 store, psi_out, tau_out, det_out)
+            norm, ok = _reduced(r, J, g, Jg)
+            r0 = r[0]
+            exact = True
     if not exact and ok:
         # the state's own Jacobian, sensitivities and stored nodes: one shot with them at d
         for j in range(m):

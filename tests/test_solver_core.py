@@ -414,3 +414,40 @@ def test_regrid_is_the_problem_built_on_that_grid(model, varying):
         assert got.trans == ref.trans and got.model == ref.model
     with pytest.raises(ValueError, match="max_step"):
         regrid(fine, 0.0)
+
+
+def test_quasi_newton_restarts_where_broyden_contracts_slowly():
+    """A 4-tube design (precurvatures 16-24 1/m, about 0.3 m exposed) on which Newton from the
+    torsion-free angles converges in 7 iterations. Quasi-Newton steps that only ever restarted
+    on a failed descent wandered off the path Newton takes and did not converge in 50
+    iterations; a step contracting by less than BROYDEN_CONTRACTION now restarts from
+    the exact Jacobian, and the iteration converges to the same root."""
+    from solver import Robot, Tube
+    from solver import _kernels as K
+    from solver.problem import build_problem
+
+    spec = [(0.4e-3, 0.0, 53.77e9, 0.3531, 0.0900, 16.306),
+            (0.64e-3, 0.51e-3, 57.47e9, 0.2810, 0.0766, 19.404),
+            (1.14e-3, 0.94e-3, 59.41e9, 0.2752, 0.0549, 20.304),
+            (1.60e-3, 1.37e-3, 59.90e9, 0.1444, 0.1130, 23.590)]
+    robot = Robot(tubes=tuple(
+        Tube(outer_diameter=od, inner_diameter=idm, youngs_modulus=E, poisson_ratio=0.33,
+             straight_length=ls, curved_length=lc, precurvature=(k, 0.0))
+        for od, idm, E, ls, lc, k in spec))
+    prob = build_problem(robot, [2.0746, -0.9485, 2.8377, -1.5916],
+                         [-0.30767, -0.29034, -0.26286, -0.20926])
+    args = (prob.s, prob.present, prob.comp, prob.ustar, prob.EI, prob.GJ, prob.translations,
+            prob.offset, prob.trans)
+    phi, st, norm, its, _ = K.newton_jac(prob.offset.copy(), *args, 1e-10, 50)
+    assert st == K.STATUS_SUCCESS and norm < 1e-10, (st, norm, its)
+    # full Newton from the same start (a shot with sensitivities at every iterate)
+    d = prob.offset[1:] - prob.offset[0]
+    z2, z1 = np.zeros((1, 1)), np.zeros(1)
+    for _ in range(30):
+        r, J, _, _ = K.shoot(np.concatenate([[0.0], d]), *args, True, False, z2, z2, z1)
+        g = r[1:] - r[0]
+        if np.max(np.abs(g)) < 1e-12:
+            break
+        step = np.linalg.solve(J[1:, 1:] - J[0, 1:][None, :], -g)
+        d = d + step / max(1.0, np.max(np.abs(step)))
+    np.testing.assert_allclose(phi[1:] - phi[0], d, rtol=0, atol=1e-8)
