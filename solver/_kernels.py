@@ -568,38 +568,33 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
                     it += 1
                 status = STATUS_SINGULAR
                 break
-            # restart: the exact Jacobian at d (a shot with sensitivities there)
-            for j in range(m):
-                trial[j + 1] = d[j]
-            r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
-                                 store, psi_out, tau_out, det_out)
-            norm, ok = _reduced(r, J, g, Jg)
-            r0 = r[0]
-            exact = True
-            continue
-        it += 1
-        if sens:
-            for j in range(m):
-                for q in range(m):
-                    Jg[j, q] = Jt[j, q]
-            Sp = Spt
-            St = Stt
+            restart = True  # the estimate may be what failed
         else:
+            it += 1
+            if sens:
+                for j in range(m):
+                    for q in range(m):
+                        Jg[j, q] = Jt[j, q]
+                Sp = Spt
+                St = Stt
+            else:
+                for j in range(m):
+                    step[j] *= t
+                broyden_update(Jg, step, g, gt, m)
+                for j in range(m):
+                    step[j] /= t
             for j in range(m):
-                step[j] *= t
-            broyden_update(Jg, step, g, gt, m)
-            for j in range(m):
-                step[j] /= t
-        for j in range(m):
-            d[j] += t * step[j]
-            g[j] = gt[j]
-        exact = sens
-        prev = norm
-        norm = nt
-        r0 = rt[0]
-        if not exact and norm > BROYDEN_CONTRACTION * prev and norm >= tol:
+                d[j] += t * step[j]
+                g[j] = gt[j]
+            exact = sens
+            prev = norm
+            norm = nt
+            r0 = rt[0]
             # slow progress on the estimate (far from the root, where Broyden's steps can
-            # wander into a region Newton's would not): the exact Jacobian at the new point
+            # wander into a region Newton's would not)
+            restart = not exact and norm > BROYDEN_CONTRACTION * prev and norm >= tol
+        if restart:
+            # the exact Jacobian at d (a shot with sensitivities there)
             for j in range(m):
                 trial[j + 1] = d[j]
             r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
