@@ -1057,18 +1057,17 @@ def _step_top(x, y, tx, ty, m):
     a3 = 2.0 * p0 + m0 - 2.0 * p1 + m1
     a2 = -3.0 * p0 - 2.0 * m0 + 3.0 * p1 - m1
     top = max(p0, p1)
-    # ell'(sig) = 3 a3 sig^2 + 2 a2 sig + m0 = 0
+    # ell'(sig) = qa sig^2 + qb sig + m0 = 0, its roots in the cancellation-free form
+    # (q = -(qb + sign(qb) sqrt(disc)) / 2, roots q / qa and m0 / q): the textbook formula loses
+    # the small root where qa is near zero (a near-symmetric step)
     qa = 3.0 * a3
     qb = 2.0 * a2
-    if abs(qa) < 1e-300:
-        roots = (-m0 / qb if abs(qb) > 1e-300 else -1.0, -1.0)
-    else:
-        disc = qb * qb - 4.0 * qa * m0
-        if disc < 0.0:
-            roots = (-1.0, -1.0)
-        else:
-            sq = math.sqrt(disc)
-            roots = ((-qb + sq) / (2.0 * qa), (-qb - sq) / (2.0 * qa))
+    disc = qb * qb - 4.0 * qa * m0
+    roots = (-1.0, -1.0)
+    if disc >= 0.0:
+        qq = -0.5 * (qb + math.copysign(math.sqrt(disc), qb))
+        if qq != 0.0:
+            roots = (qq / qa if qa != 0.0 else -1.0, m0 / qq)
     for r in roots:
         if 0.0 < r < 1.0:
             top = max(top, ((a3 * r + a2) * r + m0) * r + p0)

@@ -231,3 +231,10 @@ def test_fold_tip_estimate_of_an_arclength_step():
     # a step beyond the tip: ell falls monotonically, the top is the start
     top = K._step_top(point(0.2), point(0.6), tangent(0.2), tangent(0.6), 1)
     assert top == point(0.2)[1]
+    # a symmetric step (ell equal at both ends, the cubic's leading coefficient a rounding
+    # residue): the quadratic formula without cancellation still finds the midpoint's tip
+    x, y = np.array([0.0, -2.9278678248474392]), np.array([1.3797635825042882, -2.9278678248474392])
+    tx = np.array([0.36236371615208984, 0.9320367681676768])
+    ty = np.array([0.36236371615208984, -0.9320367681676768])
+    L = float(np.linalg.norm(y - x))
+    assert abs(K._step_top(x, y, tx, ty, 1) - (x[1] + L * tx[1] / 4.0)) < 1e-12
