@@ -252,10 +252,9 @@ def _shoot_pass(phi, s, present, comp, ustar, EI, GJ, beta, offset, trans, sens,
     and sines: evaluated where a tube starts, then carried by angle addition (:func:`_turned`)
     to every stage and step (the trigonometric functions were a sixth of a shot). The
     sensitivities Sp, St = d psi / d phi, d tau / d phi are flat (n * n,) row-major arrays.
-    No helper takes an array argument, and no array is a view:
-    either, in this loop of a few dozen operations, costs more than the arithmetic (a called
-    right-hand side passed 17 arrays, each reference counted; inlined, every stage aliased
-    them, and the reference counting cost a shot with sensitivities twice its arithmetic).
+    No helper takes an array argument and no array is a view: in this loop of a few dozen
+    operations either costs more than the arithmetic (each array argument or alias is
+    reference counted, which doubled the cost of a shot with sensitivities).
     """
     n = phi.size
     M = s.size - 1
@@ -518,18 +517,29 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
     norm, ok = _reduced(r, J, g, Jg)
     r0 = r[0]
     exact = True  # Jg, Sp, St (and the stored nodes) are those of a shot at d
+    restart = False
     prev = np.inf
     status = STATUS_MAXITER
     it = 0
     while True:
+        if restart:
+            # the exact Jacobian, sensitivities and stored nodes at d (a shot with them there)
+            for j in range(m):
+                trial[j + 1] = d[j]
+            r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
+                                 store, psi_out, tau_out, det_out)
+            norm, ok = _reduced(r, J, g, Jg)
+            r0 = r[0]
+            exact = True
+            restart = False
         if not ok:
             status = STATUS_NONFINITE
             break
-        if norm < tol:
-            status = STATUS_SUCCESS
-            break
-        if it >= maxiter:
-            status = STATUS_MAXITER
+        if norm < tol or it >= maxiter:
+            if not exact:
+                restart = True  # the returned state's own exact quantities first
+                continue
+            status = STATUS_SUCCESS if norm < tol else STATUS_MAXITER
             break
         for j in range(m):
             mg[j] = -g[j]
@@ -577,14 +587,12 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
                         Jg[j, q] = Jt[j, q]
                 Sp = Spt
                 St = Stt
-            else:
-                for j in range(m):
-                    step[j] *= t
-                broyden_update(Jg, step, g, gt, m)
-                for j in range(m):
-                    step[j] /= t
             for j in range(m):
-                d[j] += t * step[j]
+                step[j] *= t  # the step taken
+            if not sens:
+                broyden_update(Jg, step, g, gt, m)
+            for j in range(m):
+                d[j] += step[j]
                 g[j] = gt[j]
             exact = sens
             prev = norm
@@ -593,23 +601,6 @@ def newton_core(phi0, s, present, comp, ustar, EI, GJ, beta, offset, trans, tol,
             # slow progress on the estimate (far from the root, where Broyden's steps can
             # wander into a region Newton's would not)
             restart = not exact and norm > BROYDEN_CONTRACTION * prev and norm >= tol
-        if restart:
-            # the exact Jacobian at d (a shot with sensitivities there)
-            for j in range(m):
-                trial[j + 1] = d[j]
-            r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
-                                 store, psi_out, tau_out, det_out)
-            norm, ok = _reduced(r, J, g, Jg)
-            r0 = r[0]
-            exact = True
-    if not exact and ok:
-        # the state's own Jacobian, sensitivities and stored nodes: one shot with them at d
-        for j in range(m):
-            trial[j + 1] = d[j]
-        r, J, Sp, St = shoot(trial, s, present, comp, ustar, EI, GJ, beta, offset, trans, True,
-                             store, psi_out, tau_out, det_out)
-        _reduced(r, J, gt, Jg)
-        r0 = r[0]
     phi[0] = -r0
     for j in range(m):
         phi[j + 1] = d[j] - r0
@@ -994,10 +985,10 @@ def natural_path(s, present, comp, ustar, EI, GJ, beta, offset, trans, da, tol, 
     tangent = np.empty(m)
     d = np.empty(m)
     trial = np.zeros(n)
+    for j in range(m):
+        rhs[j] = da[j + 1]
     while lam < 1.0:
         nxt = min(1.0, lam + dl)
-        for j in range(m):
-            rhs[j] = da[j + 1]
         if m > 0 and abs(lu_solve(J, rhs, tangent)) < 1e-300:
             return phi, J, lam, NATURAL_SINGULAR, total
         for j in range(m):
@@ -1035,7 +1026,7 @@ ARC_FINE_STEP = 0.02
 #: Margin [fraction of the step] of the fold-tip estimate (:func:`_step_top`) below the
 #: target under which a step that passes a fold near lam = 1 is kept: the cubic's error on a
 #: step of length h is O(h^4) of the curve's third derivative, far below 0.25 h on the steps
-#: the control allows (h <= 1 rad).
+#: the control allows (h <= 1.5 rad).
 ARC_TIP_MARGIN = 0.25
 
 

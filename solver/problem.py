@@ -114,7 +114,8 @@ def build_problem(robot: Robot, rotations: ArrayLike, translations: ArrayLike | 
         _check_planar(robot, alpha)
     tips = beta + robot.lengths
     cst = beta + robot.straight_lengths
-    s, present, comp, ustar = _discretise(robot, beta, code, float(max_step), int(min_steps))
+    s, present, comp, ustar = _discretise(robot, tips, cst, code, float(max_step),
+                                          int(min_steps))
     if robot.all_constant:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
         behind = np.maximum(0.0, np.minimum(0.0, tips) - cst)
@@ -144,19 +145,21 @@ def regrid(prob: Problem, max_step: float, min_steps: int = 1) -> Problem:
     rule's coarse continuation, which would otherwise validate and integrate the offsets
     again."""
     _validate_numerics(max_step, min_steps)
-    s, present, comp, ustar = _discretise(prob.robot, prob.translations, model_code(prob.model),
-                                          float(max_step), int(min_steps))
+    s, present, comp, ustar = _discretise(prob.robot, prob.tips,
+                                          prob.translations + prob.robot.straight_lengths,
+                                          model_code(prob.model), float(max_step),
+                                          int(min_steps))
     return replace(prob, s=s, present=present, comp=comp, ustar=ustar)
 
 
-def _discretise(robot: Robot, beta: NDArray[np.float64], code: int, max_step: float,
-                min_steps: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
-                                         NDArray[np.float64], NDArray[np.float64]]:
+def _discretise(robot: Robot, tips: NDArray[np.float64], cst: NDArray[np.float64], code: int,
+                max_step: float, min_steps: int
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                           NDArray[np.float64]]:
     """Grid (:func:`_grid`), presence, torsional compliance and precurvature samples of one
-    translation: (s (M+1,), present (M, n), comp (M, n), ustar (M, 3, n, 3))."""
+    translation, given its tips and curved starts (beta + L, beta + straight lengths [m]):
+    (s (M+1,), present (M, n), comp (M, n), ustar (M, 3, n, 3))."""
     n = robot.n
-    tips = beta + robot.lengths
-    cst = beta + robot.straight_lengths
     s, present, curved = _grid(robot, tips, cst, max_step, min_steps)
     if robot.all_constant:
         ucon = np.array([t.constant_precurvature for t in robot.tubes], dtype=float)
